@@ -1,0 +1,141 @@
+// Streaming Bode analysis of a swept-sine test: reference (table angle or rate) and response (IMU
+// rate), each a uniformly sampled stream on model time, in, Bode points out, as soon as the data
+// around the instant each analysis frequency was swept has arrived. No scales x samples matrix
+// is ever formed: a point costs a few window-length inner products (dsp/morlet.h).
+//
+// Methods
+//  - same_instant (the default): for analysis frequency f_k, find the instant b_k at which the
+//    reference's instantaneous frequency is f_k (coarse from dsp/sweep_tracker.h, then Newton
+//    steps on the wavelet phase derivative), read BOTH channels there, and give the point the
+//    reference's measured instantaneous frequency at b_k. The ratio of two coefficients taken at
+//    the same instant and scale is H(f_inst) whatever the wavelet's own spectral weight is.
+//  - paper: each channel's own maximum of |W| over time at the scale of f_k, as the paper does;
+//    the point is given the scale's frequency. Reading each channel's phase at its own maximum
+//    would include the sweep's phase advance between the two instants, so the carrier advance
+//    2*pi*f_k*(b_resp - b_ref) is removed. Kept for comparison with the paper.
+//
+// Windows: for same_instant the default window is chirp-matched, sigma_t = 1/sqrt(2*pi*|df/dt|)
+// (equal spread in time and frequency for the local sweep rate), held between w0_min and w0_max;
+// a fixed w0 can be forced. paper uses w0 = 5 unless told otherwise.
+//
+// Angle reference: its rate coefficient is dW/db (exactly the coefficient of d(angle)/dt), so no
+// finite difference and no j*2*pi*f approximation of a non-stationary signal is involved.
+#pragma once
+
+#include <complex>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "dsp/morlet.h"
+#include "dsp/sweep_tracker.h"
+
+namespace sweepbench::dsp {
+
+enum class BodeMethod { same_instant, paper };
+enum class ReferenceQuantity { angle, rate };
+
+struct BodeOptions {
+  BodeMethod method = BodeMethod::same_instant;
+  ReferenceQuantity reference = ReferenceQuantity::rate;
+  double f_min_hz = 1.0;
+  double f_max_hz = 180.0;
+  int n_points = 400;            // log-spaced analysis frequencies over [f_min, f_max]
+  double w0 = 0.0;               // > 0 forces a constant w0; 0 = the method's default
+  double w0_min = 12.0;          // chirp-matched window bounds (same_instant)
+  double w0_max = 60.0;
+  double min_coverage = 0.995;   // a point whose window is cut by the record's ends is flagged
+  double nyquist_sigmas = 4.0;   // same_instant: f + this * sigma_f below each stream's Nyquist
+  double min_snr_db = 20.0;
+};
+
+struct BodePoint {
+  double f_hz = 0.0;           // instantaneous frequency of the point (same_instant) or scale's
+  double t_s = 0.0;            // instant read (same_instant: both channels; paper: reference's)
+  double t_response_s = 0.0;   // instant the response was read (differs only for paper)
+  std::complex<double> ratio;  // response / reference rate, complex
+  double mag_db = 0.0;
+  double phase_deg = 0.0;      // wrapped to (-180, 180] here; bode_metrics unwraps
+  double w0 = 0.0;             // the window used, as w0 = 2*pi*f*sigma_t
+  double snr_db = 0.0;         // combined estimate of both channels (see bode_analyzer.cpp)
+  double mag_sigma_db = 0.0;   // 1-sigma noise uncertainty implied by snr
+  double phase_sigma_deg = 0.0;
+  double coverage = 0.0;       // the lower of both channels' window coverage
+  bool valid = false;
+  std::string reason;          // why not valid ("" if valid)
+};
+
+struct StreamGrid {
+  double t0_s = 0.0;  // model time of sample 0
+  double dt_s = 0.0;  // model period
+};
+
+class BodeAnalyzer {
+ public:
+  // Throws std::invalid_argument for inconsistent options.
+  BodeAnalyzer(const BodeOptions& options, StreamGrid reference, StreamGrid response);
+
+  // Consecutive samples of each stream in its grid (NaN for a missing sample).
+  void push_reference(std::span<const double> values);
+  void push_response(std::span<const double> values);
+  // No more data will come: evaluate what is still pending with what there is.
+  void finish();
+
+  // Points completed since the last call, in increasing frequency.
+  std::vector<BodePoint> take_new_points();
+
+  const SweepTracker& tracker() const { return tracker_; }
+  const std::vector<double>& frequencies_hz() const { return f_targets_hz_; }
+  std::size_t points_done() const { return next_to_compute_; }
+  // Peak number of buffered samples (both channels), for memory accounting.
+  std::size_t peak_buffered_samples() const { return peak_buffered_; }
+
+ private:
+  struct Channel {
+    StreamGrid grid;
+    std::vector<double> values;    // samples [first, first + values.size())
+    unsigned long long first = 0;  // index of values[0]
+    unsigned long long pushed = 0;
+    UniformView view() const;
+    double t_end_s() const { return grid.t0_s + grid.dt_s * static_cast<double>(pushed); }
+    void trim_before(double t_s);
+  };
+
+  double sigma_for(double f_hz, double rate_hz_per_s) const;
+  double data_needed_until_s(double f_hz, double b_s) const;
+  bool schedule_next();
+  void compute_ready(bool final);
+  BodePoint compute_same_instant(double f_hz, double b_s) const;
+  BodePoint compute_paper(double f_hz) const;
+  struct Reading {
+    MorletCoefficient c;
+    double noise = 0.0;  // noise level in the same units as the (rate) coefficient
+  };
+  Reading read(const UniformView& v, double f_hz, double b_s, double sigma_t_s,
+               bool derivative) const;
+  static void fill_quality(BodePoint& p, std::complex<double> ref_rate, double ref_noise,
+                           std::complex<double> resp, double resp_noise);
+  void judge(BodePoint& p) const;
+  void trim();
+
+  BodeOptions options_;
+  Channel reference_;
+  Channel response_;
+  SweepTracker tracker_;
+  std::vector<double> f_targets_hz_;
+  std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index
+  std::size_t next_to_schedule_ = 0;
+  std::size_t next_to_compute_ = 0;
+  std::vector<BodePoint> ready_;
+  std::size_t peak_buffered_ = 0;
+  bool finished_ = false;
+};
+
+// Convenience: the whole analysis of two complete streams, fed in blocks as a live run would.
+std::vector<BodePoint> analyze_streams(const BodeOptions& options, StreamGrid reference,
+                                       std::span<const double> reference_values,
+                                       StreamGrid response,
+                                       std::span<const double> response_values,
+                                       std::size_t block_samples = 4096);
+
+}  // namespace sweepbench::dsp

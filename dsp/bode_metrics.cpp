@@ -1,0 +1,147 @@
+#include "dsp/bode_metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace sweepbench::dsp {
+namespace {
+
+double wrap_deg(double deg) {
+  double w = std::remainder(deg, 360.0);
+  if (w <= -180.0) w += 360.0;
+  return w;
+}
+
+// Four-point Lagrange interpolation in u = ln f, on points [i0, i0 + 4).
+double lagrange4(std::span<const BodePoint> p, std::size_t i0, double u, bool phase) {
+  double sum = 0.0;
+  for (std::size_t j = i0; j < i0 + 4; ++j) {
+    double term = phase ? p[j].phase_deg : p[j].mag_db;
+    const double uj = std::log(p[j].f_hz);
+    for (std::size_t m = i0; m < i0 + 4; ++m)
+      if (m != j) term *= (u - std::log(p[m].f_hz)) / (uj - std::log(p[m].f_hz));
+    sum += term;
+  }
+  return sum;
+}
+
+// Start of the 4-point stencil around interval [k-1, k].
+std::size_t stencil_start(std::size_t k, std::size_t n) {
+  if (n < 4) return 0;
+  const std::size_t lo = k >= 2 ? k - 2 : 0;
+  return std::min(lo, n - 4);
+}
+
+double interpolate(std::span<const BodePoint> p, std::size_t k, double f_hz, bool phase) {
+  const double u = std::log(f_hz);
+  if (p.size() < 4) {
+    // Linear in log f between k-1 and k.
+    const BodePoint& a = p[k - 1];
+    const BodePoint& b = p[k];
+    const double frac = (u - std::log(a.f_hz)) / (std::log(b.f_hz) - std::log(a.f_hz));
+    const double ya = phase ? a.phase_deg : a.mag_db;
+    const double yb = phase ? b.phase_deg : b.mag_db;
+    return ya + frac * (yb - ya);
+  }
+  return lagrange4(p, stencil_start(k, p.size()), u, phase);
+}
+
+}  // namespace
+
+BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
+  BodeSummary s;
+  std::sort(points.begin(), points.end(),
+            [](const BodePoint& a, const BodePoint& b) { return a.f_hz < b.f_hz; });
+  for (auto& p : points) (p.valid ? s.points : s.rejected).push_back(std::move(p));
+  if (s.points.empty()) return s;
+  // Unwrap from the low end.
+  s.points.front().phase_deg = wrap_deg(s.points.front().phase_deg);
+  for (std::size_t i = 1; i < s.points.size(); ++i) {
+    const double prev = s.points[i - 1].phase_deg;
+    s.points[i].phase_deg = prev + wrap_deg(s.points[i].phase_deg - prev);
+  }
+  s.valid_f_min_hz = s.points.front().f_hz;
+  s.valid_f_max_hz = s.points.back().f_hz;
+  double sum = 0.0;
+  for (const auto& p : s.points) {
+    if (p.f_hz > s.valid_f_min_hz * lf_span) break;
+    sum += p.mag_db;
+    s.low_frequency_hz.push_back(p.f_hz);
+  }
+  s.low_frequency_gain_db = sum / static_cast<double>(s.low_frequency_hz.size());
+  const double level = s.low_frequency_gain_db - 3.0;
+  for (std::size_t k = 1; k < s.points.size(); ++k) {
+    if (s.points[k].mag_db >= level) continue;
+    // First crossing between k-1 and k: bisection on the local interpolant.
+    double lo = s.points[k - 1].f_hz;
+    double hi = s.points[k].f_hz;
+    for (int i = 0; i < 80; ++i) {
+      const double mid = std::sqrt(lo * hi);
+      (interpolate(s.points, k, mid, false) >= level ? lo : hi) = mid;
+    }
+    const double f = std::sqrt(lo * hi);
+    s.bandwidth_hz = f;
+    s.phase_at_bandwidth_deg = interpolate(s.points, k, f, true);
+    break;
+  }
+  return s;
+}
+
+std::optional<GainPhase> interpolate_bode(std::span<const BodePoint> points, double f_hz) {
+  if (points.size() < 2 || f_hz < points.front().f_hz || f_hz > points.back().f_hz)
+    return std::nullopt;
+  std::size_t k = 1;
+  while (k + 1 < points.size() && points[k].f_hz < f_hz) ++k;
+  return GainPhase{interpolate(points, k, f_hz, false), interpolate(points, k, f_hz, true)};
+}
+
+double exact_low_frequency_gain_db(const FrequencyResponse& h, std::span<const double> f_hz) {
+  double sum = 0.0;
+  for (double f : f_hz) sum += 20.0 * std::log10(std::abs(h(f)));
+  return f_hz.empty() ? 0.0 : sum / static_cast<double>(f_hz.size());
+}
+
+std::vector<double> exact_unwrapped_phase_deg(const FrequencyResponse& h, double f_from_hz,
+                                              std::span<const double> f_hz) {
+  std::vector<double> out;
+  out.reserve(f_hz.size());
+  double f_prev = f_from_hz;
+  double phase = wrap_deg(std::arg(h(f_from_hz)) * 180.0 / std::numbers::pi);
+  for (double f : f_hz) {
+    // Step in small log increments so no step exceeds 180 degrees of phase change.
+    const int steps = std::max(1, static_cast<int>(std::ceil(std::abs(std::log(f / f_prev)) * 400)));
+    for (int i = 1; i <= steps; ++i) {
+      const double fi = f_prev * std::pow(f / f_prev, static_cast<double>(i) / steps);
+      const double wrapped = std::arg(h(fi)) * 180.0 / std::numbers::pi;
+      phase += wrap_deg(wrapped - phase);
+    }
+    f_prev = f;
+    out.push_back(phase);
+  }
+  return out;
+}
+
+std::optional<double> exact_bandwidth_hz(const FrequencyResponse& h, double lf_gain_db,
+                                         double f_lo_hz, double f_hi_hz) {
+  const double level = lf_gain_db - 3.0;
+  auto above = [&](double f) { return 20.0 * std::log10(std::abs(h(f))) >= level; };
+  constexpr int kGrid = 20000;
+  double prev = f_lo_hz;
+  for (int i = 1; i <= kGrid; ++i) {
+    const double f = f_lo_hz * std::pow(f_hi_hz / f_lo_hz, static_cast<double>(i) / kGrid);
+    if (!above(f)) {
+      double lo = prev;
+      double hi = f;
+      for (int j = 0; j < 200 && (hi - lo) > 1e-12 * hi; ++j) {
+        const double mid = 0.5 * (lo + hi);
+        (above(mid) ? lo : hi) = mid;
+      }
+      return 0.5 * (lo + hi);
+    }
+    prev = f;
+  }
+  return std::nullopt;
+}
+
+}  // namespace sweepbench::dsp

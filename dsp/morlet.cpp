@@ -1,0 +1,115 @@
+#include "dsp/morlet.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+
+namespace sweepbench::dsp {
+namespace {
+
+// The kernel at sample n of a block, k_n = g(u_n) * exp(-j w u_n) with u_n = u_0 + n dt, is
+// exp(quadratic in n), so k_{n+1} = k_n * s_n and s_{n+1} = s_n * q with the real constant
+// q = exp(-dt^2/sigma^2): two multiplications per sample and no exp/sincos. Each block is anchored
+// exactly, which bounds the rounding drift to a block's length (~1e-14).
+template <std::size_t K>
+void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma_t_s,
+              MorletCoefficient* out, double support_sigmas) {
+  for (std::size_t i = 0; i < K; ++i) out[i] = MorletCoefficient{};
+  const auto n_total = static_cast<std::ptrdiff_t>(x.value.size());
+  if (n_total == 0 || !(sigma_t_s > 0.0)) return;
+  const double n_centre = (b_s - x.t0_s) / x.dt_s;
+  const double n_half = support_sigmas * sigma_t_s / x.dt_s;
+  const std::ptrdiff_t n_lo = std::max<std::ptrdiff_t>(
+      static_cast<std::ptrdiff_t>(std::ceil(n_centre - n_half)), 0);
+  const std::ptrdiff_t n_hi = std::min<std::ptrdiff_t>(
+      static_cast<std::ptrdiff_t>(std::floor(n_centre + n_half)), n_total - 1);
+
+  const double dt = x.dt_s;
+  const double inv_two_var = 1.0 / (2.0 * sigma_t_s * sigma_t_s);
+  const double q = std::exp(-dt * dt / (sigma_t_s * sigma_t_s));
+  std::array<double, K> omega;
+  for (std::size_t i = 0; i < K; ++i) omega[i] = 2.0 * std::numbers::pi * f_hz[i];
+
+  std::array<std::complex<double>, K> s0{};  // sum x k
+  std::array<std::complex<double>, K> s1{};  // sum x k u
+  double weight_present = 0.0;
+  constexpr std::ptrdiff_t kBlock = 256;
+  for (std::ptrdiff_t block = n_lo; block <= n_hi; block += kBlock) {
+    const std::ptrdiff_t end = std::min(block + kBlock - 1, n_hi);
+    const double u_start = x.t0_s + static_cast<double>(block) * dt - b_s;
+    const double g_start = std::exp(-u_start * u_start * inv_two_var);
+    const double r_start = std::exp(-(2.0 * u_start * dt + dt * dt) * inv_two_var);
+    std::array<std::complex<double>, K> k;
+    std::array<std::complex<double>, K> step;
+    for (std::size_t i = 0; i < K; ++i) {
+      k[i] = g_start * std::polar(1.0, -omega[i] * u_start);
+      step[i] = r_start * std::polar(1.0, -omega[i] * dt);
+    }
+    double g = g_start;
+    double r = r_start;
+    double u = u_start;
+    const double* v = x.value.data() + block;
+    for (std::ptrdiff_t n = 0; n <= end - block; ++n) {
+      const double value = v[n];
+      if (!std::isnan(value)) {
+        weight_present += g;
+        for (std::size_t i = 0; i < K; ++i) {
+          const std::complex<double> term = value * k[i];
+          s0[i] += term;
+          s1[i] += term * u;
+        }
+      }
+      for (std::size_t i = 0; i < K; ++i) {
+        k[i] *= step[i];
+        step[i] *= q;
+      }
+      g *= r;
+      r *= q;
+      u += dt;
+    }
+  }
+  const double weight_full = std::sqrt(2.0 * std::numbers::pi) * sigma_t_s / dt;
+  const double norm = 2.0 / weight_full;
+  const double coverage = std::clamp(weight_present / weight_full, 0.0, 1.0);
+  for (std::size_t i = 0; i < K; ++i) {
+    out[i].w = norm * s0[i];
+    // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b: (u_n / sigma^2 + j w) times the same.
+    out[i].dw_db = norm * (s1[i] / (sigma_t_s * sigma_t_s) +
+                           std::complex<double>(0.0, omega[i]) * s0[i]);
+    out[i].coverage = coverage;
+  }
+}
+
+}  // namespace
+
+MorletCoefficient morlet_coefficient(const UniformView& x, double f_hz, double b_s,
+                                     double sigma_t_s, double support_sigmas) {
+  MorletCoefficient out;
+  evaluate<1>(x, &f_hz, b_s, sigma_t_s, &out, support_sigmas);
+  return out;
+}
+
+void morlet_coefficients(const UniformView& x, std::span<const double> f_hz, double b_s,
+                         double sigma_t_s, std::span<MorletCoefficient> out,
+                         double support_sigmas) {
+  if (out.size() < f_hz.size() || f_hz.size() > kMaxMorletFrequencies)
+    throw std::invalid_argument("morlet_coefficients: at most 4 frequencies, out large enough");
+  switch (f_hz.size()) {
+    case 0: return;
+    case 1: return evaluate<1>(x, f_hz.data(), b_s, sigma_t_s, out.data(), support_sigmas);
+    case 2: return evaluate<2>(x, f_hz.data(), b_s, sigma_t_s, out.data(), support_sigmas);
+    case 3: return evaluate<3>(x, f_hz.data(), b_s, sigma_t_s, out.data(), support_sigmas);
+    default: return evaluate<4>(x, f_hz.data(), b_s, sigma_t_s, out.data(), support_sigmas);
+  }
+}
+
+double paper_normalisation_factor(double sigma_t_s, double dt_s) {
+  // Paper: W_p = (1/sqrt(a*sqrt(pi))) * sum_n x_n conj(psi((n - b/dt)/a)), a = sigma_t/dt samples.
+  // Ours: W = (2 dt / (sqrt(2 pi) sigma_t)) * (same sum). So W_p = W * sqrt(2 pi) a / (2 sqrt(a sqrt(pi))).
+  const double a = sigma_t_s / dt_s;
+  return std::sqrt(2.0 * std::numbers::pi) * a / (2.0 * std::sqrt(a * std::sqrt(std::numbers::pi)));
+}
+
+}  // namespace sweepbench::dsp

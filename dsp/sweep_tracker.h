@@ -1,0 +1,64 @@
+// Coarse, streaming estimate of a swept sinusoid's instantaneous frequency from its upward zero
+// crossings. It only has to be good to a few percent: it tells the Bode analyser *when* each
+// analysis frequency was swept; the analyser then refines the instant with the wavelet itself.
+//
+// The signal first goes through a DC blocker (corner f_min/20) so that an angle feedback offset or
+// slow drift does not bias the crossings, then through a hysteresis comparator (threshold a share
+// of the last cycle's amplitude) so that noise near zero cannot add crossings.
+#pragma once
+
+#include <span>
+#include <vector>
+
+namespace sweepbench::dsp {
+
+struct FrequencyKnot {
+  double t_s = 0.0;   // mid-time of the cycles measured
+  double f_hz = 0.0;  // median-smoothed frequency there
+};
+
+class SweepTracker {
+ public:
+  // f_min_hz: the lowest frequency of interest (sets the DC blocker); dt_s: sample period.
+  SweepTracker(double f_min_hz, double t0_s, double dt_s);
+
+  // Consecutive samples of the stream (NaN = missing: the comparator holds its state).
+  void push(std::span<const double> values);
+
+  // Smoothed knots in time order. Knots are appended as cycles complete.
+  const std::vector<FrequencyKnot>& knots() const { return knots_; }
+  // Time of the newest sample seen.
+  double t_now_s() const { return t0_s_ + dt_s_ * static_cast<double>(n_); }
+
+  // The time at which the smoothed frequency last rose through f_hz before first exceeding
+  // f_hz * (1 + margin); false if that has not happened yet.
+  bool passage_time_s(double f_hz, double margin, double* t_s) const;
+  // Local frequency slope df/dt (Hz/s) around t_s from the knots (0 if unknown).
+  double frequency_rate_hz_per_s(double t_s) const;
+  // Time at which the smoothed frequency first reaches f_hz (interpolated), or the nearest end.
+  double time_at_frequency_s(double f_hz) const;
+  double f_lowest_hz() const;
+  double f_highest_hz() const;
+
+ private:
+  void on_crossing(double t_cross_s);
+
+  double t0_s_;
+  double dt_s_;
+  unsigned long long n_ = 0;
+  // DC blocker y[n] = x[n] - x[n-1] + pole * y[n-1]
+  double pole_;
+  double x_prev_ = 0.0;
+  double y_prev_ = 0.0;
+  bool primed_ = false;
+  // Comparator
+  bool below_ = false;          // has been below -threshold since the last upward crossing
+  double peak_ = 0.0;           // decaying peak |y|
+  double peak_decay_ = 0.0;     // per-sample decay factor
+  std::vector<double> crossings_s_;
+  std::vector<double> raw_f_hz_;
+  std::vector<double> raw_t_s_;
+  std::vector<FrequencyKnot> knots_;
+};
+
+}  // namespace sweepbench::dsp
