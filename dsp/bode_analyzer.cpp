@@ -14,7 +14,11 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kPaperW0 = 5.0;
 constexpr double kPassageMargin = 0.02;  // schedule a point once the sweep is 2 % above it
 constexpr double kNoiseOffsetSigmas = 6.0;
-constexpr std::size_t kTrimSlack = 1u << 16;  // erase stale samples in chunks of at least this
+constexpr std::size_t kTrimSlack = 1u << 13;  // erase stale samples in chunks of at least this
+
+// Window of tracker knots for the local sweep rate at f, and how long after it knots appear.
+double rate_window_s(double f_hz) { return std::max(0.5, 8.0 / f_hz); }
+double knot_lag_s(double f_hz) { return 6.0 / f_hz; }
 
 double wrap_deg(double deg) {
   double w = std::remainder(deg, 360.0);
@@ -83,10 +87,11 @@ double BodeAnalyzer::data_needed_until_s(double f_hz, double b_s) const {
     const double t_hi = tracker_.time_at_frequency_s(f_hz * (1.0 + 3.0 / w0));
     return t_hi + kMorletSupportSigmas * morlet_sigma_t_s(w0, f_hz);
   }
-  const double rate = tracker_.frequency_rate_hz_per_s(b_s);
+  const double rate = tracker_.frequency_rate_hz_per_s(b_s, rate_window_s(f_hz));
   const double newton_margin_s =
       rate > 0.0 ? std::min(5.0, 1.5 * kPassageMargin * f_hz / rate) : 0.0;
-  return b_s + kMorletSupportSigmas * sigma_for(f_hz, rate) + newton_margin_s;
+  return std::max(b_s + kMorletSupportSigmas * sigma_for(f_hz, rate) + newton_margin_s,
+                  b_s + rate_window_s(f_hz) + knot_lag_s(f_hz));
 }
 
 bool BodeAnalyzer::schedule_next() {
@@ -119,8 +124,64 @@ void BodeAnalyzer::compute_ready(bool final) {
     if (!final && available < data_needed_until_s(f, b)) break;
     BodePoint p = options_.method == BodeMethod::paper ? compute_paper(f) : compute_same_instant(f, b);
     judge(p);
-    ready_.push_back(std::move(p));
+    computed_.push_back(std::move(p));
     ++next_to_compute_;
+  }
+  emit_ready(final);
+}
+
+namespace {
+// First and second derivatives in w of the quadratic through three (w, R) points, at the middle.
+void quadratic_derivatives(const double w[3], const std::complex<double> r[3],
+                           std::complex<double>* d1, std::complex<double>* d2) {
+  const double h0 = w[1] - w[0];
+  const double h1 = w[2] - w[1];
+  const std::complex<double> s0 = (r[1] - r[0]) / h0;
+  const std::complex<double> s1 = (r[2] - r[1]) / h1;
+  *d2 = 2.0 * (s1 - s0) / (h0 + h1);
+  *d1 = (s0 * h1 + s1 * h0) / (h0 + h1);
+}
+}  // namespace
+
+void BodeAnalyzer::emit_ready(bool final) {
+  // Point i is emitted when point i+1 is known (or at the end), so that the envelope correction
+  // can use central differences.
+  while (next_to_emit_ < computed_.size() &&
+         (next_to_emit_ + 1 < computed_.size() || final)) {
+    BodePoint p = computed_[next_to_emit_];
+    if (options_.method == BodeMethod::same_instant && p.valid) {
+      // Neighbours: the nearest valid points below and above (one-sided at the ends).
+      std::array<const BodePoint*, 3> n{nullptr, &computed_[next_to_emit_], nullptr};
+      if (next_to_emit_ > 0 && computed_[next_to_emit_ - 1].valid)
+        n[0] = &computed_[next_to_emit_ - 1];
+      if (next_to_emit_ + 1 < computed_.size() && computed_[next_to_emit_ + 1].valid)
+        n[2] = &computed_[next_to_emit_ + 1];
+      if (!n[0] && next_to_emit_ + 2 < computed_.size() && n[2] && computed_[next_to_emit_ + 2].valid) {
+        n = {n[1], n[2], &computed_[next_to_emit_ + 2]};
+      } else if (!n[2] && next_to_emit_ >= 2 && n[0] && computed_[next_to_emit_ - 2].valid) {
+        n = {&computed_[next_to_emit_ - 2], n[0], n[1]};
+      }
+      if (n[0] && n[2]) {
+        const double w[3] = {kTwoPi * n[0]->f_hz, kTwoPi * n[1]->f_hz, kTwoPi * n[2]->f_hz};
+        const std::complex<double> r[3] = {n[0]->raw_ratio, n[1]->raw_ratio, n[2]->raw_ratio};
+        if (w[0] < w[1] && w[1] < w[2]) {
+          std::complex<double> d1, d2;
+          quadratic_derivatives(w, r, &d1, &d2);
+          // Derivatives at the point itself (the stencil may be one-sided): Taylor from the middle.
+          const double dw = kTwoPi * p.f_hz - w[1];
+          const std::complex<double> dr_dw = d1 + d2 * dw;
+          const std::complex<double> j(0.0, 1.0);
+          const std::complex<double> dh_ds = -j * dr_dw;  // d/ds = -j d/dw on s = j w
+          const std::complex<double> d2h_ds2 = -d2;
+          const std::complex<double> dD_db = j * kTwoPi * p.sweep_rate_hz_per_s;
+          p.ratio = p.raw_ratio - p.envelope_rate_per_s * dh_ds - 0.5 * dD_db * d2h_ds2;
+          p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
+          p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
+        }
+      }
+    }
+    ready_.push_back(std::move(p));
+    ++next_to_emit_;
   }
 }
 
@@ -167,7 +228,9 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
   const UniformView ref = reference_.view();
   const UniformView resp = response_.view();
   const bool angle = options_.reference == ReferenceQuantity::angle;
-  double rate = tracker_.frequency_rate_hz_per_s(b_s);
+  // The sweep rate is taken once, at the scheduled instant, from a fixed window of knots, so the
+  // result does not depend on how the data was cut into blocks.
+  const double rate = tracker_.frequency_rate_hz_per_s(b_s, rate_window_s(f_hz));
   const double sigma = sigma_for(f_hz, rate);
   // Newton steps on the reference's instantaneous frequency, with a quarter-length window (the
   // instant only has to be close: the point is given the frequency measured there at the end).
@@ -184,7 +247,6 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
     const double step = std::clamp((f_hz - f_inst) / rate, -limit, limit);
     b_s = std::clamp(b_s + step, ref.t0_s, ref.t_end_s());
     f_read = f_hz;
-    rate = std::max(rate * 0.5, tracker_.frequency_rate_hz_per_s(b_s));
   }
   // Read both channels at the same instant and scale.
   const Reading r_ref = read(ref, f_read, b_s, sigma, angle);
@@ -194,12 +256,23 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
   BodePoint p;
   p.t_s = p.t_response_s = b_s;
   p.w0 = morlet_w0(sigma, f_read);
-  p.f_hz = std::abs(r_ref.c.w) > 0.0 ? std::imag(r_ref.c.dw_db / r_ref.c.w) / kTwoPi : f_read;
+  // The point's frequency: the instantaneous frequency of the reference RATE coefficient (for an
+  // angle that is d2W/db2 over dW/db: the angle's own phase runs slightly differently while its
+  // amplitude changes with frequency).
+  {
+    const std::complex<double> c0 = angle ? r_ref.c.dw_db : r_ref.c.w;
+    const std::complex<double> c1 = angle ? r_ref.c.d2w_db2 : r_ref.c.dw_db;
+    p.f_hz = std::abs(c0) > 0.0 ? std::imag(c1 / c0) / kTwoPi : f_read;
+  }
   p.coverage = std::min(r_ref.c.coverage, r_resp.c.coverage);
+  p.sweep_rate_hz_per_s = rate;
   if (std::abs(ref_rate) > 0.0) {
-    p.ratio = r_resp.c.w / ref_rate;
+    p.ratio = p.raw_ratio = r_resp.c.w / ref_rate;
     p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
     p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
+    // Envelope slope of the reference-rate coefficient: Re(d ln W / db).
+    const std::complex<double> d_ref_rate = angle ? r_ref.c.d2w_db2 : r_ref.c.dw_db;
+    p.envelope_rate_per_s = std::real(d_ref_rate / ref_rate);
   }
   fill_quality(p, ref_rate, r_ref.noise, r_resp.c.w, r_resp.noise);
   return p;
@@ -278,7 +351,8 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
     const double phase_rad =
         std::arg(r_resp.c.w) - std::arg(ref_rate) - kTwoPi * f_hz * (b_resp - b_ref);
     p.phase_deg = wrap_deg(phase_rad * 180.0 / std::numbers::pi);
-    p.ratio = std::polar(std::pow(10.0, p.mag_db / 20.0), p.phase_deg * std::numbers::pi / 180.0);
+    p.ratio = p.raw_ratio =
+        std::polar(std::pow(10.0, p.mag_db / 20.0), p.phase_deg * std::numbers::pi / 180.0);
   }
   fill_quality(p, ref_rate, r_ref.noise, r_resp.c.w, r_resp.noise);
   return p;
@@ -290,7 +364,9 @@ void BodeAnalyzer::judge(BodePoint& p) const {
   const double nyquist = std::min(nyquist_hz(reference_.grid), nyquist_hz(response_.grid));
   if (p.ratio == std::complex<double>(0.0, 0.0))
     p.reason = "no reference signal at this frequency";
-  else if (p.coverage < options_.min_coverage)
+  else if (p.coverage < (options_.reference == ReferenceQuantity::angle
+                              ? options_.min_coverage_angle
+                              : options_.min_coverage))
     p.reason = "window cut by the start or end of the record";
   else if (options_.method == BodeMethod::same_instant &&
            p.f_hz + options_.nyquist_sigmas * sigma_f > nyquist)
@@ -315,7 +391,7 @@ void BodeAnalyzer::trim() {
   }
   if (next_to_schedule_ < f_targets_hz_.size()) {
     const double f = f_targets_hz_[next_to_schedule_];
-    const double rate = tracker_.frequency_rate_hz_per_s(tracker_.t_now_s());
+    const double rate = tracker_.frequency_rate_hz_per_s(tracker_.t_now_s(), rate_window_s(f));
     if (!(rate > 0.0)) return;  // dwelling or not yet known: keep everything
     double lo = tracker_.t_now_s() - kMorletSupportSigmas * sigma_for(f, 0.0) -
                 (2.0 * kPassageMargin * f / rate) - 12.0 / f - 5.0;

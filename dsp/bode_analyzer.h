@@ -18,6 +18,17 @@
 // (equal spread in time and frequency for the local sweep rate), held between w0_min and w0_max;
 // a fixed w0 can be forced. paper uses w0 = 5 unless told otherwise.
 //
+// Envelope correction (same_instant): along a sweep the reference's coefficient |W(b)| is not
+// constant (the window's response to the chirp changes with the local sweep rate; an angle's
+// amplitude falls as the frequency rises), and the response's coefficient is the reference's seen
+// through H, i.e. delayed by H's group delay. To first order, with D = d ln W_ref / db =
+// eps + j*w and s = j*w,
+//     R = W_resp / W_ref = H + eps * dH/ds + (1/2) * dD/db * d2H/ds2,   dD/db ~ j*2*pi*df/dt,
+// so the analyser subtracts the two terms, with dH/ds and d2H/ds2 taken from the neighbouring
+// points' raw ratios (central differences in w). Uncorrected, the first term is a magnitude bias
+// of eps * group delay (2e-4 dB for 1.25 ms in a 60 s sweep); the second a phase bias of about
+// (1/2) * (d w/dt) * (group delay)^2.
+//
 // Angle reference: its rate coefficient is dW/db (exactly the coefficient of d(angle)/dt), so no
 // finite difference and no j*2*pi*f approximation of a non-stationary signal is involved.
 #pragma once
@@ -45,6 +56,9 @@ struct BodeOptions {
   double w0_min = 12.0;          // chirp-matched window bounds (same_instant)
   double w0_max = 60.0;
   double min_coverage = 0.995;   // a point whose window is cut by the record's ends is flagged
+  // An angle's rate coefficient dW/db picks up a boundary term angle(edge) * kernel(edge) where
+  // the window is cut, so an angle reference needs (almost) the whole window.
+  double min_coverage_angle = 0.99999;
   double nyquist_sigmas = 4.0;   // same_instant: f + this * sigma_f below each stream's Nyquist
   double min_snr_db = 20.0;
 };
@@ -53,7 +67,10 @@ struct BodePoint {
   double f_hz = 0.0;           // instantaneous frequency of the point (same_instant) or scale's
   double t_s = 0.0;            // instant read (same_instant: both channels; paper: reference's)
   double t_response_s = 0.0;   // instant the response was read (differs only for paper)
-  std::complex<double> ratio;  // response / reference rate, complex
+  std::complex<double> ratio;  // response / reference rate, complex, bias-corrected (below)
+  std::complex<double> raw_ratio;    // the same before the envelope correction
+  double envelope_rate_per_s = 0.0;  // eps = d ln|W_ref rate| / db at the point
+  double sweep_rate_hz_per_s = 0.0;  // local df/dt of the sweep
   double mag_db = 0.0;
   double phase_deg = 0.0;      // wrapped to (-180, 180] here; bode_metrics unwraps
   double w0 = 0.0;             // the window used, as w0 = 2*pi*f*sigma_t
@@ -117,6 +134,7 @@ class BodeAnalyzer {
                            std::complex<double> resp, double resp_noise);
   void judge(BodePoint& p) const;
   void trim();
+  void emit_ready(bool final);
 
   BodeOptions options_;
   Channel reference_;
@@ -126,6 +144,8 @@ class BodeAnalyzer {
   std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index
   std::size_t next_to_schedule_ = 0;
   std::size_t next_to_compute_ = 0;
+  std::vector<BodePoint> computed_;  // every point so far (raw ratios), by target index
+  std::size_t next_to_emit_ = 0;     // emitted once its upper neighbour exists (for the derivative)
   std::vector<BodePoint> ready_;
   std::size_t peak_buffered_ = 0;
   bool finished_ = false;

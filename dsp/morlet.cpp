@@ -34,6 +34,7 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
 
   std::array<std::complex<double>, K> s0{};  // sum x k
   std::array<std::complex<double>, K> s1{};  // sum x k u
+  std::array<std::complex<double>, K> s2{};  // sum x k u^2
   double weight_present = 0.0;
   constexpr std::ptrdiff_t kBlock = 256;
   for (std::ptrdiff_t block = n_lo; block <= n_hi; block += kBlock) {
@@ -57,8 +58,10 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
         weight_present += g;
         for (std::size_t i = 0; i < K; ++i) {
           const std::complex<double> term = value * k[i];
+          const std::complex<double> term_u = term * u;
           s0[i] += term;
-          s1[i] += term * u;
+          s1[i] += term_u;
+          s2[i] += term_u * u;
         }
       }
       for (std::size_t i = 0; i < K; ++i) {
@@ -75,9 +78,13 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
   const double coverage = std::clamp(weight_present / weight_full, 0.0, 1.0);
   for (std::size_t i = 0; i < K; ++i) {
     out[i].w = norm * s0[i];
-    // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b: (u_n / sigma^2 + j w) times the same.
-    out[i].dw_db = norm * (s1[i] / (sigma_t_s * sigma_t_s) +
-                           std::complex<double>(0.0, omega[i]) * s0[i]);
+    // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b, is (u/s^2 + j w) times the same; the
+    // second derivative is ((u/s^2 + j w)^2 - 1/s^2) times the same.
+    const double inv_var = 1.0 / (sigma_t_s * sigma_t_s);
+    const std::complex<double> jw(0.0, omega[i]);
+    out[i].dw_db = norm * (s1[i] * inv_var + jw * s0[i]);
+    out[i].d2w_db2 = norm * (s2[i] * inv_var * inv_var + 2.0 * jw * inv_var * s1[i] +
+                             (jw * jw - inv_var) * s0[i]);
     out[i].coverage = coverage;
   }
 }

@@ -39,6 +39,7 @@ struct UniformView {
 struct MorletCoefficient {
   std::complex<double> w;      // W(f, b), amplitude-normalised as above
   std::complex<double> dw_db;  // dW/db in 1/s: the coefficient of dx/dt
+  std::complex<double> d2w_db2;  // d2W/db2 in 1/s^2: the coefficient of d2x/dt2
   double coverage = 0.0;       // share of the window's Gaussian weight present in the data (0..1)
 };
 

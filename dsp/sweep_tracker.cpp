@@ -80,25 +80,20 @@ bool SweepTracker::passage_time_s(double f_hz, double margin, double* t_s) const
   return true;
 }
 
-double SweepTracker::frequency_rate_hz_per_s(double t_s) const {
-  if (knots_.size() < 3) return 0.0;
-  auto it = std::lower_bound(knots_.begin(), knots_.end(), t_s,
+double SweepTracker::frequency_rate_hz_per_s(double t_s, double half_window_s) const {
+  auto lo = std::lower_bound(knots_.begin(), knots_.end(), t_s - half_window_s,
                              [](const FrequencyKnot& k, double t) { return k.t_s < t; });
-  // Least-squares slope over up to +-8 knots, at least 0.5 s on each side where available.
-  const std::ptrdiff_t centre = it - knots_.begin();
-  std::ptrdiff_t lo = std::max<std::ptrdiff_t>(0, centre - 8);
-  std::ptrdiff_t hi = std::min<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(knots_.size()) - 1, centre + 8);
-  while (lo > 0 && t_s - knots_[lo].t_s < 0.5) --lo;
-  while (hi + 1 < static_cast<std::ptrdiff_t>(knots_.size()) && knots_[hi].t_s - t_s < 0.5) ++hi;
-  if (hi - lo < 2) return 0.0;
+  auto hi = std::upper_bound(knots_.begin(), knots_.end(), t_s + half_window_s,
+                             [](double t, const FrequencyKnot& k) { return t < k.t_s; });
+  if (hi - lo < 3) return 0.0;
   double st = 0, sf = 0, stt = 0, stf = 0;
-  const double n = static_cast<double>(hi - lo + 1);
-  for (std::ptrdiff_t i = lo; i <= hi; ++i) {
-    const double t = knots_[i].t_s - t_s;
+  const double n = static_cast<double>(hi - lo);
+  for (auto it = lo; it != hi; ++it) {
+    const double t = it->t_s - t_s;
     st += t;
-    sf += knots_[i].f_hz;
+    sf += it->f_hz;
     stt += t * t;
-    stf += t * knots_[i].f_hz;
+    stf += t * it->f_hz;
   }
   const double den = n * stt - st * st;
   return den > 0.0 ? (n * stf - st * sf) / den : 0.0;

@@ -33,8 +33,10 @@ class SweepTracker {
   // The time at which the smoothed frequency last rose through f_hz before first exceeding
   // f_hz * (1 + margin); false if that has not happened yet.
   bool passage_time_s(double f_hz, double margin, double* t_s) const;
-  // Local frequency slope df/dt (Hz/s) around t_s from the knots (0 if unknown).
-  double frequency_rate_hz_per_s(double t_s) const;
+  // Local frequency slope df/dt (Hz/s): least squares over the knots within +-half_window_s of
+  // t_s (0 if fewer than three). Deterministic once the stream has passed t_s + half_window_s
+  // plus a few periods (knots appear about four periods after the cycles they measure).
+  double frequency_rate_hz_per_s(double t_s, double half_window_s) const;
   // Time at which the smoothed frequency first reaches f_hz (interpolated), or the nearest end.
   double time_at_frequency_s(double f_hz) const;
   double f_lowest_hz() const;

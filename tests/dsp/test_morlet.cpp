@@ -1,0 +1,113 @@
+#include "dsp/morlet.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <complex>
+#include <numbers>
+#include <vector>
+
+using namespace sweepbench::dsp;
+
+namespace {
+constexpr double kPi = std::numbers::pi;
+
+std::vector<double> Tone(double fs_hz, double seconds, double f_hz, double amplitude, double phase_rad) {
+  std::vector<double> x(static_cast<std::size_t>(fs_hz * seconds));
+  for (std::size_t n = 0; n < x.size(); ++n)
+    x[n] = amplitude * std::cos(2 * kPi * f_hz * static_cast<double>(n) / fs_hz + phase_rad);
+  return x;
+}
+}  // namespace
+
+TEST(Morlet, PureToneGivesItsAmplitudeAndPhaseAtItsFrequency) {
+  const double fs = 400.0;
+  // Up to 141 Hz at 400 Hz sampling; nearer Nyquist the image at fs - f leaks in (see the header).
+  for (double f : {1.0, 17.3, 141.0}) {
+    const auto x = Tone(fs, 40.0, f, 3.5, 0.7);
+    const UniformView v{0.0, 1.0 / fs, x};
+    const double b = 20.0;
+    const auto c = morlet_coefficient(v, f, b, morlet_sigma_t_s(20.0, f));
+    // W = A exp(j (2 pi f b + p)).
+    EXPECT_NEAR(std::abs(c.w), 3.5, 3.5e-8) << f;  // 6-sigma support: 2e-9 of the area left out
+    const double expected = std::remainder(2 * kPi * f * b + 0.7, 2 * kPi);
+    EXPECT_NEAR(std::remainder(std::arg(c.w) - expected, 2 * kPi), 0.0, 1e-8) << f;
+    EXPECT_NEAR(c.coverage, 1.0, 1e-8);
+    // The phase derivative is the tone's angular frequency.
+    EXPECT_NEAR(std::imag(c.dw_db / c.w) / (2 * kPi), f, 1e-9 * f);
+  }
+}
+
+TEST(Morlet, OffFrequencyWeightIsTheWaveletsGaussianSpectrum) {
+  // Reading a tone at f' != f gives exp(-(w0 (f - f')/f')^2 / 2) * A: the scale-frequency relation.
+  const double fs = 2000.0, f = 50.0, w0 = 10.0;
+  const auto x = Tone(fs, 20.0, f, 1.0, 0.0);
+  const UniformView v{0.0, 1.0 / fs, x};
+  const double f_read = 55.0;
+  const double sigma = morlet_sigma_t_s(w0, f_read);
+  const auto c = morlet_coefficient(v, f_read, 10.0, sigma);
+  const double sigma_f = 1.0 / (2 * kPi * sigma);
+  EXPECT_NEAR(std::abs(c.w), std::exp(-0.5 * std::pow((f - f_read) / sigma_f, 2)), 1e-9);
+}
+
+TEST(Morlet, PaperNormalisationIsUnitEnergy) {
+  // sum |psi(n/a)|^2 / (a sqrt(pi)) = 1 for the paper's normalisation; ours rescales it.
+  const double dt = 1.0 / 2000.0, sigma = 0.05;
+  const double a = sigma / dt;
+  double energy = 0.0;
+  for (int n = -20000; n <= 20000; ++n) energy += std::exp(-std::pow(n / a, 2));
+  EXPECT_NEAR(energy / (a * std::sqrt(kPi)), 1.0, 1e-12);
+  // And the factor relating the two: W_paper = factor * W_ours on the same sum.
+  const double ours_per_sum = 2.0 * dt / (std::sqrt(2 * kPi) * sigma);
+  const double paper_per_sum = 1.0 / std::sqrt(a * std::sqrt(kPi));
+  EXPECT_NEAR(paper_normalisation_factor(sigma, dt), paper_per_sum / ours_per_sum, 1e-12);
+}
+
+TEST(Morlet, DerivativeOfAngleCoefficientIsTheRateCoefficient) {
+  // angle(t) = a(t) sin(phi(t)) with a slowly varying amplitude and frequency; rate = exact derivative.
+  const double fs = 2000.0;
+  std::vector<double> angle, rate;
+  for (int n = 0; n < 40000; ++n) {
+    const double t = n / fs;
+    const double amp = 1.0 + 0.05 * t, damp = 0.05;
+    const double phi = 2 * kPi * (10.0 * t + 0.5 * 0.8 * t * t), dphi = 2 * kPi * (10.0 + 0.8 * t);
+    angle.push_back(amp * std::sin(phi));
+    rate.push_back(damp * std::sin(phi) + amp * dphi * std::cos(phi));
+  }
+  const UniformView va{0.0, 1.0 / fs, angle}, vr{0.0, 1.0 / fs, rate};
+  for (double b : {5.0, 10.0, 15.0}) {
+    const double f = 10.0 + 0.8 * b;
+    const double sigma = morlet_sigma_t_s(20.0, f);
+    const auto ca = morlet_coefficient(va, f, b, sigma);
+    const auto cr = morlet_coefficient(vr, f, b, sigma);
+    EXPECT_LT(std::abs(ca.dw_db - cr.w) / std::abs(cr.w), 1e-7) << b;
+    // j*2*pi*f would be off by the amplitude-change term; dW/db is not.
+  }
+}
+
+TEST(Morlet, MultiFrequencyPassEqualsSingleEvaluations) {
+  const auto x = Tone(400.0, 10.0, 30.0, 1.0, 0.3);
+  const UniformView v{0.5, 1.0 / 400.0, x};
+  const std::vector<double> f{30.0, 36.0, 24.0};
+  std::vector<MorletCoefficient> out(3);
+  morlet_coefficients(v, f, 5.0, 0.1, out);
+  for (std::size_t i = 0; i < f.size(); ++i) {
+    const auto single = morlet_coefficient(v, f[i], 5.0, 0.1);
+    EXPECT_NEAR(std::abs(out[i].w - single.w), 0.0, 1e-12);
+    EXPECT_NEAR(std::abs(out[i].dw_db - single.dw_db), 0.0, 1e-9);
+  }
+}
+
+TEST(Morlet, MissingSamplesAndRecordEndsReduceCoverage) {
+  auto x = Tone(400.0, 10.0, 30.0, 1.0, 0.3);
+  const UniformView v{0.0, 1.0 / 400.0, x};
+  // Half the window plus the sample at b itself: 0.5 + 0.5 * dt / (sqrt(2 pi) sigma).
+  EXPECT_NEAR(morlet_coefficient(v, 30.0, 0.0, 0.1).coverage,
+              0.5 + 0.5 * (1.0 / 400.0) / (std::sqrt(2 * kPi) * 0.1), 1e-6);
+  for (std::size_t n = 1990; n < 2010; ++n) x[n] = std::nan("");
+  const UniformView holes{0.0, 1.0 / 400.0, x};
+  const auto c = morlet_coefficient(holes, 30.0, 5.0, 0.1);
+  EXPECT_LT(c.coverage, 0.9);
+  EXPECT_GT(c.coverage, 0.1);
+  EXPECT_TRUE(std::isfinite(std::abs(c.w)));
+}
