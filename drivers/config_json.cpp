@@ -1,0 +1,153 @@
+#include "drivers/config_json.h"
+
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace sweepbench::drivers::config_json {
+
+std::string index_path(const std::string& path, std::size_t index) {
+  return path + "[" + std::to_string(index) + "]";
+}
+
+std::string key_path(const std::string& path, std::string_view key) {
+  if (path.empty()) return std::string(key);
+  return path + "." + std::string(key);
+}
+
+void Reader::fail(const std::string& path, const std::string& message) const {
+  if (path.empty()) throw std::invalid_argument(context_ + ": " + message);
+  throw std::invalid_argument(context_ + ": " + path + ": " + message);
+}
+
+namespace {
+
+std::string type_name(const Json& value) {
+  return value.type_name();
+}
+
+}  // namespace
+
+void Reader::expect_object(const Json& value, const std::string& path,
+                           std::initializer_list<std::string_view> allowed) const {
+  if (!value.is_object()) fail(path, "expected an object, got " + type_name(value));
+  for (const auto& item : value.items()) {
+    const std::string& key = item.key();
+    if (key == "description" || key == "comment") continue;
+    bool known = false;
+    for (std::string_view a : allowed) known = known || (a == key);
+    if (!known) {
+      std::string list;
+      for (std::string_view a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
+      fail(key_path(path, key), "unknown key (expected one of: " + list + ")");
+    }
+  }
+}
+
+const Json& Reader::expect_array(const Json& value, const std::string& path) const {
+  if (!value.is_array()) fail(path, "expected an array, got " + type_name(value));
+  return value;
+}
+
+const Json& Reader::required(const Json& object, const std::string& path, const char* key) const {
+  auto it = object.find(key);
+  if (it == object.end()) fail(key_path(path, key), "missing");
+  return *it;
+}
+
+const Json* Reader::optional(const Json& object, const char* key) {
+  auto it = object.find(key);
+  return it == object.end() ? nullptr : &*it;
+}
+
+std::uint64_t Reader::unsigned_integer(const Json& value, const std::string& path,
+                                       std::uint64_t max_value) const {
+  std::uint64_t result = 0;
+  if (value.is_number_unsigned()) {
+    result = value.get<std::uint64_t>();
+  } else if (value.is_number_integer()) {  // a signed JSON integer (e.g. built in C++)
+    const auto signed_value = value.get<std::int64_t>();
+    if (signed_value < 0) fail(path, "must not be negative, got " + value.dump());
+    result = static_cast<std::uint64_t>(signed_value);
+  } else if (value.is_string()) {
+    const std::string& text = value.get_ref<const std::string&>();
+    std::string_view digits = text;
+    int base = 10;
+    if (digits.size() > 2 && digits[0] == '0' && (digits[1] == 'x' || digits[1] == 'X')) {
+      digits.remove_prefix(2);
+      base = 16;
+    }
+    const char* end = digits.data() + digits.size();
+    auto [ptr, ec] = std::from_chars(digits.data(), end, result, base);
+    if (digits.empty() || ec != std::errc() || ptr != end) {
+      fail(path, "expected an unsigned integer (decimal or 0x hex), got '" + text + "'");
+    }
+  } else {
+    fail(path, "expected an unsigned integer, got " + type_name(value));
+  }
+  if (result > max_value) {
+    fail(path, "value " + std::to_string(result) + " exceeds maximum " + std::to_string(max_value));
+  }
+  return result;
+}
+
+double Reader::number(const Json& value, const std::string& path) const {
+  if (!value.is_number()) fail(path, "expected a number, got " + type_name(value));
+  const double result = value.get<double>();
+  if (!std::isfinite(result)) fail(path, "must be finite");
+  return result;
+}
+
+const std::string& Reader::string(const Json& value, const std::string& path) const {
+  if (!value.is_string()) fail(path, "expected a string, got " + type_name(value));
+  return value.get_ref<const std::string&>();
+}
+
+bool Reader::boolean(const Json& value, const std::string& path) const {
+  if (!value.is_boolean()) fail(path, "expected true or false, got " + type_name(value));
+  return value.get<bool>();
+}
+
+ByteOrder Reader::byte_order(const Json& value, const std::string& path) const {
+  const std::string& text = string(value, path);
+  if (text == "little") return ByteOrder::little;
+  if (text == "big") return ByteOrder::big;
+  fail(path, "unknown byte order '" + text + "' (expected little or big)");
+}
+
+double Reader::rate_scale_dps_per_lsb(const Json& object, const std::string& path) const {
+  constexpr double kDegPerRad = 57.295779513082320876798;
+  const Json* scale = optional(object, "scale");
+  if (scale == nullptr) fail(key_path(path, "scale"), "missing (rate units per LSB)");
+  const double value = number(*scale, key_path(path, "scale"));
+  if (value == 0.0) fail(key_path(path, "scale"), "must not be 0");
+  if (const Json* unit = optional(object, "unit")) {
+    const std::string& text = string(*unit, key_path(path, "unit"));
+    if (text == "rad/s") return value * kDegPerRad;
+    if (text != "deg/s") {
+      fail(key_path(path, "unit"), "unknown rate unit '" + text + "' (expected deg/s or rad/s)");
+    }
+  }
+  return value;
+}
+
+Json load_file(const std::string& context, const std::string& file_path) {
+  std::ifstream in(file_path, std::ios::binary);
+  if (!in) {
+    throw std::invalid_argument(context + ": " + file_path + ": cannot open (" +
+                                std::strerror(errno) + ")");
+  }
+  std::ostringstream text;
+  text << in.rdbuf();
+  try {
+    return Json::parse(text.str());
+  } catch (const Json::parse_error& e) {
+    throw std::invalid_argument(context + ": " + file_path + ": invalid JSON: " + e.what());
+  }
+}
+
+}  // namespace sweepbench::drivers::config_json

@@ -1,0 +1,66 @@
+// Strict reading of the drivers' JSON layout files (IMU frames, CAN signals, register maps).
+//
+// Why a helper: every loader must reject the same mistakes the same way (missing keys, unknown
+// keys, wrong types, out-of-range numbers) and every message must name the offending path, e.g.
+//   "imu frame: fields[2].type: unknown type 'i24'"
+// All failures throw std::invalid_argument with "<context>: <path>: <message>". Unknown keys
+// are errors because a misspelt optional key ("byte_ordr") would otherwise silently default.
+#pragma once
+
+#include <cstdint>
+#include <initializer_list>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <string_view>
+
+#include "drivers/wire_bytes.h"
+
+namespace sweepbench::drivers::config_json {
+
+using Json = nlohmann::json;
+
+// "fields" + 2 -> "fields[2]"; "fields[2]" + "type" -> "fields[2].type"; "" + "sync" -> "sync".
+std::string index_path(const std::string& path, std::size_t index);
+std::string key_path(const std::string& path, std::string_view key);
+
+class Reader {
+ public:
+  explicit Reader(std::string context) : context_(std::move(context)) {}
+
+  [[noreturn]] void fail(const std::string& path, const std::string& message) const;
+
+  // Requires `value` to be an object whose keys are all in `allowed` ("description" and
+  // "comment" are always allowed, for humans).
+  void expect_object(const Json& value, const std::string& path,
+                     std::initializer_list<std::string_view> allowed) const;
+  const Json& expect_array(const Json& value, const std::string& path) const;
+
+  // Member access on an object already checked by expect_object.
+  const Json& required(const Json& object, const std::string& path, const char* key) const;
+  static const Json* optional(const Json& object, const char* key);
+
+  // Non-negative integer <= max_value; accepts a JSON integer or a string "0x1A" / "26"
+  // (hex is how CAN ids and sync bytes are written in datasheets).
+  std::uint64_t unsigned_integer(const Json& value, const std::string& path,
+                                 std::uint64_t max_value) const;
+  // Any finite JSON number.
+  double number(const Json& value, const std::string& path) const;
+  const std::string& string(const Json& value, const std::string& path) const;
+  bool boolean(const Json& value, const std::string& path) const;
+  // "little" | "big".
+  ByteOrder byte_order(const Json& value, const std::string& path) const;
+  // An angular-rate LSB of `object` (a field or signal): required non-zero "scale" in units
+  // per LSB and optional "unit" "deg/s" (default) or "rad/s"; returns deg/s per LSB.
+  double rate_scale_dps_per_lsb(const Json& object, const std::string& path) const;
+
+  const std::string& context() const { return context_; }
+
+ private:
+  std::string context_;
+};
+
+// Reads and parses a JSON file. Throws std::invalid_argument "<context>: <file>: ..." when it
+// cannot be opened or is not valid JSON.
+Json load_file(const std::string& context, const std::string& file_path);
+
+}  // namespace sweepbench::drivers::config_json
