@@ -14,7 +14,6 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kPaperW0 = 5.0;
 constexpr double kPassageMargin = 0.02;  // schedule a point once the sweep is 2 % above it
 constexpr double kNoiseOffsetSigmas = 6.0;
-constexpr std::size_t kTrimSlack = 1u << 13;  // erase stale samples in chunks of at least this
 
 // Window of tracker knots for the local sweep rate at f, and how long after it knots appear.
 double rate_window_s(double f_hz) { return std::max(0.5, 8.0 / f_hz); }
@@ -28,38 +27,48 @@ double wrap_deg(double deg) {
 
 double nyquist_hz(const StreamGrid& g) { return 0.5 / g.dt_s; }
 
-}  // namespace
-
-UniformView BodeAnalyzer::Channel::view() const {
-  return {grid.t0_s + grid.dt_s * static_cast<double>(first), grid.dt_s,
-          std::span<const double>(values)};
-}
-
-void BodeAnalyzer::Channel::trim_before(double t_s) {
-  const double n = std::floor((t_s - grid.t0_s) / grid.dt_s);
-  if (!(n > static_cast<double>(first))) return;
-  const auto drop = std::min<unsigned long long>(static_cast<unsigned long long>(n) - first,
-                                                 values.size());
-  if (drop < kTrimSlack) return;
-  values.erase(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(drop));
-  first += drop;
-}
-
-BodeAnalyzer::BodeAnalyzer(const BodeOptions& options, StreamGrid reference, StreamGrid response)
-    : options_(options),
-      reference_{reference, {}, 0, 0},
-      response_{response, {}, 0, 0},
-      tracker_(options.f_min_hz, reference.t0_s, reference.dt_s) {
-  if (!(options_.f_min_hz > 0.0)) throw std::invalid_argument("analysis: f_min_hz must be > 0");
-  if (!(options_.f_max_hz > options_.f_min_hz))
+// Checked before any member that depends on the options is built.
+BodeOptions validated(const BodeOptions& o, const StreamGrid& reference, const StreamGrid& response) {
+  if (!(o.f_min_hz > 0.0)) throw std::invalid_argument("analysis: f_min_hz must be > 0");
+  if (!(o.f_max_hz > o.f_min_hz))
     throw std::invalid_argument("analysis: f_max_hz must be above f_min_hz");
-  if (options_.n_points < 2) throw std::invalid_argument("analysis: points must be >= 2");
-  if (options_.w0 < 0.0 || (options_.w0 > 0.0 && options_.w0 < 3.0))
+  if (o.n_points < 2) throw std::invalid_argument("analysis: points must be >= 2");
+  if (o.w0 < 0.0 || (o.w0 > 0.0 && o.w0 < 3.0))
     throw std::invalid_argument("analysis: w0 must be >= 3 (or 0 for the method's default)");
-  if (!(options_.w0_min >= 3.0) || !(options_.w0_max >= options_.w0_min))
+  if (!(o.w0_min >= 3.0) || !(o.w0_max >= o.w0_min))
     throw std::invalid_argument("analysis: need 3 <= w0_min <= w0_max");
   if (!(reference.dt_s > 0.0) || !(response.dt_s > 0.0))
     throw std::invalid_argument("analysis: sample periods must be > 0");
+  return o;
+}
+
+// Pyramid levels for a stream: down to a rate of about 8 * f_min (a window at f_min needs no
+// less), at most 12.
+std::size_t pyramid_levels(const StreamGrid& grid, double f_min_hz) {
+  std::size_t levels = 1;
+  double rate = 1.0 / grid.dt_s;
+  while (levels < 12 && rate / 2.0 >= 8.0 * f_min_hz) {
+    rate /= 2.0;
+    ++levels;
+  }
+  return levels;
+}
+
+// A read at f with window sigma uses a level whose rate is at least this: the signal, its noise
+// probes (f + 6 sigma_f) and their images stay far from the level's Nyquist, and the averaging
+// gain's slope across the window's frequencies stays below 1e-4 per Hz.
+double minimum_read_rate_hz(double f_hz, double sigma_t_s) {
+  const double sigma_f = 1.0 / (kTwoPi * sigma_t_s);
+  return 16.0 * (f_hz + 8.0 * sigma_f);
+}
+
+}  // namespace
+
+BodeAnalyzer::BodeAnalyzer(const BodeOptions& options, StreamGrid reference, StreamGrid response)
+    : options_(validated(options, reference, response)),
+      reference_(reference, pyramid_levels(reference, std::max(options.f_min_hz, 1e-3))),
+      response_(response, pyramid_levels(response, std::max(options.f_min_hz, 1e-3))),
+      tracker_(options.f_min_hz, reference.t0_s, reference.dt_s) {
   const auto n = static_cast<std::size_t>(options_.n_points);
   f_targets_hz_.resize(n);
   const double ratio = options_.f_max_hz / options_.f_min_hz;
@@ -131,53 +140,82 @@ void BodeAnalyzer::compute_ready(bool final) {
 }
 
 namespace {
-// First and second derivatives in w of the quadratic through three (w, R) points, at the middle.
-void quadratic_derivatives(const double w[3], const std::complex<double> r[3],
-                           std::complex<double>* d1, std::complex<double>* d2) {
-  const double h0 = w[1] - w[0];
-  const double h1 = w[2] - w[1];
-  const std::complex<double> s0 = (r[1] - r[0]) / h0;
-  const std::complex<double> s1 = (r[2] - r[1]) / h1;
-  *d2 = 2.0 * (s1 - s0) / (h0 + h1);
-  *d1 = (s0 * h1 + s1 * h0) / (h0 + h1);
+// Neighbours on each side used for the derivatives of the response curve (envelope correction).
+constexpr std::size_t kStencilHalf = 6;
+
+// Least-squares quadratic R(w) ~ a + b (w - w0) + c (w - w0)^2 through the given points; returns
+// dR/dw = b and d2R/dw2 = 2c at w0. A fit over several points keeps the point-to-point scatter
+// of the raw ratios out of the derivatives (which the correction multiplies). False if singular.
+bool quadratic_derivatives(std::span<const double> w, std::span<const std::complex<double>> r,
+                           double w0, std::complex<double>* d1, std::complex<double>* d2) {
+  // Normal equations in x = (w - w0) / scale for conditioning.
+  double scale = 0.0;
+  for (double wi : w) scale = std::max(scale, std::abs(wi - w0));
+  if (!(scale > 0.0) || w.size() < 3) return false;
+  double m[3][3] = {};
+  std::complex<double> rhs[3] = {};
+  for (std::size_t i = 0; i < w.size(); ++i) {
+    const double x = (w[i] - w0) / scale;
+    const double p[3] = {1.0, x, x * x};
+    for (int j = 0; j < 3; ++j) {
+      for (int k = 0; k < 3; ++k) m[j][k] += p[j] * p[k];
+      rhs[j] += p[j] * r[i];
+    }
+  }
+  // Solve by Cramer's rule (3x3).
+  auto det3 = [](const double a[3][3]) {
+    return a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
+           a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
+           a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+  };
+  const double det = det3(m);
+  if (std::abs(det) < 1e-12) return false;
+  std::complex<double> coef[3];
+  for (int c = 0; c < 3; ++c) {
+    // Replace column c by rhs: det is linear in that column, so split real and imaginary parts.
+    double re[3][3], im[3][3];
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) {
+        re[j][k] = k == c ? rhs[j].real() : m[j][k];
+        im[j][k] = k == c ? rhs[j].imag() : m[j][k];
+      }
+    coef[c] = std::complex<double>(det3(re), det3(im)) / det;
+  }
+  *d1 = coef[1] / scale;
+  *d2 = 2.0 * coef[2] / (scale * scale);
+  return true;
 }
 }  // namespace
 
 void BodeAnalyzer::emit_ready(bool final) {
-  // Point i is emitted when point i+1 is known (or at the end), so that the envelope correction
-  // can use central differences.
+  // Point i is emitted once kStencilHalf points above it are known (or at the end), so that the
+  // envelope correction can use neighbours on both sides.
   while (next_to_emit_ < computed_.size() &&
-         (next_to_emit_ + 1 < computed_.size() || final)) {
+         (next_to_emit_ + kStencilHalf < computed_.size() || final)) {
     BodePoint p = computed_[next_to_emit_];
     if (options_.method == BodeMethod::same_instant && p.valid) {
-      // Neighbours: the nearest valid points below and above (one-sided at the ends).
-      std::array<const BodePoint*, 3> n{nullptr, &computed_[next_to_emit_], nullptr};
-      if (next_to_emit_ > 0 && computed_[next_to_emit_ - 1].valid)
-        n[0] = &computed_[next_to_emit_ - 1];
-      if (next_to_emit_ + 1 < computed_.size() && computed_[next_to_emit_ + 1].valid)
-        n[2] = &computed_[next_to_emit_ + 1];
-      if (!n[0] && next_to_emit_ + 2 < computed_.size() && n[2] && computed_[next_to_emit_ + 2].valid) {
-        n = {n[1], n[2], &computed_[next_to_emit_ + 2]};
-      } else if (!n[2] && next_to_emit_ >= 2 && n[0] && computed_[next_to_emit_ - 2].valid) {
-        n = {&computed_[next_to_emit_ - 2], n[0], n[1]};
+      std::array<double, 2 * kStencilHalf + 1> w;
+      std::array<std::complex<double>, 2 * kStencilHalf + 1> r;
+      std::size_t n = 0;
+      const std::size_t lo = next_to_emit_ >= kStencilHalf ? next_to_emit_ - kStencilHalf : 0;
+      const std::size_t hi = std::min(computed_.size() - 1, next_to_emit_ + kStencilHalf);
+      for (std::size_t i = lo; i <= hi; ++i) {
+        if (!computed_[i].valid) continue;
+        w[n] = kTwoPi * computed_[i].f_hz;
+        r[n] = computed_[i].raw_ratio;
+        ++n;
       }
-      if (n[0] && n[2]) {
-        const double w[3] = {kTwoPi * n[0]->f_hz, kTwoPi * n[1]->f_hz, kTwoPi * n[2]->f_hz};
-        const std::complex<double> r[3] = {n[0]->raw_ratio, n[1]->raw_ratio, n[2]->raw_ratio};
-        if (w[0] < w[1] && w[1] < w[2]) {
-          std::complex<double> d1, d2;
-          quadratic_derivatives(w, r, &d1, &d2);
-          // Derivatives at the point itself (the stencil may be one-sided): Taylor from the middle.
-          const double dw = kTwoPi * p.f_hz - w[1];
-          const std::complex<double> dr_dw = d1 + d2 * dw;
-          const std::complex<double> j(0.0, 1.0);
-          const std::complex<double> dh_ds = -j * dr_dw;  // d/ds = -j d/dw on s = j w
-          const std::complex<double> d2h_ds2 = -d2;
-          const std::complex<double> dD_db = j * kTwoPi * p.sweep_rate_hz_per_s;
-          p.ratio = p.raw_ratio - p.envelope_rate_per_s * dh_ds - 0.5 * dD_db * d2h_ds2;
-          p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
-          p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
-        }
+      std::complex<double> dr_dw, d2r_dw2;
+      if (n >= 4 && quadratic_derivatives(std::span<const double>(w.data(), n),
+                                          std::span<const std::complex<double>>(r.data(), n),
+                                          kTwoPi * p.f_hz, &dr_dw, &d2r_dw2)) {
+        const std::complex<double> j(0.0, 1.0);
+        const std::complex<double> dh_ds = -j * dr_dw;  // d/ds = -j d/dw on s = j w
+        const std::complex<double> d2h_ds2 = -d2r_dw2;
+        const std::complex<double> dD_db = j * kTwoPi * p.sweep_rate_hz_per_s;
+        p.ratio = p.raw_ratio - p.envelope_rate_per_s * dh_ds - 0.5 * dD_db * d2h_ds2;
+        p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
+        p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
       }
     }
     ready_.push_back(std::move(p));
@@ -185,8 +223,15 @@ void BodeAnalyzer::emit_ready(bool final) {
   }
 }
 
-BodeAnalyzer::Reading BodeAnalyzer::read(const UniformView& v, double f_hz, double b_s,
-                                         double sigma_t_s, bool derivative) const {
+BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f_hz, double b_s,
+                                         double sigma_t_s, bool derivative,
+                                         double sweep_rate_hz_per_s) const {
+  // The pair averages are weak anti-alias filters: broadband events (the abrupt start or end of a
+  // record) alias into a coarse level. Windows reaching within 8 sigma of an end read level 0.
+  const bool near_end = b_s - 8.0 * sigma_t_s < stream.grid().t0_s || b_s + 8.0 * sigma_t_s > stream.t_end_s();
+  const std::size_t level =
+      near_end ? 0 : stream.level_for_rate(minimum_read_rate_hz(f_hz, sigma_t_s));
+  const UniformView v = stream.view(level);
   // One pass gives the coefficient at f and two probes of the same instant at frequencies where
   // the swept signal has no weight (f +- 6 sigma_f): what the wavelet picks up there is the noise
   // in its band. Probes that would not fit below Nyquist or above 0.25 f are left out.
@@ -203,11 +248,22 @@ BodeAnalyzer::Reading BodeAnalyzer::read(const UniformView& v, double f_hz, doub
   morlet_coefficients(v, std::span<const double>(f.data(), n), b_s, sigma_t_s, c);
   Reading r;
   r.c = c[0];
+  if (level > 0 && std::abs(c[0].w) > 0.0) {
+    // W_l = G(D) W with G(D) = prod cosh(d_i D), D = W'/W; then W' = W_l'/G - (ln G)' W and
+    // W'' = W_l''/G - 2 (ln G)' W' - (ln G)'^2 W, with (ln G)' from dD/db ~ j 2 pi df/dt.
+    const std::complex<double> d_log = c[0].dw_db / c[0].w;
+    const std::complex<double> g = stream.gain(level, d_log);
+    const std::complex<double> l1 =
+        stream.log_gain_rate(level, d_log, std::complex<double>(0.0, kTwoPi * sweep_rate_hz_per_s));
+    r.c.w = c[0].w / g;
+    r.c.dw_db = c[0].dw_db / g - l1 * r.c.w;
+    r.c.d2w_db2 = c[0].d2w_db2 / g - 2.0 * l1 * r.c.dw_db - l1 * l1 * r.c.w;
+  }
   double sum_sq = 0.0;
   for (std::size_t i = 1; i < n; ++i) {
     // For a rate made from an angle, the noise of dW/db at f is |W_noise| * 2*pi*f.
-    const double level = std::abs(c[i].w) * (derivative ? kTwoPi * f_hz : 1.0);
-    sum_sq += level * level;
+    const double noise = std::abs(c[i].w) / stream.gain(level, f[i]) * (derivative ? kTwoPi * f_hz : 1.0);
+    sum_sq += noise * noise;
   }
   r.noise = n > 1 ? std::sqrt(sum_sq / static_cast<double>(n - 1)) : 0.0;
   return r;
@@ -225,8 +281,7 @@ void BodeAnalyzer::fill_quality(BodePoint& p, std::complex<double> ref_rate, dou
 }
 
 BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
-  const UniformView ref = reference_.view();
-  const UniformView resp = response_.view();
+  const UniformView ref = reference_.view(0);
   const bool angle = options_.reference == ReferenceQuantity::angle;
   // The sweep rate is taken once, at the scheduled instant, from a fixed window of knots, so the
   // result does not depend on how the data was cut into blocks.
@@ -235,9 +290,12 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
   // Newton steps on the reference's instantaneous frequency, with a quarter-length window (the
   // instant only has to be close: the point is given the frequency measured there at the end).
   const double sigma_newton = std::max(0.25 * sigma, morlet_sigma_t_s(kPaperW0, f_hz));
+  const bool near_start = b_s - 8.0 * sigma_newton < reference_.grid().t0_s;
+  const UniformView ref_newton = reference_.view(
+      near_start ? 0 : reference_.level_for_rate(minimum_read_rate_hz(f_hz, sigma_newton)));
   double f_read = f_hz;
   for (int iteration = 0; iteration < 4 && rate > 0.0; ++iteration) {
-    const MorletCoefficient c = morlet_coefficient(ref, f_hz, b_s, sigma_newton);
+    const MorletCoefficient c = morlet_coefficient(ref_newton, f_hz, b_s, sigma_newton);
     if (std::abs(c.w) == 0.0) break;
     const double f_inst = std::imag(c.dw_db / c.w) / kTwoPi;
     if (!(f_inst > 0.0)) break;
@@ -249,8 +307,8 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
     f_read = f_hz;
   }
   // Read both channels at the same instant and scale.
-  const Reading r_ref = read(ref, f_read, b_s, sigma, angle);
-  const Reading r_resp = read(resp, f_read, b_s, sigma, false);
+  const Reading r_ref = read(reference_, f_read, b_s, sigma, angle, rate);
+  const Reading r_resp = read(response_, f_read, b_s, sigma, false, rate);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
 
   BodePoint p;
@@ -279,8 +337,9 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
 }
 
 BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
-  const UniformView ref = reference_.view();
-  const UniformView resp = response_.view();
+  // The paper's method is kept as the paper used it: on the streams as sampled (level 0).
+  const UniformView ref = reference_.view(0);
+  const UniformView resp = response_.view(0);
   const bool angle = options_.reference == ReferenceQuantity::angle;
   const double w0 = options_.w0 > 0.0 ? options_.w0 : kPaperW0;
   const double sigma = morlet_sigma_t_s(w0, f_hz);
@@ -340,8 +399,8 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   }
   const double b_ref = ridge(ref, angle);
   const double b_resp = ridge(resp, false);
-  const Reading r_ref = read(ref, f_hz, b_ref, sigma, angle);
-  const Reading r_resp = read(resp, f_hz, b_resp, sigma, false);
+  const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle, 0.0);
+  const Reading r_resp = read(response_, f_hz, b_resp, sigma, false, 0.0);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
   p.t_s = b_ref;
   p.t_response_s = b_resp;
@@ -361,7 +420,7 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
 void BodeAnalyzer::judge(BodePoint& p) const {
   if (!p.reason.empty()) return;
   const double sigma_f = p.f_hz / p.w0;
-  const double nyquist = std::min(nyquist_hz(reference_.grid), nyquist_hz(response_.grid));
+  const double nyquist = std::min(nyquist_hz(reference_.grid()), nyquist_hz(response_.grid()));
   if (p.ratio == std::complex<double>(0.0, 0.0))
     p.reason = "no reference signal at this frequency";
   else if (p.coverage < (options_.reference == ReferenceQuantity::angle
@@ -379,26 +438,30 @@ void BodeAnalyzer::judge(BodePoint& p) const {
 }
 
 void BodeAnalyzer::trim() {
-  // Keep what a pending or future point can still need.
-  double keep_from = std::numeric_limits<double>::infinity();
-  for (std::size_t i = next_to_compute_; i < next_to_schedule_; ++i) {
-    const double f = f_targets_hz_[i];
-    double lo = b_targets_s_[i] - kMorletSupportSigmas * sigma_for(f, 0.0) - 5.0;
+  // Keep what a pending or future point can still need: its window (at the local sweep rate),
+  // the Newton margin, and for the next unscheduled point the tracker's lag.
+  auto window_start = [&](double f, double b) {
+    const double rate = tracker_.frequency_rate_hz_per_s(b, rate_window_s(f));
     if (options_.method == BodeMethod::paper)
-      lo = tracker_.time_at_frequency_s(f * (1.0 - 3.0 / kPaperW0)) -
-           kMorletSupportSigmas * sigma_for(f, 0.0);
-    keep_from = std::min(keep_from, lo);
-  }
+      return tracker_.time_at_frequency_s(f * (1.0 - 3.0 / kPaperW0)) -
+             kMorletSupportSigmas * sigma_for(f, rate);
+    const double newton_margin_s =
+        rate > 0.0 ? std::min(5.0, 2.0 * kPassageMargin * f / rate) : 0.0;
+    return b - kMorletSupportSigmas * sigma_for(f, rate) - newton_margin_s - 1.0;
+  };
+  double keep_from = std::numeric_limits<double>::infinity();
+  for (std::size_t i = next_to_compute_; i < next_to_schedule_; ++i)
+    keep_from = std::min(keep_from, window_start(f_targets_hz_[i], b_targets_s_[i]));
   if (next_to_schedule_ < f_targets_hz_.size()) {
     const double f = f_targets_hz_[next_to_schedule_];
-    const double rate = tracker_.frequency_rate_hz_per_s(tracker_.t_now_s(), rate_window_s(f));
-    if (!(rate > 0.0)) return;  // dwelling or not yet known: keep everything
-    double lo = tracker_.t_now_s() - kMorletSupportSigmas * sigma_for(f, 0.0) -
-                (2.0 * kPassageMargin * f / rate) - 12.0 / f - 5.0;
-    if (options_.method == BodeMethod::paper)
-      lo = std::min(lo, tracker_.time_at_frequency_s(f * (1.0 - 3.0 / kPaperW0)) -
-                            kMorletSupportSigmas * sigma_for(f, 0.0));
-    keep_from = std::min(keep_from, lo);
+    const double t_now = tracker_.t_now_s();
+    // It will be scheduled at a passage no earlier than the tracker's lag behind now. While the
+    // sweep dwells (or its rate is not known yet) the widest window bounds what it can need.
+    const double b_earliest = t_now - knot_lag_s(f) - rate_window_s(f);
+    if (tracker_.frequency_rate_hz_per_s(t_now, rate_window_s(f)) > 0.0)
+      keep_from = std::min(keep_from, window_start(f, b_earliest));
+    else
+      keep_from = std::min(keep_from, b_earliest - kMorletSupportSigmas * sigma_for(f, 0.0) - 5.0);
   }
   if (!std::isfinite(keep_from)) return;
   reference_.trim_before(keep_from);
@@ -406,18 +469,16 @@ void BodeAnalyzer::trim() {
 }
 
 void BodeAnalyzer::push_reference(std::span<const double> values) {
-  reference_.values.insert(reference_.values.end(), values.begin(), values.end());
-  reference_.pushed += values.size();
+  reference_.push(values);
   tracker_.push(values);
-  peak_buffered_ = std::max(peak_buffered_, reference_.values.size() + response_.values.size());
+  peak_buffered_ = std::max(peak_buffered_, reference_.buffered_samples() + response_.buffered_samples());
   compute_ready(false);
   trim();
 }
 
 void BodeAnalyzer::push_response(std::span<const double> values) {
-  response_.values.insert(response_.values.end(), values.begin(), values.end());
-  response_.pushed += values.size();
-  peak_buffered_ = std::max(peak_buffered_, reference_.values.size() + response_.values.size());
+  response_.push(values);
+  peak_buffered_ = std::max(peak_buffered_, reference_.buffered_samples() + response_.buffered_samples());
   compute_ready(false);
   trim();
 }

@@ -39,6 +39,7 @@
 #include <vector>
 
 #include "dsp/morlet.h"
+#include "dsp/multirate_stream.h"
 #include "dsp/sweep_tracker.h"
 
 namespace sweepbench::dsp {
@@ -82,11 +83,6 @@ struct BodePoint {
   std::string reason;          // why not valid ("" if valid)
 };
 
-struct StreamGrid {
-  double t0_s = 0.0;  // model time of sample 0
-  double dt_s = 0.0;  // model period
-};
-
 class BodeAnalyzer {
  public:
   // Throws std::invalid_argument for inconsistent options.
@@ -108,16 +104,6 @@ class BodeAnalyzer {
   std::size_t peak_buffered_samples() const { return peak_buffered_; }
 
  private:
-  struct Channel {
-    StreamGrid grid;
-    std::vector<double> values;    // samples [first, first + values.size())
-    unsigned long long first = 0;  // index of values[0]
-    unsigned long long pushed = 0;
-    UniformView view() const;
-    double t_end_s() const { return grid.t0_s + grid.dt_s * static_cast<double>(pushed); }
-    void trim_before(double t_s);
-  };
-
   double sigma_for(double f_hz, double rate_hz_per_s) const;
   double data_needed_until_s(double f_hz, double b_s) const;
   bool schedule_next();
@@ -125,11 +111,13 @@ class BodeAnalyzer {
   BodePoint compute_same_instant(double f_hz, double b_s) const;
   BodePoint compute_paper(double f_hz) const;
   struct Reading {
-    MorletCoefficient c;
-    double noise = 0.0;  // noise level in the same units as the (rate) coefficient
+    MorletCoefficient c;  // W, dW/db, d2W/db2 of the stream itself (level gain divided out)
+    double noise = 0.0;   // noise level in the same units as the (rate) coefficient
   };
-  Reading read(const UniformView& v, double f_hz, double b_s, double sigma_t_s,
-               bool derivative) const;
+  // Reads at the coarsest pyramid level that suits f and sigma (see multirate_stream.h);
+  // sweep_rate_hz_per_s enters the level-gain correction of the derivatives.
+  Reading read(const MultirateStream& stream, double f_hz, double b_s, double sigma_t_s,
+               bool derivative, double sweep_rate_hz_per_s) const;
   static void fill_quality(BodePoint& p, std::complex<double> ref_rate, double ref_noise,
                            std::complex<double> resp, double resp_noise);
   void judge(BodePoint& p) const;
@@ -137,8 +125,8 @@ class BodeAnalyzer {
   void emit_ready(bool final);
 
   BodeOptions options_;
-  Channel reference_;
-  Channel response_;
+  MultirateStream reference_;
+  MultirateStream response_;
   SweepTracker tracker_;
   std::vector<double> f_targets_hz_;
   std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index

@@ -16,6 +16,9 @@ namespace {
 template <std::size_t K>
 void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma_t_s,
               MorletCoefficient* out, double support_sigmas) {
+  // Frequency 0 gets W, dW/db and d2W/db2 (sums of x k, x k u, x k u^2); the others (noise
+  // probes) only W. Plain real arithmetic: std::complex multiplication keeps a NaN-recovery path
+  // that costs more than the arithmetic here.
   for (std::size_t i = 0; i < K; ++i) out[i] = MorletCoefficient{};
   const auto n_total = static_cast<std::ptrdiff_t>(x.value.size());
   if (n_total == 0 || !(sigma_t_s > 0.0)) return;
@@ -32,9 +35,9 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
   std::array<double, K> omega;
   for (std::size_t i = 0; i < K; ++i) omega[i] = 2.0 * std::numbers::pi * f_hz[i];
 
-  std::array<std::complex<double>, K> s0{};  // sum x k
-  std::array<std::complex<double>, K> s1{};  // sum x k u
-  std::array<std::complex<double>, K> s2{};  // sum x k u^2
+  std::array<double, K> s0r{}, s0i{};  // sum x k
+  double s1r = 0.0, s1i = 0.0;         // sum x k u   (frequency 0)
+  double s2r = 0.0, s2i = 0.0;         // sum x k u^2 (frequency 0)
   double weight_present = 0.0;
   constexpr std::ptrdiff_t kBlock = 256;
   for (std::ptrdiff_t block = n_lo; block <= n_hi; block += kBlock) {
@@ -42,11 +45,12 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
     const double u_start = x.t0_s + static_cast<double>(block) * dt - b_s;
     const double g_start = std::exp(-u_start * u_start * inv_two_var);
     const double r_start = std::exp(-(2.0 * u_start * dt + dt * dt) * inv_two_var);
-    std::array<std::complex<double>, K> k;
-    std::array<std::complex<double>, K> step;
+    std::array<double, K> kr, ki, sr, si;
     for (std::size_t i = 0; i < K; ++i) {
-      k[i] = g_start * std::polar(1.0, -omega[i] * u_start);
-      step[i] = r_start * std::polar(1.0, -omega[i] * dt);
+      kr[i] = g_start * std::cos(omega[i] * u_start);
+      ki[i] = -g_start * std::sin(omega[i] * u_start);
+      sr[i] = r_start * std::cos(omega[i] * dt);
+      si[i] = -r_start * std::sin(omega[i] * dt);
     }
     double g = g_start;
     double r = r_start;
@@ -56,17 +60,26 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
       const double value = v[n];
       if (!std::isnan(value)) {
         weight_present += g;
-        for (std::size_t i = 0; i < K; ++i) {
-          const std::complex<double> term = value * k[i];
-          const std::complex<double> term_u = term * u;
-          s0[i] += term;
-          s1[i] += term_u;
-          s2[i] += term_u * u;
+        const double tr = value * kr[0], ti = value * ki[0];
+        s0r[0] += tr;
+        s0i[0] += ti;
+        const double tur = tr * u, tui = ti * u;
+        s1r += tur;
+        s1i += tui;
+        s2r += tur * u;
+        s2i += tui * u;
+        for (std::size_t i = 1; i < K; ++i) {
+          s0r[i] += value * kr[i];
+          s0i[i] += value * ki[i];
         }
       }
       for (std::size_t i = 0; i < K; ++i) {
-        k[i] *= step[i];
-        step[i] *= q;
+        const double nr = kr[i] * sr[i] - ki[i] * si[i];
+        const double ni = kr[i] * si[i] + ki[i] * sr[i];
+        kr[i] = nr;
+        ki[i] = ni;
+        sr[i] *= q;
+        si[i] *= q;
       }
       g *= r;
       r *= q;
@@ -77,16 +90,16 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
   const double norm = 2.0 / weight_full;
   const double coverage = std::clamp(weight_present / weight_full, 0.0, 1.0);
   for (std::size_t i = 0; i < K; ++i) {
-    out[i].w = norm * s0[i];
-    // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b, is (u/s^2 + j w) times the same; the
-    // second derivative is ((u/s^2 + j w)^2 - 1/s^2) times the same.
-    const double inv_var = 1.0 / (sigma_t_s * sigma_t_s);
-    const std::complex<double> jw(0.0, omega[i]);
-    out[i].dw_db = norm * (s1[i] * inv_var + jw * s0[i]);
-    out[i].d2w_db2 = norm * (s2[i] * inv_var * inv_var + 2.0 * jw * inv_var * s1[i] +
-                             (jw * jw - inv_var) * s0[i]);
+    out[i].w = norm * std::complex<double>(s0r[i], s0i[i]);
     out[i].coverage = coverage;
   }
+  // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b, is (u/s^2 + j w) times the same; the
+  // second derivative is ((u/s^2 + j w)^2 - 1/s^2) times the same.
+  const double inv_var = 1.0 / (sigma_t_s * sigma_t_s);
+  const std::complex<double> jw(0.0, omega[0]);
+  const std::complex<double> s0(s0r[0], s0i[0]), s1(s1r, s1i), s2(s2r, s2i);
+  out[0].dw_db = norm * (s1 * inv_var + jw * s0);
+  out[0].d2w_db2 = norm * (s2 * inv_var * inv_var + 2.0 * jw * inv_var * s1 + (jw * jw - inv_var) * s0);
 }
 
 }  // namespace

@@ -54,7 +54,8 @@ MorletCoefficient morlet_coefficient(const UniformView& x, double f_hz, double b
                                      double support_sigmas = kMorletSupportSigmas);
 
 // The same at up to kMaxMorletFrequencies frequencies sharing one instant and one window, in a
-// single pass over the data (the probes of one Bode point). out[i] belongs to f_hz[i].
+// single pass over the data (the probes of one Bode point). out[i] belongs to f_hz[i]; only out[0]
+// carries the derivatives (the others are noise probes: their dw_db and d2w_db2 are left 0).
 inline constexpr std::size_t kMaxMorletFrequencies = 4;
 void morlet_coefficients(const UniformView& x, std::span<const double> f_hz, double b_s,
                          double sigma_t_s, std::span<MorletCoefficient> out,

@@ -143,26 +143,42 @@ TEST(BodeAnalyzer, BlockSizeDoesNotChangeTheResult) {
   }
 }
 
-TEST(BodeAnalyzer, StreamingHoldsOnlyAWindowOfData) {
-  Case c;
+namespace {
+// Feeds a case second by second; returns the peak number of buffered samples, and checks that
+// points appear while the sweep runs and that all of them come out.
+std::size_t StreamSecondBySecond(const Case& c) {
   BodeAnalyzer analyzer(BodeOptions{}, {0.0, 1.0 / c.fs_ref_hz}, {0.0, 1.0 / c.fs_resp_hz});
   const auto ref = Reference(c);
   const auto resp = Response(c);
   std::size_t emitted = 0;
-  const std::size_t block = 2000;  // one second of reference
-  for (std::size_t i = 0; i * block < ref.size(); ++i) {
-    analyzer.push_reference(std::span<const double>(ref).subspan(i * block, std::min(block, ref.size() - i * block)));
-    const std::size_t r0 = i * 400, rn = std::min<std::size_t>(400, resp.size() - std::min(resp.size(), r0));
-    analyzer.push_response(std::span<const double>(resp).subspan(std::min(r0, resp.size()), rn));
+  const auto seconds = static_cast<std::size_t>(c.law.total_duration_s());
+  const auto ref_block = static_cast<std::size_t>(c.fs_ref_hz);
+  const auto resp_block = static_cast<std::size_t>(c.fs_resp_hz);
+  for (std::size_t i = 0; i < seconds; ++i) {
+    analyzer.push_reference(std::span<const double>(ref).subspan(i * ref_block, ref_block));
+    analyzer.push_response(std::span<const double>(resp).subspan(i * resp_block, resp_block));
     emitted += analyzer.take_new_points().size();
-    if (i == ref.size() / block / 2) {
+    if (i == seconds / 2) {
       EXPECT_GT(emitted, 100u) << "points must appear while the sweep runs";
     }
   }
   analyzer.finish();
   emitted += analyzer.take_new_points().size();
   EXPECT_EQ(emitted, 400u);
-  EXPECT_LT(analyzer.peak_buffered_samples(), ref.size() / 2);
+  return analyzer.peak_buffered_samples();
+}
+}  // namespace
+
+TEST(BodeAnalyzer, StreamingMemoryDoesNotGrowWithTheRecord) {
+  Case sweep;
+  sweep.law = SweepLaw::logarithmic(1.0, 180.0, 240.0);
+  Case sweep_and_dwell;  // the same sweep, then four minutes dwelling at the top
+  sweep_and_dwell.law = SweepLaw::logarithmic(1.0, 180.0, 240.0, 0.0, 240.0);
+  const std::size_t peak = StreamSecondBySecond(sweep);
+  const std::size_t peak_dwell = StreamSecondBySecond(sweep_and_dwell);
+  // The longest window (at the slow start) sets the buffer, not the length of the record.
+  EXPECT_LT(static_cast<double>(peak), 0.3 * 240.0 * (2000.0 + 400.0));
+  EXPECT_LT(static_cast<double>(peak_dwell), 1.1 * static_cast<double>(peak));
 }
 
 TEST(BodeAnalyzer, PaperMethodIsBiasedHighWhereTheResponseFalls) {

@@ -1,0 +1,119 @@
+#include "daemon/csv_stream.h"
+
+#include <cerrno>
+#include <charconv>
+#include <cstring>
+#include <cmath>
+#include <cstdio>
+#include <string_view>
+
+namespace sweepbench::daemon {
+namespace {
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  return s;
+}
+
+std::string shown(std::string_view s) {
+  constexpr std::size_t kMax = 40;
+  std::string out(s.substr(0, kMax));
+  for (char& c : out)
+    if (static_cast<unsigned char>(c) < 0x20) c = '?';
+  if (s.size() > kMax) out += "...";
+  return out;
+}
+
+[[noreturn]] void fail(const std::string& path, std::size_t line, const std::string& what) {
+  throw InputError(path + ":" + std::to_string(line) + ": " + what);
+}
+
+double parse_number(std::string_view field, const std::string& path, std::size_t line,
+                    const char* name) {
+  field = trim(field);
+  double v = 0.0;
+  const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+  if (field.empty() || ec != std::errc() || end != field.data() + field.size())
+    fail(path, line, std::string(name) + " '" + shown(field) + "' is not a number");
+  if (!std::isfinite(v)) fail(path, line, std::string(name) + " '" + shown(field) + "' is not finite");
+  return v;
+}
+
+}  // namespace
+
+TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
+  std::string text;
+  {
+    std::FILE* f = std::fopen(path.c_str(), "rb");
+    if (!f) throw InputError(path + ": cannot open file: " + std::strerror(errno));
+    char chunk[1 << 16];
+    std::size_t n = 0;
+    while ((n = std::fread(chunk, 1, sizeof chunk, f)) > 0) text.append(chunk, n);
+    const bool failed = std::ferror(f);
+    std::fclose(f);
+    if (failed) throw InputError(path + ": read error");
+  }
+
+  TimedStream out;
+  out.path = path;
+  out.t_s.reserve(text.size() / 24);
+  out.value.reserve(text.size() / 24);
+  std::size_t pos = 0;
+  std::size_t line_no = 0;
+  bool header_seen = false;
+  std::size_t blank_since = 0;  // first blank line of the current run of blank lines
+  while (pos < text.size()) {
+    const std::size_t eol = text.find('\n', pos);
+    const std::string_view line(text.data() + pos, (eol == std::string::npos ? text.size() : eol) - pos);
+    pos = eol == std::string::npos ? text.size() : eol + 1;
+    ++line_no;
+    const std::string_view content = trim(line);
+    if (content.empty()) {
+      if (!blank_since) blank_since = line_no;
+      continue;
+    }
+    if (blank_since) fail(path, blank_since, "blank line inside the data");
+    if (!header_seen) {
+      std::string_view h = content;
+      if (h.size() >= 3 && h.substr(0, 3) == "\xEF\xBB\xBF") h.remove_prefix(3);  // UTF-8 BOM
+      const std::size_t comma = h.find(',');
+      if (comma == std::string_view::npos || trim(h.substr(0, comma)) != "t_s" ||
+          trim(h.substr(comma + 1)) != "value")
+        fail(path, line_no, "header '" + shown(content) + "' is not 't_s,value'");
+      header_seen = true;
+      continue;
+    }
+    const std::size_t comma = content.find(',');
+    if (comma == std::string_view::npos) fail(path, line_no, "expected 2 fields 't_s,value', found 1");
+    if (content.find(',', comma + 1) != std::string_view::npos)
+      fail(path, line_no, "expected 2 fields 't_s,value', found more");
+    const double t = parse_number(content.substr(0, comma), path, line_no, "time");
+    const double v = parse_number(content.substr(comma + 1), path, line_no, "value");
+    if (!out.t_s.empty() && !(t > out.t_s.back())) {
+      char msg[160];
+      std::snprintf(msg, sizeof msg, "time %.9g s does not increase (previous sample %.9g s)", t,
+                    out.t_s.back());
+      fail(path, line_no, msg);
+    }
+    out.t_s.push_back(t);
+    out.value.push_back(v);
+  }
+  if (!header_seen) throw InputError(path + ":1: empty file (expected the header 't_s,value')");
+  if (out.t_s.size() < min_samples)
+    throw InputError(path + ": too short: " + std::to_string(out.t_s.size()) +
+                     " samples (at least " + std::to_string(min_samples) + " needed)");
+  return out;
+}
+
+void write_stream_csv(const std::string& path, const std::vector<double>& t_s,
+                      const std::vector<double>& value) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (!f) throw InputError(path + ": cannot create file");
+  std::fputs("t_s,value\n", f);
+  for (std::size_t i = 0; i < t_s.size() && i < value.size(); ++i)
+    std::fprintf(f, "%.9f,%.10g\n", t_s[i], value[i]);
+  if (std::fclose(f) != 0) throw InputError(path + ": write failed");
+}
+
+}  // namespace sweepbench::daemon

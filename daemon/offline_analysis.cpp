@@ -1,0 +1,212 @@
+#include "daemon/offline_analysis.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+namespace sweepbench::daemon {
+namespace {
+
+// The sweep may stop 2 % short of the top of the range. At the bottom the tracker's first estimate
+// comes about five cycles into the sweep (e.g. 1.08 Hz for a 1 Hz start at 0.03 octave/s), so
+// 10 % is allowed there; points the data cannot support are flagged by the analyser anyway.
+constexpr double kCoverageTolerance = 0.02;
+constexpr double kCoverageToleranceLow = 0.10;
+
+std::string format_hz(double f) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4g", f);
+  return buf;
+}
+
+}  // namespace
+
+GriddedStream grid_stream(const TimedStream& stream) {
+  GriddedStream out;
+  dsp::InferredIndex inferred;
+  dsp::ClockFit fit;
+  try {
+    inferred = dsp::infer_sample_indices(stream.t_s);
+    dsp::ClockFitOptions options;
+    options.nominal_period_s = inferred.period_s;
+    fit = dsp::fit_clock(inferred.index, stream.t_s, options);
+  } catch (const std::invalid_argument& e) {
+    throw InputError(stream.path + ": " + e.what());
+  }
+  const auto n_slots = static_cast<std::size_t>(inferred.index.back()) + 1;
+  out.grid = {fit.time_s(0.0), fit.period_s};
+  out.values.assign(n_slots, std::numeric_limits<double>::quiet_NaN());
+  for (std::size_t i = 0; i < inferred.index.size(); ++i)
+    out.values[static_cast<std::size_t>(inferred.index[i])] = stream.value[i];
+  StreamSummary& s = out.summary;
+  s.path = stream.path;
+  s.samples = stream.t_s.size();
+  s.lost = inferred.n_lost;
+  s.period_s = fit.period_s;
+  s.rate_hz = 1.0 / fit.period_s;
+  s.jitter_s = fit.jitter_s;
+  s.offset_uncertainty_s = fit.offset_uncertainty_s;
+  s.t_first_s = stream.t_s.front();
+  s.t_last_s = stream.t_s.back();
+  s.clock_steps = fit.steps.size();
+  return out;
+}
+
+OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
+                                 const dsp::BodeOptions& options,
+                                 const std::vector<double>& at_hz) {
+  const GriddedStream ref = grid_stream(reference);
+  const GriddedStream resp = grid_stream(response);
+  dsp::BodeAnalyzer analyzer(options, ref.grid, resp.grid);
+  std::vector<dsp::BodePoint> points;
+  // Feed both in time order, as the daemon does live.
+  constexpr std::size_t kBlock = 8192;
+  std::size_t i_ref = 0;
+  std::size_t i_resp = 0;
+  while (i_ref < ref.values.size() || i_resp < resp.values.size()) {
+    const std::size_t n = std::min(kBlock, ref.values.size() - i_ref);
+    analyzer.push_reference(std::span<const double>(ref.values).subspan(i_ref, n));
+    i_ref += n;
+    const double t_until = i_ref < ref.values.size()
+                               ? ref.grid.t0_s + ref.grid.dt_s * static_cast<double>(i_ref)
+                               : std::numeric_limits<double>::infinity();
+    const double resp_until = std::ceil((t_until - resp.grid.t0_s) / resp.grid.dt_s);
+    std::size_t end = resp.values.size();
+    if (std::isfinite(resp_until))
+      end = static_cast<std::size_t>(std::clamp(resp_until, static_cast<double>(i_resp),
+                                                static_cast<double>(resp.values.size())));
+    analyzer.push_response(std::span<const double>(resp.values).subspan(i_resp, end - i_resp));
+    i_resp = end;
+    auto fresh = analyzer.take_new_points();
+    points.insert(points.end(), fresh.begin(), fresh.end());
+  }
+  analyzer.finish();
+  auto fresh = analyzer.take_new_points();
+  points.insert(points.end(), fresh.begin(), fresh.end());
+
+  // The sweep must cover the requested range, and the response must span it.
+  const dsp::SweepTracker& tracker = analyzer.tracker();
+  const double f_lo = tracker.knots().empty() ? 0.0 : tracker.f_lowest_hz();
+  const double f_hi = tracker.knots().empty() ? 0.0 : tracker.f_highest_hz();
+  if (tracker.knots().empty() || f_lo > options.f_min_hz * (1.0 + kCoverageToleranceLow) ||
+      f_hi < options.f_max_hz * (1.0 - kCoverageTolerance)) {
+    throw InputError(reference.path + ": the sweep in this file covers " +
+                     (tracker.knots().empty() ? std::string("no recognisable sweep")
+                                              : format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz") +
+                     ", not the requested " + format_hz(options.f_min_hz) + "-" +
+                     format_hz(options.f_max_hz) + " Hz");
+  }
+  const double t_lo = tracker.time_at_frequency_s(options.f_min_hz * (1.0 + kCoverageToleranceLow));
+  const double t_hi = tracker.time_at_frequency_s(options.f_max_hz * (1.0 - kCoverageTolerance));
+  if (response.t_s.front() > t_lo || response.t_s.back() < t_hi) {
+    char msg[256];
+    std::snprintf(msg, sizeof msg,
+                  ": spans %.6g-%.6g s, but the reference sweeps %s-%s Hz during %.6g-%.6g s",
+                  response.t_s.front(), response.t_s.back(), format_hz(options.f_min_hz).c_str(),
+                  format_hz(options.f_max_hz).c_str(), t_lo, t_hi);
+    throw InputError(response.path + msg);
+  }
+
+  OfflineResult result;
+  result.options = options;
+  result.summary = dsp::summarise_bode(std::move(points));
+  result.reference = ref.summary;
+  result.response = resp.summary;
+  for (double f : at_hz) {
+    GainAt g{f, false, 0.0, 0.0};
+    if (const auto gp = dsp::interpolate_bode(result.summary.points, f)) {
+      g.in_band = true;
+      g.mag_db = gp->mag_db;
+      g.phase_deg = gp->phase_deg;
+    }
+    result.at.push_back(g);
+  }
+  return result;
+}
+
+namespace {
+nlohmann::json stream_json(const StreamSummary& s) {
+  return {{"path", s.path},
+          {"samples", s.samples},
+          {"lost_samples", s.lost},
+          {"rate_hz", s.rate_hz},
+          {"period_s", s.period_s},
+          {"timestamp_jitter_s", s.jitter_s},
+          {"clock_offset_uncertainty_s", s.offset_uncertainty_s},
+          {"t_first_s", s.t_first_s},
+          {"t_last_s", s.t_last_s},
+          {"clock_steps", s.clock_steps}};
+}
+
+nlohmann::json optional_json(const std::optional<double>& v) {
+  return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+}
+}  // namespace
+
+nlohmann::json result_to_json(const OfflineResult& r) {
+  nlohmann::json points = nlohmann::json::array();
+  for (const auto& p : r.summary.points) {
+    points.push_back({{"f_hz", p.f_hz},
+                      {"mag_db", p.mag_db},
+                      {"phase_deg", p.phase_deg},
+                      {"snr_db", p.snr_db},
+                      {"mag_sigma_db", p.mag_sigma_db},
+                      {"phase_sigma_deg", p.phase_sigma_deg},
+                      {"t_s", p.t_s},
+                      {"w0", p.w0}});
+  }
+  nlohmann::json rejected = nlohmann::json::array();
+  for (const auto& p : r.summary.rejected)
+    rejected.push_back({{"f_hz", p.f_hz}, {"t_s", p.t_s}, {"reason", p.reason}});
+  nlohmann::json at = nlohmann::json::array();
+  for (const auto& g : r.at) {
+    at.push_back({{"f_hz", g.f_hz},
+                  {"mag_db", g.in_band ? nlohmann::json(g.mag_db) : nlohmann::json(nullptr)},
+                  {"phase_deg", g.in_band ? nlohmann::json(g.phase_deg) : nlohmann::json(nullptr)}});
+  }
+  return {{"points", points},
+          {"bandwidth_hz", optional_json(r.summary.bandwidth_hz)},
+          {"phase_at_bandwidth_deg", optional_json(r.summary.phase_at_bandwidth_deg)},
+          {"low_frequency_gain_db", r.summary.low_frequency_gain_db},
+          {"low_frequency_hz", r.summary.low_frequency_hz},
+          {"valid_band_hz", {r.summary.valid_f_min_hz, r.summary.valid_f_max_hz}},
+          {"rejected_points", rejected},
+          {"at", at},
+          {"method", r.options.method == dsp::BodeMethod::paper ? "paper" : "default"},
+          {"reference_quantity",
+           r.options.reference == dsp::ReferenceQuantity::angle ? "angle" : "rate"},
+          {"f_min_hz", r.options.f_min_hz},
+          {"f_max_hz", r.options.f_max_hz},
+          {"streams", {{"reference", stream_json(r.reference)}, {"response", stream_json(r.response)}}},
+          {"software_version", SWEEPBENCH_VERSION}};
+}
+
+std::string bode_csv(const dsp::BodeSummary& summary) {
+  std::string out = "f_hz,mag_db,phase_deg,snr_db,mag_sigma_db,phase_sigma_deg,t_s,w0\n";
+  char line[256];
+  for (const auto& p : summary.points) {
+    std::snprintf(line, sizeof line, "%.9g,%.9g,%.9g,%.4g,%.3g,%.3g,%.9g,%.4g\n", p.f_hz, p.mag_db,
+                  p.phase_deg, p.snr_db, p.mag_sigma_db, p.phase_sigma_deg, p.t_s, p.w0);
+    out += line;
+  }
+  return out;
+}
+
+void write_file_atomically(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+    if (!f) throw InputError(path + ": cannot create file");
+    f << text;
+    f.flush();
+    if (!f) throw InputError(path + ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw InputError(path + ": cannot rename into place: " + ec.message());
+}
+
+}  // namespace sweepbench::daemon

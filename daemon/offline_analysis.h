@@ -1,0 +1,72 @@
+// Offline analysis of a reference and a response recording: the engine behind
+// `sweepbench analyze` (DESIGN.md), also used on a run directory.
+//
+// Each stream gets a clock model first (dsp/clock_model.h): sample indices are inferred from the
+// timestamps (gaps become missing samples), a robust line index -> time is fitted, and the
+// analysis runs on the model times, never on the raw (jittery) timestamps.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "daemon/csv_stream.h"
+#include "dsp/bode_analyzer.h"
+#include "dsp/bode_metrics.h"
+#include "dsp/clock_model.h"
+
+namespace sweepbench::daemon {
+
+struct StreamSummary {
+  std::string path;
+  std::size_t samples = 0;
+  std::size_t lost = 0;          // empty slots found between samples
+  double rate_hz = 0.0;          // fitted
+  double period_s = 0.0;
+  double jitter_s = 0.0;         // of the timestamps around the model
+  double offset_uncertainty_s = 0.0;
+  double t_first_s = 0.0;
+  double t_last_s = 0.0;
+  std::size_t clock_steps = 0;
+};
+
+struct GainAt {
+  double f_hz = 0.0;
+  bool in_band = false;
+  double mag_db = 0.0;
+  double phase_deg = 0.0;
+};
+
+struct OfflineResult {
+  dsp::BodeOptions options;
+  dsp::BodeSummary summary;
+  StreamSummary reference;
+  StreamSummary response;
+  std::vector<GainAt> at;
+};
+
+// A stream on its model grid: values[i] at grid.t0_s + i * grid.dt_s, NaN where lost.
+struct GriddedStream {
+  dsp::StreamGrid grid;
+  std::vector<double> values;
+  StreamSummary summary;
+};
+
+// Fits the clock model and lays the samples on the model grid. Throws InputError naming the
+// stream's path when its timestamps are not a uniform stream.
+GriddedStream grid_stream(const TimedStream& stream);
+
+// Runs the analysis. Throws InputError (naming the file) when the reference's sweep does not
+// cover [f_min, f_max] or the response does not span the instants that range was swept.
+OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
+                                 const dsp::BodeOptions& options,
+                                 const std::vector<double>& at_hz = {});
+
+nlohmann::json result_to_json(const OfflineResult& result);
+// bode.csv: f_hz,mag_db,phase_deg,snr_db,mag_sigma_db,phase_sigma_deg,t_s,w0
+std::string bode_csv(const dsp::BodeSummary& summary);
+
+// Writes text to path atomically (temporary file + rename): a failed run leaves no output.
+void write_file_atomically(const std::string& path, const std::string& text);
+
+}  // namespace sweepbench::daemon
