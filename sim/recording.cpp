@@ -1,0 +1,159 @@
+#include "sim/recording.h"
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <memory>
+#include <numbers>
+#include <stdexcept>
+
+namespace sweepbench::sim {
+namespace {
+
+constexpr double kTwoPi = 2.0 * std::numbers::pi;
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+nlohmann::json points_json(const std::vector<TruthPoint>& pts) {
+  nlohmann::json arr = nlohmann::json::array();
+  for (const auto& p : pts)
+    arr.push_back({{"f_hz", p.f_hz}, {"mag_db", p.mag_db}, {"phase_deg", p.phase_deg}});
+  return arr;
+}
+
+[[noreturn]] void write_error(const std::filesystem::path& file, int err) {
+  throw std::runtime_error("recording: cannot write " + file.string() + ": " + std::strerror(err));
+}
+
+}  // namespace
+
+Truth::Truth(ImuChain imu, double response_latency_s, double reference_delay_s,
+             ReferenceQuantity reference_quantity, double f_min_hz, double f_max_hz,
+             std::size_t points)
+    : imu_(std::move(imu)),
+      response_latency_s_(response_latency_s),
+      reference_delay_s_(reference_delay_s),
+      reference_quantity_(reference_quantity),
+      f_min_hz_(f_min_hz),
+      f_max_hz_(f_max_hz) {
+  if (!(f_min_hz_ > 0.0) || !(f_max_hz_ > f_min_hz_))
+    throw std::invalid_argument("truth: need 0 < f_min_hz < f_max_hz");
+  points_ = sample(points);
+}
+
+std::complex<double> Truth::response(double f_hz) const {
+  return imu_.response(f_hz) *
+         std::polar(1.0, -kTwoPi * f_hz * (response_latency_s_ - reference_delay_s_));
+}
+
+std::vector<TruthPoint> Truth::sample(std::size_t n, bool imu_only) const {
+  if (n < 2) throw std::invalid_argument("truth: need at least 2 points");
+  const double delay_s =
+      imu_.linear_phase_delay_s() + (imu_only ? 0.0 : response_latency_s_ - reference_delay_s_);
+  std::vector<TruthPoint> out;
+  out.reserve(n);
+  const double ratio = std::log(f_max_hz_ / f_min_hz_);
+  double prev_rad = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double f =
+        i + 1 == n
+            ? f_max_hz_
+            : f_min_hz_ * std::exp(ratio * static_cast<double>(i) / static_cast<double>(n - 1));
+    const std::complex<double> rest = imu_.residual_response(f);
+    double rad = std::arg(rest);
+    if (i > 0) rad = prev_rad + std::remainder(rad - prev_rad, kTwoPi);
+    prev_rad = rad;
+    const double mag = std::abs(imu_only ? imu_response(f) : response(f));
+    out.push_back({f, 20.0 * std::log10(mag), (rad - kTwoPi * f * delay_s) * kRadToDeg});
+  }
+  return out;
+}
+
+Recording simulate_recording(const Scenario& sc) {
+  const TableMotion motion = sc.table_motion();
+  const double t_end_s = motion.end_s();
+  ImuSimulator imu(sc.imu, motion.rate_signal(), derive_seed(sc.seed, 1), 0.0);
+  ReferenceSensor ref(sc.reference, motion, derive_seed(sc.seed, 2), 0.0);
+  RandomSource jitter(derive_seed(sc.seed, 3));
+
+  Recording rec{sc.name,
+                sc.reference.quantity,
+                {},
+                {},
+                Truth(imu.chain(), sc.imu_latency_s, sc.reference.delay_s, sc.reference.quantity,
+                      sc.sweep.f_min_hz(), sc.sweep.f_max_hz())};
+  rec.reference.reserve(static_cast<std::size_t>(t_end_s * sc.reference.rate_hz) + 16);
+  rec.response.reserve(static_cast<std::size_t>(t_end_s * imu.output_rate_nominal_hz()) + 16);
+  ref.advance_to(t_end_s, [&](const ReferenceSample& s) {
+    rec.reference.push_back({s.host_time_s, s.value});
+  });
+  const int axis = sc.imu.sensitive_axis;
+  const double latency_s = sc.imu_latency_s;
+  const double jitter_s = sc.imu_jitter_s;
+  imu.advance_to(t_end_s, [&](const ImuOutputSample& s) {
+    double t = s.host_time_s + latency_s;
+    if (jitter_s > 0.0) t += jitter_s * (2.0 * jitter.uniform() - 1.0);
+    rec.response.push_back({t, s.rate_dps[axis]});
+  });
+  return rec;
+}
+
+nlohmann::json truth_to_json(const Truth& t) {
+  const ImuChain& c = t.imu_chain();
+  return {{"points", points_json(t.points())},
+          {"imu_points", points_json(t.sample(t.points().size(), true))},
+          {"model", c.model.describe()},
+          {"reference_quantity", to_string(t.reference_quantity())},
+          {"f_min_hz", t.f_min_hz()},
+          {"f_max_hz", t.f_max_hz()},
+          {"response_latency_s", t.response_latency_s()},
+          {"reference_delay_s", t.reference_delay_s()},
+          {"imu",
+           {{"internal_period_host_s", c.internal_period_host_s},
+            {"average", c.average},
+            {"sensitivity", c.sensitivity},
+            {"linear_phase_delay_s", c.linear_phase_delay_s()}}}};
+}
+
+void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesystem::path& file) {
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(file.c_str(), "wb"), &std::fclose);
+  if (!f) write_error(file, errno);
+  // One buffer-sized chunk at a time: printf-formatting is the cost, not the I/O.
+  std::vector<char> buf(1 << 16);
+  std::size_t used = 0;
+  auto flush = [&]() {
+    if (used && std::fwrite(buf.data(), 1, used, f.get()) != used) write_error(file, errno);
+    used = 0;
+  };
+  used = static_cast<std::size_t>(std::snprintf(buf.data(), buf.size(), "t_s,value\n"));
+  for (const auto& s : samples) {
+    if (buf.size() - used < 64) flush();
+    const int n =
+        std::snprintf(buf.data() + used, buf.size() - used, "%.9f,%.9g\n", s.t_s, s.value);
+    if (n < 0 || static_cast<std::size_t>(n) >= buf.size() - used) write_error(file, EOVERFLOW);
+    used += static_cast<std::size_t>(n);
+  }
+  flush();
+  if (std::fflush(f.get()) != 0) write_error(file, errno);
+  std::FILE* raw = f.release();
+  if (std::fclose(raw) != 0) write_error(file, errno);
+}
+
+void write_recording_csv(const Recording& rec, const std::filesystem::path& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec)
+    throw std::runtime_error("recording: cannot create " + dir.string() + ": " + ec.message());
+  write_samples_csv(rec.reference, dir / "reference.csv");
+  write_samples_csv(rec.response, dir / "response.csv");
+  nlohmann::json truth = truth_to_json(rec.truth);
+  truth["scenario"] = rec.scenario_name;
+  const auto path = dir / "truth.json";
+  std::ofstream out(path);
+  out << truth.dump(2) << '\n';
+  out.close();
+  if (!out) throw std::runtime_error("recording: cannot write " + path.string());
+}
+
+}  // namespace sweepbench::sim

@@ -1,0 +1,71 @@
+// A simulated bench scenario: the physical world of one test (sweep, table, reference channel,
+// IMU), read from JSON with strict validation. The schema, every field, its default and unit:
+// sim/scenarios/README.md.
+//
+// Sections the signal layer does not interpret ("transports", "faults", "gpio") are accepted as
+// JSON objects and kept as they are for benchsim to read (with the helpers of json_fields.h);
+// they are null when absent. Everything else is validated here: unknown keys, wrong types and
+// out-of-range values throw ScenarioError naming the JSON path, e.g.
+//   "scenario: imu.average: must be an integer >= 1".
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "dsp/sweep_law.h"
+#include "sim/adc_model.h"
+#include "sim/imu_model.h"
+#include "sim/json_fields.h"
+#include "sim/table_model.h"
+
+namespace sweepbench::sim {
+
+// What the table controller reports as its limits; a scenario whose own sweep exceeds them is
+// rejected (benchsim also faults a commanded start beyond them).
+struct TableLimits {
+  double max_angle_deg = 30.0;
+  double max_rate_dps = 1000.0;
+  double max_accel_dps2 = 200000.0;
+  double f_max_hz = 500.0;
+};
+
+struct TableSpec {
+  TableMotionSpec motion;
+  // rms noise on the controller's own angle readback (the Modbus angle_deg register), deg. Not
+  // part of the recorded reference channel (see ReferenceSpec::noise_rms for that).
+  double feedback_noise_deg = 0.0;
+  TableLimits limits;
+};
+
+struct Scenario {
+  std::string name;
+  std::string description;
+  std::uint64_t seed = 1;
+  dsp::SweepLaw sweep = dsp::SweepLaw::logarithmic(1.0, 180.0, 240.0, 2.0, 1.0);
+  TableSpec table;
+  ReferenceSpec reference;
+  ImuSpec imu;
+  // The IMU transport as the recorder sees it: each response stamp is the output's sample time
+  // + latency_s + a uniform draw in [-jitter_s, +jitter_s] (arrival-time jitter).
+  double imu_latency_s = 0.0;
+  double imu_jitter_s = 0.0;
+  // Opaque sections for benchsim (null when absent).
+  nlohmann::json transports;
+  nlohmann::json faults;
+  nlohmann::json gpio;
+  // The JSON the scenario was read from.
+  nlohmann::json source;
+
+  TableMotion table_motion() const { return TableMotion(sweep, table.motion); }
+};
+
+// Throws ScenarioError (a std::invalid_argument) naming the offending JSON path.
+Scenario parse_scenario(const nlohmann::json& json);
+// Reads and parses a file; errors are prefixed with the file name, e.g.
+// "sim/scenarios/x.json: scenario: imu.average: must be an integer >= 1",
+// "x.json: cannot open scenario file", "x.json: invalid JSON: ... at line 3, column 7".
+Scenario load_scenario(const std::filesystem::path& path);
+
+}  // namespace sweepbench::sim
