@@ -4,6 +4,12 @@
 //       Writes DIR/reference.csv, DIR/response.csv and DIR/truth.json (the recording the bench
 //       would capture, and its exact truth) without opening any device; prints one line.
 //
+//   benchsim --scenario FILE.json --endpoints OUT.json
+//       Runs the live bench in real time until SIGTERM/SIGINT: the table on Modbus TCP, the IMU
+//       on a serial pty and/or the CAN test socket, the angle ADC as an IIO-like directory and
+//       FIFO, the sim GPIO socket. Once everything listens it writes OUT.json (and prints the
+//       same line on stdout) and the truth file; on exit it prints each worker's lateness.
+//
 // Exit status: 0 success, 2 bad scenario or arguments (one-line error naming the field or
 // file), 1 failure while running (e.g. the output directory cannot be written).
 #include <CLI/CLI.hpp>
@@ -13,8 +19,24 @@
 #include <stdexcept>
 #include <string>
 
+#include <signal.h>
+#include <stdlib.h>
+#include <time.h>
+
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "sim/bench_world.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
+#include "sim/scenario_devices.h"
+#include "sim/sim_gpio.h"
+#include "sim/sim_iio_device.h"
+#include "sim/sim_imu_can.h"
+#include "sim/sim_imu_device.h"
+#include "sim/sim_imu_serial.h"
+#include "sim/sim_table_server.h"
 
 namespace {
 
@@ -31,6 +53,147 @@ int run_offline(const sweepbench::sim::Scenario& scenario, const fs::path& out_d
   return 0;
 }
 
+// Writes `text` to `file` atomically (a reader polling for it never sees half of it).
+void write_file_atomically(const fs::path& file, const std::string& text) {
+  const fs::path tmp = file.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    out << text << '\n';
+    if (!out) throw std::runtime_error("cannot write " + tmp.string());
+  }
+  fs::rename(tmp, file);
+}
+
+int run_live(const sweepbench::sim::Scenario& scenario, const std::string& scenario_path,
+             const fs::path& endpoints_file) {
+  using namespace sweepbench::sim;
+  const DeviceScenario devices =
+      parse_device_scenario(scenario, fs::absolute(scenario_path).parent_path().string());
+  const DeviceTransports& tr = devices.transports;
+
+  // SIGTERM/SIGINT are taken synchronously by the main thread (sigtimedwait); every worker
+  // inherits the blocked mask. SIGPIPE: peers hang up, which each device handles itself.
+  sigset_t quit;
+  sigemptyset(&quit);
+  sigaddset(&quit, SIGTERM);
+  sigaddset(&quit, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &quit, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  fs::path run_dir = tr.run_dir;
+  if (run_dir.empty()) {
+    char tmpl[] = "/tmp/benchsim-XXXXXX";
+    if (mkdtemp(tmpl) == nullptr) throw std::runtime_error("cannot create a run directory in /tmp");
+    run_dir = tmpl;
+  } else {
+    fs::create_directories(run_dir);
+  }
+  run_dir = fs::absolute(run_dir);
+
+  BenchWorld world;
+  nlohmann::json endpoints = nlohmann::json::object();
+  std::unique_ptr<SimGpio> gpio;
+  std::unique_ptr<SimImuSerial> serial;
+  std::unique_ptr<SimImuCan> can;
+  std::unique_ptr<SimIioDevice> iio;
+  std::unique_ptr<SimTableServer> table;
+  if (tr.gpio.enabled) {
+    gpio = std::make_unique<SimGpio>(world, devices.gpio, (run_dir / "gpio.sock").string());
+    endpoints["gpio_socket"] = gpio->socket_path();
+  }
+  if (tr.imu_serial.enabled) {
+    serial = std::make_unique<SimImuSerial>(
+        tr.imu_serial.layout.empty() ? sweepbench::drivers::ImuFrameLayout::default_serial()
+                                     : sweepbench::drivers::ImuFrameLayout::load(tr.imu_serial.layout),
+        devices.faults.imu_serial, derive_seed(scenario.seed, 400));
+    endpoints["imu_serial_pty"] = serial->slave_path();
+  }
+  if (tr.imu_can.enabled) {
+    can = std::make_unique<SimImuCan>(
+        tr.imu_can.layout.empty() ? sweepbench::drivers::CanImuLayout::default_can()
+                                  : sweepbench::drivers::CanImuLayout::load(tr.imu_can.layout),
+        devices.faults.imu_can, (run_dir / "imu_can.sock").string());
+    endpoints["imu_can_socket"] = can->socket_path();
+  }
+  if (tr.iio.enabled) {
+    iio = std::make_unique<SimIioDevice>(world, scenario, devices,
+                                         (run_dir / "iio" / "iio:device0").string(),
+                                         (run_dir / "dev" / "iio:device0").string());
+    endpoints["iio_dir"] = iio->dir();
+    endpoints["iio_device"] = iio->device_path();
+  }
+  if (tr.modbus_tcp.enabled) {
+    table = std::make_unique<SimTableServer>(world, scenario, devices);
+    endpoints["modbus_tcp"] = {{"host", table->host()}, {"port", table->port()}};
+  }
+  SimImuDevice imu(world, scenario, serial.get(), can.get(), gpio.get());
+
+  // The truth of this run's whole chain over the scenario's sweep range: the same quantities as
+  // the offline truth.json (recording.h), plus the world's clock so clients can relate times.
+  const Truth truth(imu.simulator().chain(), scenario.imu_latency_s, scenario.reference.delay_s,
+                    scenario.reference.quantity, scenario.sweep.f_min_hz(),
+                    scenario.sweep.f_max_hz());
+  nlohmann::json truth_json = truth_to_json(truth);
+  truth_json["scenario"] = scenario.name;
+  truth_json["live"] = {{"epoch_monotonic_ns", world.epoch_ns()},
+                        {"imu_output_rate_nominal_hz", imu.simulator().output_rate_nominal_hz()},
+                        {"reference_rate_hz", scenario.reference.rate_hz}};
+  if (scenario.reference.adc)
+    truth_json["live"]["adc_scale_mv_per_lsb"] = scenario.reference.adc->scale_mv_per_lsb();
+  const fs::path truth_file = run_dir / "truth.json";
+  write_file_atomically(truth_file, truth_json.dump(2));
+  endpoints["truth"] = truth_file.string();
+
+  if (gpio) gpio->start();
+  if (iio) iio->start();
+  if (table) table->start();
+  imu.start();
+  const std::string line = endpoints.dump();
+  write_file_atomically(endpoints_file, line);
+  std::printf("%s\n", line.c_str());
+  std::fflush(stdout);
+
+  for (;;) {
+    timespec wait{0, 200'000'000};
+    const int sig = sigtimedwait(&quit, nullptr, &wait);
+    if (sig == SIGTERM || sig == SIGINT) break;
+  }
+  imu.stop();
+  if (table) table->stop();
+  if (iio) iio->stop();
+  if (gpio) gpio->stop();
+  std::fprintf(stderr, "benchsim: lateness %s\n", lateness_json("imu", imu.lateness()).c_str());
+  if (iio) std::fprintf(stderr, "benchsim: lateness %s\n", lateness_json("iio", iio->lateness()).c_str());
+  if (table)
+    std::fprintf(stderr, "benchsim: lateness %s\n", lateness_json("table", table->lateness()).c_str());
+  if (serial) {
+    const auto& s = serial->stats();
+    std::fprintf(stderr,
+                 "benchsim: imu_serial frames_sent %llu dropped_by_fault %llu corrupted %llu "
+                 "lost_queue_full %llu stalled %llu\n",
+                 static_cast<unsigned long long>(s.frames_sent),
+                 static_cast<unsigned long long>(s.frames_dropped_by_fault),
+                 static_cast<unsigned long long>(s.frames_corrupted),
+                 static_cast<unsigned long long>(s.frames_lost_full),
+                 static_cast<unsigned long long>(s.frames_stalled));
+  }
+  if (can) {
+    const auto& s = can->stats();
+    std::fprintf(stderr, "benchsim: imu_can samples_sent %llu frames_sent %llu lost_queue_full %llu\n",
+                 static_cast<unsigned long long>(s.samples_sent),
+                 static_cast<unsigned long long>(s.frames_sent),
+                 static_cast<unsigned long long>(s.frames_lost_full));
+  }
+  if (iio) {
+    const auto s = iio->stats();
+    std::fprintf(stderr, "benchsim: iio scans_sampled %llu written %llu overrun %llu\n",
+                 static_cast<unsigned long long>(s.scans_sampled),
+                 static_cast<unsigned long long>(s.scans_written),
+                 static_cast<unsigned long long>(s.scans_overrun));
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -38,8 +201,13 @@ int main(int argc, char** argv) {
   std::string scenario_path;
   std::string offline_out;
   app.add_option("--scenario", scenario_path, "scenario JSON (sim/scenarios/)")->required();
-  app.add_option("--offline-out", offline_out,
-                 "write reference.csv, response.csv and truth.json to this directory and exit");
+  std::string endpoints_out;
+  auto* offline = app.add_option(
+      "--offline-out", offline_out,
+      "write reference.csv, response.csv and truth.json to this directory and exit");
+  app.add_option("--endpoints", endpoints_out,
+                 "run the live bench; write where it listens to this JSON file")
+      ->excludes(offline);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -57,7 +225,8 @@ int main(int argc, char** argv) {
 
   try {
     if (!offline_out.empty()) return run_offline(scenario, offline_out);
-    std::fprintf(stderr, "benchsim: nothing to do: give --offline-out DIR\n");
+    if (!endpoints_out.empty()) return run_live(scenario, scenario_path, endpoints_out);
+    std::fprintf(stderr, "benchsim: nothing to do: give --offline-out DIR or --endpoints FILE\n");
     return 2;
   } catch (const std::invalid_argument& e) {
     // The simulators validate what the parser lets through (a ScenarioError is one of these):

@@ -1,0 +1,110 @@
+// The one physical world of a live benchsim run, on the host's CLOCK_MONOTONIC.
+//
+// World time t_s is seconds since the world's epoch (CLOCK_MONOTONIC when benchsim started);
+// monotonic_ns(t_s) turns it into the CLOCK_MONOTONIC ns clients see in timestamps. The table
+// is at rest until the Modbus server starts a sweep; every device (IMU, ADC, Modbus angle
+// readback) evaluates the same motion, so they all see one table.
+//
+// Motion is a list of episodes: a TableMotion (its own t = 0 at the episode's start) that may
+// be cut short by a stop, which fades it out with a raised cosine over stop_ramp_s:
+//   angle(t) = m.angle(t - t0) * c(t),  rate(t) = m.rate(t - t0) * c(t) + m.angle(t - t0) * c'(t)
+// so the rate stays the exact derivative of the angle. Changes take effect kControlLead_s in
+// the future, so no device ever has to revise a sample it already produced (devices simulate
+// up to "now" and at most one internal sample period beyond). Thread-safe: readers take an
+// immutable snapshot; writers replace it.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sim/scenario.h"
+#include "sim/table_model.h"
+
+namespace sweepbench::sim {
+
+inline constexpr double kControlLead_s = 0.02;
+
+std::int64_t monotonic_now_ns();
+
+class BenchWorld {
+ public:
+  // Epoch = now.
+  BenchWorld();
+  explicit BenchWorld(std::int64_t epoch_monotonic_ns) : epoch_ns_(epoch_monotonic_ns) {}
+
+  std::int64_t epoch_ns() const { return epoch_ns_; }
+  double now_s() const { return to_world_s(monotonic_now_ns()); }
+  double to_world_s(std::int64_t monotonic_ns) const {
+    return static_cast<double>(monotonic_ns - epoch_ns_) * 1e-9;
+  }
+  std::int64_t monotonic_ns(double t_s) const {
+    return epoch_ns_ + static_cast<std::int64_t>(t_s * 1e9 + (t_s >= 0 ? 0.5 : -0.5));
+  }
+
+  TableMotion::State table_state(double t_s) const;
+  // An AnalyticSignal of the world's table rate (deg/s), for the IMU; zero before t = 0.
+  AnalyticSignal rate_signal() const;
+
+  // Starts `motion` at now + kControlLead_s; returns that start time.
+  double start_motion(TableMotion motion);
+  // Fades the current motion out from now + kControlLead_s over ramp_s; returns when it is at
+  // rest (now + lead when nothing moves).
+  double stop_motion(double ramp_s);
+
+  // The e-stop input line: any thread may press it; the table polls the count.
+  void press_estop() { estop_presses_.fetch_add(1); }
+  std::uint64_t estop_presses() const { return estop_presses_.load(); }
+
+ private:
+  struct Episode {
+    double t_start_s;
+    std::shared_ptr<const TableMotion> motion;
+    double t_stop_s;  // infinity = runs to its end
+    double stop_ramp_s;
+  };
+  using Episodes = std::vector<Episode>;
+  std::shared_ptr<const Episodes> snapshot() const;
+
+  std::int64_t epoch_ns_;
+  mutable std::mutex mutex_;
+  std::shared_ptr<const Episodes> episodes_ = std::make_shared<Episodes>();
+  std::atomic<std::uint64_t> estop_presses_{0};
+};
+
+// Steady periodic wake-ups on CLOCK_MONOTONIC (clock_nanosleep, absolute deadlines), so a
+// worker's schedule does not drift with its own run time. When a wake-up is late the worker
+// catches up (it processes everything due by now); when it falls more than kMaxBehind periods
+// behind, the schedule is moved to now and the skipped ticks are counted.
+class SteadyTicker {
+ public:
+  static constexpr int kMaxBehind = 50;
+
+  struct Lateness {
+    std::uint64_t ticks = 0;
+    std::uint64_t late_ticks = 0;     // woke more than one period after the deadline
+    std::uint64_t skipped_ticks = 0;  // dropped from the schedule after falling behind
+    std::int64_t max_late_ns = 0;
+    double mean_late_ns = 0.0;
+  };
+
+  explicit SteadyTicker(std::int64_t period_ns);
+  // Sleeps until the next deadline (returns at once when late).
+  void wait();
+  const Lateness& lateness() const { return lateness_; }
+  std::int64_t period_ns() const { return period_ns_; }
+
+ private:
+  std::int64_t period_ns_;
+  std::int64_t next_ns_;
+  double late_sum_ns_ = 0.0;
+  Lateness lateness_;
+};
+
+std::string lateness_json(const std::string& device, const SteadyTicker::Lateness& l);
+
+}  // namespace sweepbench::sim

@@ -1,0 +1,147 @@
+#include "sim/scenario_devices.h"
+
+#include <filesystem>
+
+#include "sim/json_fields.h"
+
+namespace sweepbench::sim {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+
+JsonField bool_field(std::string key, bool& out) {
+  return {std::move(key), [&out](const json& v, const std::string& p) {
+            if (!v.is_boolean()) fail_at(p, "must be true or false");
+            out = v.get<bool>();
+          }};
+}
+
+// A device section: an object enables it (with its options), false disables it.
+FieldReader device_section(bool& enabled, std::vector<JsonField> options) {
+  return [&enabled, options = std::move(options)](const json& v, const std::string& p) {
+    if (v.is_boolean()) {
+      enabled = v.get<bool>();
+      return;
+    }
+    if (!v.is_object()) fail_at(p, "must be an object (enabled, with options) or false");
+    enabled = true;
+    read_object(v, p, options);
+  };
+}
+
+// A layout/map file: absolute, else relative to the scenario's folder, else to the source tree.
+std::string resolve_file(const std::string& file, const std::string& base_dir,
+                         const std::string& path) {
+  if (file.empty()) return file;
+  const fs::path f(file);
+  if (f.is_absolute()) {
+    if (!fs::exists(f)) fail_at(path, "no such file '" + file + "'");
+    return file;
+  }
+  for (const fs::path& dir : {fs::path(base_dir), fs::path(SWEEPBENCH_SOURCE_DIR)}) {
+    if (fs::exists(dir / f)) return (dir / f).string();
+  }
+  fail_at(path, "no such file '" + file + "' (looked in " + base_dir + " and " +
+                    SWEEPBENCH_SOURCE_DIR + ")");
+}
+
+void read_stream_faults(const json& v, const std::string& p, ImuStreamFaults& f, bool serial) {
+  std::vector<JsonField> fields = {
+      uint64_field("drop_every_n", f.drop_every_n),
+      number_field("stall_at_s", f.stall_at_s, NumberRange::non_negative()),
+      number_field("stall_s", f.stall_s, NumberRange::positive()),
+      number_field("close_at_s", f.close_at_s, NumberRange::non_negative())};
+  if (serial) {
+    fields.push_back(uint64_field("corrupt_every_n", f.corrupt_every_n));
+    fields.push_back(uint64_field("garbage_every_n", f.garbage_every_n));
+    fields.push_back(integer_field("garbage_bytes", f.garbage_bytes, 1, 256));
+  }
+  read_object(v, p, fields);
+}
+
+}  // namespace
+
+DeviceScenario parse_device_scenario(const Scenario& scenario, const std::string& base_dir) {
+  DeviceScenario d;
+  DeviceTransports& t = d.transports;
+  const bool has_adc =
+      scenario.reference.quantity == ReferenceQuantity::angle && scenario.reference.adc;
+  t.iio.enabled = has_adc;
+
+  if (!scenario.transports.is_null()) {
+    read_object(
+        scenario.transports, "transports",
+        {string_field("run_dir", t.run_dir, true),
+         {"modbus_tcp", device_section(t.modbus_tcp.enabled,
+                                       {string_field("host", t.modbus_tcp.host, true),
+                                        integer_field("port", t.modbus_tcp.port, 0, 65535),
+                                        string_field("register_map", t.modbus_tcp.register_map,
+                                                     true)})},
+         {"imu_serial",
+          device_section(t.imu_serial.enabled, {string_field("layout", t.imu_serial.layout, true)})},
+         {"imu_can",
+          device_section(t.imu_can.enabled, {string_field("layout", t.imu_can.layout, true)})},
+         {"iio", device_section(t.iio.enabled, {integer_field("buffer_length",
+                                                              t.iio.buffer_length, 2, 1 << 20)})},
+         {"gpio", device_section(t.gpio.enabled, {})}});
+    t.modbus_tcp.register_map =
+        resolve_file(t.modbus_tcp.register_map, base_dir, "transports.modbus_tcp.register_map");
+    t.imu_serial.layout = resolve_file(t.imu_serial.layout, base_dir, "transports.imu_serial.layout");
+    t.imu_can.layout = resolve_file(t.imu_can.layout, base_dir, "transports.imu_can.layout");
+    if (t.iio.enabled && !has_adc)
+      fail_at("transports.iio",
+              "needs reference.quantity \"angle\" with reference.adc (the IIO device is the "
+              "angle-feedback ADC)");
+  }
+
+  DeviceFaults& f = d.faults;
+  if (!scenario.faults.is_null()) {
+    read_object(
+        scenario.faults, "faults",
+        {object_field("modbus",
+                      [&f](const json& v, const std::string& p) {
+                        read_object(
+                            v, p,
+                            {uint64_field("exception_at_request", f.modbus.exception_at_request),
+                             integer_field("exception_code", f.modbus.exception_code, 1, 255),
+                             uint64_field("stall_at_request", f.modbus.stall_at_request),
+                             number_field("stall_s", f.modbus.stall_s, {0.0, 60.0, true}),
+                             uint64_field("drop_at_request", f.modbus.drop_at_request)});
+                      }),
+         object_field("table",
+                      [&f](const json& v, const std::string& p) {
+                        read_object(v, p,
+                                    {bool_field("refuse_start", f.table.refuse_start),
+                                     number_field("fault_after_start_s",
+                                                  f.table.fault_after_start_s,
+                                                  NumberRange::non_negative())});
+                      }),
+         object_field("imu_serial",
+                      [&f](const json& v, const std::string& p) {
+                        read_stream_faults(v, p, f.imu_serial, true);
+                      }),
+         object_field("imu_can",
+                      [&f](const json& v, const std::string& p) {
+                        read_stream_faults(v, p, f.imu_can, false);
+                      }),
+         object_field("adc", [&f](const json& v, const std::string& p) {
+           read_object(v, p,
+                       {number_field("overrun_at_s", f.adc.overrun_at_s,
+                                     NumberRange::non_negative()),
+                        number_field("overrun_s", f.adc.overrun_s, NumberRange::positive())});
+         })});
+  }
+
+  if (!scenario.gpio.is_null()) {
+    read_object(scenario.gpio, "gpio",
+                {number_field("estop_at_s", d.gpio.estop_at_s, NumberRange::non_negative()),
+                 bool_field("imu_strobe", d.gpio.imu_strobe)});
+    if (!t.gpio.enabled && (d.gpio.imu_strobe || d.gpio.estop_at_s != kNever))
+      fail_at("gpio", "needs transports.gpio enabled");
+  }
+  return d;
+}
+
+}  // namespace sweepbench::sim

@@ -1,0 +1,114 @@
+// benchsim's own scenario sections: which live devices to expose ("transports"), what to break
+// ("faults") and the sim GPIO lines ("gpio"). The signal layer keeps these sections opaque
+// (scenario.h); they are read here with the same strict rules (json_fields.h): unknown keys,
+// wrong types and out-of-range values throw ScenarioError naming the JSON path, e.g.
+//   "scenario: faults.imu_serial.drop_every_n: must be an integer >= 1".
+// The schema with every default is in docs/benchsim.md.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string>
+
+#include "sim/scenario.h"
+
+namespace sweepbench::sim {
+
+inline constexpr double kNever = std::numeric_limits<double>::infinity();
+
+struct ModbusTcpTransport {
+  bool enabled = true;
+  std::string host = "127.0.0.1";
+  int port = 0;  // 0 = pick a free port (reported in the endpoints file)
+  std::string register_map;  // file; empty = the shipped generic map
+};
+
+struct ImuSerialTransport {
+  bool enabled = true;
+  std::string layout;  // config/imus/*.json; empty = the DESIGN.md default frame
+};
+
+struct ImuCanTransport {
+  bool enabled = false;
+  std::string layout;  // config/imus/*-can.json; empty = the DESIGN.md default layout
+};
+
+struct IioTransport {
+  bool enabled = false;  // default: on when the reference is an angle through an ADC
+  int buffer_length = 4096;  // initial buffer/length, scans (the client may change it)
+};
+
+struct GpioTransport {
+  bool enabled = true;
+};
+
+struct DeviceTransports {
+  // Where sockets, ptys' links, the IIO tree and the truth go; empty = a fresh
+  // /tmp/benchsim-XXXXXX directory.
+  std::string run_dir;
+  ModbusTcpTransport modbus_tcp;
+  ImuSerialTransport imu_serial;
+  ImuCanTransport imu_can;
+  IioTransport iio;
+  GpioTransport gpio;
+};
+
+// Request numbers count every Modbus request the server receives since it started, from 1;
+// 0 = never. Times are seconds of world time (0 = benchsim's start) unless named otherwise.
+struct ModbusFaults {
+  std::uint64_t exception_at_request = 0;
+  int exception_code = 4;  // SLAVE_OR_SERVER_FAILURE
+  std::uint64_t stall_at_request = 0;
+  double stall_s = 1.0;  // the reply to that request comes this late
+  std::uint64_t drop_at_request = 0;  // the connection is closed instead of replying
+};
+
+struct TableFaults {
+  bool refuse_start = false;             // every start -> fault servo_fault, no motion
+  double fault_after_start_s = kNever;   // servo fault this long after a start (mid-sweep)
+};
+
+// Frame numbers count frames of the IMU output from 1 (output index + 1).
+struct ImuStreamFaults {
+  std::uint64_t drop_every_n = 0;     // every n-th frame/sample is not sent
+  std::uint64_t corrupt_every_n = 0;  // serial: one payload byte flipped (bad CRC)
+  std::uint64_t garbage_every_n = 0;  // serial: garbage_bytes random bytes before the frame
+  int garbage_bytes = 7;
+  double stall_at_s = kNever;  // nothing is sent in [stall_at_s, stall_at_s + stall_s)
+  double stall_s = 0.5;
+  double close_at_s = kNever;  // the stream is closed for good
+};
+
+struct AdcFaults {
+  // Scans sampled in [overrun_at_s, overrun_at_s + overrun_s) are lost, as when the kernel
+  // buffer overflows; the reader sees a gap in the timestamps.
+  double overrun_at_s = kNever;
+  double overrun_s = 0.1;
+};
+
+struct DeviceFaults {
+  ModbusFaults modbus;
+  TableFaults table;
+  ImuStreamFaults imu_serial;
+  ImuStreamFaults imu_can;
+  AdcFaults adc;
+};
+
+struct GpioSpec {
+  double estop_at_s = kNever;  // an e-stop edge at this world time
+  bool imu_strobe = false;     // publish an edge per IMU output sample
+};
+
+struct DeviceScenario {
+  DeviceTransports transports;
+  DeviceFaults faults;
+  GpioSpec gpio;
+};
+
+// Reads scenario.transports, .faults and .gpio (null = all defaults). Relative layout and map
+// paths are resolved against `base_dir` (the scenario file's folder) and then the source tree.
+// Throws ScenarioError naming the path.
+DeviceScenario parse_device_scenario(const Scenario& scenario, const std::string& base_dir);
+
+}  // namespace sweepbench::sim

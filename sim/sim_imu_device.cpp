@@ -1,0 +1,55 @@
+#include "sim/sim_imu_device.h"
+
+#include <algorithm>
+
+namespace sweepbench::sim {
+
+SimImuDevice::SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSerial* serial,
+                           SimImuCan* can, SimGpio* gpio)
+    : world_(world),
+      scenario_(scenario),
+      // Same seed streams as the offline recording (recording.cpp), so a live run and an
+      // offline one of the same scenario share their noise realisations.
+      imu_(scenario.imu, world.rate_signal(), derive_seed(scenario.seed, 1), 0.0),
+      jitter_(derive_seed(scenario.seed, 3)),
+      serial_(serial),
+      can_(can),
+      gpio_(gpio) {}
+
+SimImuDevice::~SimImuDevice() { stop(); }
+
+void SimImuDevice::start() { thread_ = std::thread([this] { run(); }); }
+
+void SimImuDevice::stop() {
+  stopping_ = true;
+  if (thread_.joinable()) thread_.join();
+}
+
+void SimImuDevice::run() {
+  const double out_period_s = 1.0 / imu_.output_rate_nominal_hz();
+  const auto tick_ns = static_cast<std::int64_t>(std::min(1e-3, out_period_s) * 1e9);
+  SteadyTicker ticker(tick_ns);
+  const bool strobe = gpio_ != nullptr && gpio_->strobe_enabled();
+  while (!stopping_) {
+    ticker.wait();
+    const double now = world_.now_s();
+    imu_.advance_to(now, [&](const ImuOutputSample& s) {
+      const double jitter = scenario_.imu_jitter_s * (2.0 * jitter_.uniform() - 1.0);
+      queue_.push_back(Queued{s.host_time_s + scenario_.imu_latency_s + jitter, s});
+      if (strobe) {
+        gpio_->publish_edge("imu_strobe", "rising", world_.monotonic_ns(s.host_time_s),
+                            static_cast<std::uint64_t>(s.index));
+      }
+      ++samples_;
+    });
+    if (can_ != nullptr) can_->poll_clients();
+    while (!queue_.empty() && queue_.front().send_s <= now) {
+      if (serial_ != nullptr) serial_->send(queue_.front().sample, now);
+      if (can_ != nullptr) can_->send(queue_.front().sample, now);
+      queue_.pop_front();
+    }
+    lateness_ = ticker.lateness();
+  }
+}
+
+}  // namespace sweepbench::sim

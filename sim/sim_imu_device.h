@@ -1,0 +1,55 @@
+// The live IMU: one ImuSimulator on BenchWorld's motion, running from power-on (world t = 0)
+// in its own thread, its output sent over the serial pty and/or the CAN socket, with the
+// scenario's transport latency and jitter (each frame leaves at its sample instant +
+// imu.latency_s + uniform[-jitter_s, +jitter_s], never before the sample exists), and one
+// strobe edge per sample on the sim GPIO when enabled.
+#pragma once
+
+#include <atomic>
+#include <deque>
+#include <memory>
+#include <thread>
+
+#include "sim/bench_world.h"
+#include "sim/imu_model.h"
+#include "sim/scenario.h"
+#include "sim/sim_gpio.h"
+#include "sim/sim_imu_can.h"
+#include "sim/sim_imu_serial.h"
+
+namespace sweepbench::sim {
+
+class SimImuDevice {
+ public:
+  // serial, can, gpio may be null. Ticks every 1 ms (or the output period if shorter).
+  SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSerial* serial, SimImuCan* can,
+               SimGpio* gpio);
+  ~SimImuDevice();
+  void start();
+  void stop();
+  const ImuSimulator& simulator() const { return imu_; }
+  const SteadyTicker::Lateness& lateness() const { return lateness_; }
+  std::uint64_t samples() const { return samples_.load(); }
+
+ private:
+  struct Queued {
+    double send_s;
+    ImuOutputSample sample;
+  };
+  void run();
+
+  BenchWorld& world_;
+  const Scenario& scenario_;
+  ImuSimulator imu_;
+  RandomSource jitter_;
+  SimImuSerial* serial_;
+  SimImuCan* can_;
+  SimGpio* gpio_;
+  std::deque<Queued> queue_;
+  std::thread thread_;
+  std::atomic<bool> stopping_{false};
+  std::atomic<std::uint64_t> samples_{0};
+  SteadyTicker::Lateness lateness_;
+};
+
+}  // namespace sweepbench::sim

@@ -1,0 +1,96 @@
+// The simulated vibration table: a Modbus TCP server (libmodbus) serving a register map of the
+// generic protocol (drivers/register_map.h, DESIGN.md), moving BenchWorld's table.
+//
+// Behaviour (one worker thread; select() over the listening socket and every client, waking
+// at least every 5 ms to refresh the input registers):
+//  - command (holding): acted on at each write of a nonzero value, then read back as 0.
+//    start: parameters are checked (bad_parameters, then amplitude/rate/accel/frequency limits
+//    at the worst point of the sweep, TableMotion::nominal_peaks); beyond them the table goes
+//    to fault with that fault_code and does not move. A start while running, faulted or
+//    e-stopped is ignored. stop: fades out over the scenario's ramp_s, state stays running
+//    until at rest, then idle. reset_fault: fault/e-stopped -> idle, fault_code 0. e-stop
+//    (command 4 or the GPIO e-stop line): stops within 50 ms, state e-stopped, fault_code 6.
+//    Any other value: fault bad_parameters.
+//  - input registers: state, fault_code, heartbeat (+1 per 100 ms of world time, wraps),
+//    current_freq_hz, elapsed_s (since the start command's motion origin; held after the end),
+//    angle_deg (world angle + the scenario's feedback noise), the table's limits.
+//  - Magic holding registers for fault injection (like libmodbus's unit-test server); they
+//    act on the NEXT request the server receives, from any client:
+//      100 inject: 1 reply with exception (code in 101, default 4), 2 stall the reply by
+//          register 102 ms (default 1000), 3 close the connection without replying,
+//          4 servo fault now (fault_code 7, the table drops out within 50 ms);
+//    the scenario's faults.modbus does the same by request number, faults.table by time.
+#pragma once
+
+#include <modbus/modbus.h>
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+#include <thread>
+
+#include "drivers/register_map.h"
+#include "sim/bench_world.h"
+#include "sim/noise.h"
+#include "sim/scenario.h"
+#include "sim/scenario_devices.h"
+
+namespace sweepbench::sim {
+
+inline constexpr int kMagicInjectRegister = 100;
+inline constexpr int kMagicExceptionCodeRegister = 101;
+inline constexpr int kMagicStallMsRegister = 102;
+
+class SimTableServer {
+ public:
+  // Binds and listens (throws std::runtime_error naming host:port on failure); serving starts
+  // with start().
+  SimTableServer(BenchWorld& world, const Scenario& scenario, const DeviceScenario& devices);
+  ~SimTableServer();
+  SimTableServer(const SimTableServer&) = delete;
+  SimTableServer& operator=(const SimTableServer&) = delete;
+
+  int port() const { return port_; }
+  const std::string& host() const { return host_; }
+  void start();
+  void stop();
+  const SteadyTicker::Lateness& lateness() const { return lateness_; }
+  std::uint64_t requests() const { return requests_.load(); }
+
+ private:
+  enum class Pending : std::uint16_t { none = 0, exception = 1, stall = 2, drop = 3 };
+  void run();
+  void refresh_inputs(double t_s);
+  void act_on_command(std::uint16_t command, double t_s);
+  void start_sweep(double t_s);
+  void enter_fault(drivers::TableFault fault, double t_s);
+  double holding(std::string_view point) const;
+  void set_input(std::string_view point, double value);
+
+  BenchWorld& world_;
+  const Scenario& scenario_;
+  DeviceScenario devices_;
+  drivers::RegisterMap map_;
+  std::string host_;
+  int port_ = 0;
+  modbus_t* ctx_ = nullptr;
+  modbus_mapping_t* mapping_ = nullptr;
+  int listen_fd_ = -1;
+  std::thread thread_;
+  std::atomic<bool> stopping_{false};
+  std::atomic<std::uint64_t> requests_{0};
+  SteadyTicker::Lateness lateness_;
+
+  // Table state (worker thread only).
+  drivers::TableState state_ = drivers::TableState::idle;
+  drivers::TableFault fault_ = drivers::TableFault::none;
+  std::optional<TableMotion> motion_;
+  double motion_t0_s_ = 0.0;
+  double at_rest_s_ = 0.0;  // while stopping: when the motion has faded out
+  bool stopping_motion_ = false;
+  double last_elapsed_s_ = 0.0;
+  std::uint64_t estops_seen_ = 0;
+  RandomSource feedback_noise_;
+};
+
+}  // namespace sweepbench::sim
