@@ -1,6 +1,7 @@
 #include "sim/recording.h"
 
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -8,6 +9,7 @@
 #include <memory>
 #include <numbers>
 #include <stdexcept>
+#include <string_view>
 
 namespace sweepbench::sim {
 namespace {
@@ -119,20 +121,28 @@ nlohmann::json truth_to_json(const Truth& t) {
 void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesystem::path& file) {
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(file.c_str(), "wb"), &std::fclose);
   if (!f) write_error(file, errno);
-  // One buffer-sized chunk at a time: printf-formatting is the cost, not the I/O.
+  // Formatting is the cost, not the I/O: std::to_chars with a precision formats exactly as
+  // printf's %.9f / %.9g in the C locale, several times faster.
   std::vector<char> buf(1 << 16);
   std::size_t used = 0;
   auto flush = [&]() {
     if (used && std::fwrite(buf.data(), 1, used, f.get()) != used) write_error(file, errno);
     used = 0;
   };
-  used = static_cast<std::size_t>(std::snprintf(buf.data(), buf.size(), "t_s,value\n"));
+  constexpr std::string_view kHeader = "t_s,value\n";
+  std::memcpy(buf.data(), kHeader.data(), kHeader.size());
+  used = kHeader.size();
   for (const auto& s : samples) {
-    if (buf.size() - used < 64) flush();
-    const int n =
-        std::snprintf(buf.data() + used, buf.size() - used, "%.9f,%.9g\n", s.t_s, s.value);
-    if (n < 0 || static_cast<std::size_t>(n) >= buf.size() - used) write_error(file, EOVERFLOW);
-    used += static_cast<std::size_t>(n);
+    if (buf.size() - used < 128) flush();
+    char* p = buf.data() + used;
+    char* const end = buf.data() + buf.size();
+    auto r = std::to_chars(p, end, s.t_s, std::chars_format::fixed, 9);
+    if (r.ec != std::errc{} || r.ptr == end) write_error(file, EOVERFLOW);
+    *r.ptr++ = ',';
+    r = std::to_chars(r.ptr, end, s.value, std::chars_format::general, 9);
+    if (r.ec != std::errc{} || r.ptr == end) write_error(file, EOVERFLOW);
+    *r.ptr++ = '\n';
+    used = static_cast<std::size_t>(r.ptr - buf.data());
   }
   flush();
   if (std::fflush(f.get()) != 0) write_error(file, errno);

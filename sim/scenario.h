@@ -1,6 +1,6 @@
 // A simulated bench scenario: the physical world of one test (sweep, table, reference channel,
 // IMU), read from JSON with strict validation. The schema, every field, its default and unit:
-// sim/scenarios/README.md.
+// docs/scenario.md.
 //
 // Sections the signal layer does not interpret ("transports", "faults", "gpio") are accepted as
 // JSON objects and kept as they are for benchsim to read (with the helpers of json_fields.h);

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <numbers>
@@ -153,6 +154,35 @@ TEST(Recording, CsvAndTruthJsonHaveTheAnalyzeFormat) {
   fs::remove_all(dir);
 }
 
+TEST(Recording, CsvLinesAreExactlyPrintfFormatted) {
+  // The writer's fast formatting must equal "%.9f,%.9g" byte for byte.
+  std::vector<TimedValue> samples = {{0.0, 0.0},
+                                     {0.0005, -0.0},
+                                     {1e-10, 1e-300},
+                                     {247.9975, 1e21},
+                                     {3.25, -12345.6789123},
+                                     {1.5, 1.4e-5},
+                                     {0.1234567895, 123456789.5},
+                                     {12.0, 10.0}};
+  RandomSource r(3);
+  for (int i = 0; i < 20000; ++i)
+    samples.push_back({r.uniform() * 300.0, (r.normal()) * std::pow(10.0, r.uniform() * 12 - 8)});
+  const fs::path file = fs::temp_directory_path() / "sweepbench_csv_format_test.csv";
+  write_samples_csv(samples, file);
+  std::ifstream in(file);
+  std::string line;
+  ASSERT_TRUE(std::getline(in, line));
+  EXPECT_EQ(line, "t_s,value");
+  for (const auto& s : samples) {
+    char expect[128];
+    std::snprintf(expect, sizeof expect, "%.9f,%.9g", s.t_s, s.value);
+    ASSERT_TRUE(std::getline(in, line));
+    ASSERT_EQ(line, expect);
+  }
+  EXPECT_FALSE(std::getline(in, line));
+  fs::remove(file);
+}
+
 TEST(Recording, WriteFailureNamesTheFile) {
   try {
     write_samples_csv({{0.0, 1.0}}, "/nonexistent-dir/x/reference.csv");
@@ -175,14 +205,20 @@ TEST(Recording, AngleReferenceIsInDegrees) {
 
 TEST(Recording, PaperScenarioGeneratesQuickly) {
   const Scenario sc = load_scenario(kScenarioDir / "paper.json");
+  // CPU time, not wall time: other builds may share the machine.
+  const std::clock_t c0 = std::clock();
   const auto t0 = std::chrono::steady_clock::now();
   const Recording rec = simulate_recording(sc);
-  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("paper.json (%.0f s of motion): %zu reference + %zu response samples in %.3f s\n",
-              sc.sweep.total_duration_s(), rec.reference.size(), rec.response.size(), secs);
+  const double wall_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double cpu_s = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+  std::printf(
+      "paper.json (%.0f s of motion): %zu reference + %zu response samples in %.3f s CPU (%.3f s "
+      "wall)\n",
+      sc.sweep.total_duration_s(), rec.reference.size(), rec.response.size(), cpu_s, wall_s);
   EXPECT_EQ(rec.response.size(), static_cast<std::size_t>(sc.sweep.total_duration_s() * 400.0) + 1);
 #if defined(NDEBUG) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
-  EXPECT_LT(secs, 2.0);
+  EXPECT_LT(cpu_s, 2.0);
 #endif
 }
 
