@@ -19,12 +19,6 @@ constexpr double kNoiseOffsetSigmas = 6.0;
 double rate_window_s(double f_hz) { return std::max(0.5, 8.0 / f_hz); }
 double knot_lag_s(double f_hz) { return 6.0 / f_hz; }
 
-double wrap_deg(double deg) {
-  double w = std::remainder(deg, 360.0);
-  if (w <= -180.0) w += 360.0;
-  return w;
-}
-
 double nyquist_hz(const StreamGrid& g) { return 0.5 / g.dt_s; }
 
 // Checked before any member that depends on the options is built.
@@ -401,15 +395,16 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   const double b_resp = ridge(resp, false);
   const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle, 0.0);
   const Reading r_resp = read(response_, f_hz, b_resp, sigma, false, 0.0);
+  // Phase: both channels at the response's ridge instant (the sweep's own phase cancels there).
+  const Reading r_ref_at_resp = read(reference_, f_hz, b_resp, sigma, angle, 0.0);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
+  const std::complex<double> ref_rate_at_resp = angle ? r_ref_at_resp.c.dw_db : r_ref_at_resp.c.w;
   p.t_s = b_ref;
   p.t_response_s = b_resp;
   p.coverage = std::min(r_ref.c.coverage, r_resp.c.coverage);
-  if (std::abs(ref_rate) > 0.0) {
+  if (std::abs(ref_rate) > 0.0 && std::abs(ref_rate_at_resp) > 0.0) {
     p.mag_db = 20.0 * std::log10(std::abs(r_resp.c.w) / std::abs(ref_rate));
-    const double phase_rad =
-        std::arg(r_resp.c.w) - std::arg(ref_rate) - kTwoPi * f_hz * (b_resp - b_ref);
-    p.phase_deg = wrap_deg(phase_rad * 180.0 / std::numbers::pi);
+    p.phase_deg = std::arg(r_resp.c.w / ref_rate_at_resp) * 180.0 / std::numbers::pi;
     p.ratio = p.raw_ratio =
         std::polar(std::pow(10.0, p.mag_db / 20.0), p.phase_deg * std::numbers::pi / 180.0);
   }

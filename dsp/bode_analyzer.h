@@ -10,9 +10,12 @@
 //    reference's measured instantaneous frequency at b_k. The ratio of two coefficients taken at
 //    the same instant and scale is H(f_inst) whatever the wavelet's own spectral weight is.
 //  - paper: each channel's own maximum of |W| over time at the scale of f_k, as the paper does;
-//    the point is given the scale's frequency. Reading each channel's phase at its own maximum
-//    would include the sweep's phase advance between the two instants, so the carrier advance
-//    2*pi*f_k*(b_resp - b_ref) is removed. Kept for comparison with the paper.
+//    magnitude = ratio of the two maxima, and the point is given the scale's frequency. The
+//    paper does not say how two phases read at different instants (seconds apart in a slow
+//    sweep) are compared; the raw difference includes the sweep's own phase advance between
+//    them (tens of radians). We read the phase of both channels at the response's maximum,
+//    which gives the phase of H at the frequency swept then: too little lag where the response
+//    falls, as the paper's -40.544 vs -41.300 deg. Kept for comparison with the paper.
 //
 // Windows: for same_instant the default window is chirp-matched, sigma_t = 1/sqrt(2*pi*|df/dt|)
 // (equal spread in time and frequency for the local sweep rate), held between w0_min and w0_max;

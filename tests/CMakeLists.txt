@@ -9,15 +9,25 @@ function(sweepbench_add_test_dir dir libs label)
     target_link_libraries(test_${dir} PRIVATE ${libs} GTest::gtest GTest::gtest_main GTest::gmock)
     target_compile_definitions(test_${dir} PRIVATE
       SWEEPBENCH_BINARY_DIR="${PROJECT_BINARY_DIR}")
+    set_target_properties(test_${dir} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
     gtest_discover_tests(test_${dir} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
   endif()
 endfunction()
+
+# Shared by the accuracy suite and the main job's report: comparison with exact truth.
+add_library(sweepbench_test_support STATIC support/accuracy_check.cpp)
+target_include_directories(sweepbench_test_support PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(sweepbench_test_support PUBLIC sweepbench_daemon sweepbench_sim)
+
+# Prints the paper's Table 1 with truth from a scenario and results from `sweepbench analyze`.
+add_executable(accuracy_report tools/accuracy_report.cpp)
+target_link_libraries(accuracy_report PRIVATE sweepbench_test_support CLI11::CLI11)
 
 sweepbench_add_test_dir(dsp "sweepbench_dsp" unit)
 sweepbench_add_test_dir(sim "sweepbench_sim" unit)
 sweepbench_add_test_dir(drivers "sweepbench_drivers;sweepbench_sim" unit)
 sweepbench_add_test_dir(daemon "sweepbench_daemon;sweepbench_sim" unit)
-sweepbench_add_test_dir(accuracy "sweepbench_daemon;sweepbench_sim" accuracy)
+sweepbench_add_test_dir(accuracy "sweepbench_test_support" accuracy)
 sweepbench_add_test_dir(e2e "sweepbench_daemon;sweepbench_sim" e2e)
 
 if(SWEEPBENCH_BENCHMARKS AND NOT SWEEPBENCH_SANITIZE)
