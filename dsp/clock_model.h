@@ -4,32 +4,36 @@
 //
 // Model, per segment (see Steps):
 //   t_s(index) = offset_s + period_s * (index - index_ref)
-// index_ref is the mean index of the segment's samples, so offset_s and period_s are
-// uncorrelated estimates and offset_uncertainty_s is the smallest the model can give. Times may
-// be large (CLOCK_MONOTONIC or Unix seconds ~1e9 s) or small: fits work on index - index_ref and
-// t - t_origin_s (the segment's first timestamp); at 1e9 s a double resolves 0.12 us, which then
-// limits the inputs and time_s() alike.
+// index_ref is the mean index of the segment's samples, so offset_s and period_s are (nearly)
+// uncorrelated and offset_uncertainty_s is the smallest the model can give. Times may be large
+// (CLOCK_MONOTONIC, or Unix seconds ~1.7e9 s) or small: fits work on index - index_ref and
+// t - t_origin_s (the segment's first timestamp); at 1.7e9 s a double resolves 0.24 us, which
+// then limits the inputs and time_s() alike.
 //
 // Delay models (ClockFitOptions::delay_model):
 //   symmetric  timestamp = true time + zero-mean jitter (strobe/interrupt stamps). Tukey
-//              biweight M-estimate by iteratively reweighted least squares, scale
-//              sigma = 1.4826 * MAD of the residuals; points beyond outlier_threshold_sigma *
-//              sigma get weight zero and are counted as outliers. 1-sigma uncertainties use the
-//              M-estimator sandwich formula, so they stay honest for non-Gaussian jitter.
+//              biweight M-estimate, scale sigma = 1.4826 * MAD of the residuals; points beyond
+//              outlier_threshold_sigma * sigma get weight zero and count as outliers. Converged
+//              by IRLS on an evenly spaced subsample of <= 8192 points, then Newton steps on all
+//              points (usually one). 1-sigma uncertainties from the M-estimator sandwich
+//              formula, so they stay honest for non-Gaussian jitter (tested: Gaussian, uniform).
 //   one_sided  timestamp = true time + latency, latency >= its minimum (arrival over USB,
 //              serial, network). The model is the lower envelope: the line minimising the sum
 //              of residuals while lying below every kept point, i.e. the lower-convex-hull edge
-//              above the mean index (O(N)). Its error shrinks like 1/N, not 1/sqrt(N). Rare
-//              points earlier than the envelope would pull it down: the lowest
-//              one_sided_trim_fraction of points (at least one when the fraction is > 0) are
-//              excluded and counted as outliers, which lifts the envelope by about that
-//              quantile of the delays (1e-4 * mean delay for exponential delays).
-//              Uncertainties are empirical: g = (k-th smallest residual)/k (k = 32) estimates
-//              the mean gap between the lowest delays, 1/(density at the minimum * N), and
-//                offset_uncertainty_s = sqrt(1 + n_trimmed^2) * g
-//                period_uncertainty_s = 2 * g / (index span / 2)
-//              (constants from simulation with exponential delays: RMS error, bias included,
-//              since envelope errors are one-signed: the envelope is never below the truth).
+//              above the mean index. Its error shrinks like 1/N, not 1/sqrt(N). O(N): the hull
+//              is built only from points within a band of a robust line, and accepted when it
+//              stays inside that band, which proves every other point lies above it.
+//              Rare points earlier than possible would pull the envelope down: the lowest
+//              one_sided_trim_fraction of points (at least one if the fraction is > 0) are
+//              set aside; those that then lie within (count + 3) gaps (see below) of the
+//              envelope of the others are put back, iterating, so without early points the
+//              trim costs almost nothing. Points set aside for good count as outliers.
+//              Uncertainties are empirical: g = (32nd smallest residual) / 32 estimates the
+//              mean gap between the lowest delays, 1 / (delay density at the minimum * N), and
+//                offset_uncertainty_s = 3 * g,  period_uncertainty_s = 5 * g / (index span / 2)
+//              are RMS errors, bias included (envelope errors are one-signed: late), calibrated
+//              by simulation with exponential delays and the default trim; conservative by
+//              ~30% without trimming.
 //
 // Fixed latency: no fit can separate a constant latency from the offset. offset_s is the
 // timestamp a sample would get with the mean (symmetric) or minimum (one_sided) delay; the
@@ -39,12 +43,17 @@
 // relative to the index (clock step, stream dropped and resumed with a host-side counter).
 // A decrease of the index always starts a new segment (counter_reset). Time jumps are found
 // as change points of the residuals of a first fit: the difference of the means of the W
-// residuals before and after each sample (residuals clipped at the outlier threshold), compared
-// with its own noise (step_threshold_sigma); the location is refined by least squares within
-// the window. Segments are refitted and searched again until no step is found. A step needs W
-// samples on both sides to be seen; runs shorter than that end up as outliers. The smallest
-// step found reliably is about step_threshold_sigma * sqrt(2 / W) * jitter (1.5 jitter at the
-// defaults). Wrap-around of a short hardware counter looks like a counter reset: unwrap first.
+// residuals after and before each sample (residuals clipped at the outlier threshold),
+// compared with its own noise (step_threshold_sigma); the location is refined by least
+// squares within the window. Segments are refitted and searched again until no step is
+// found. A step needs W samples on both sides to be seen; runs shorter than that end up as
+// outliers. The smallest step found reliably is about step_threshold_sigma * sqrt(2 / W) *
+// jitter (1.5 jitter at the defaults). Wrap-around of a short hardware counter looks like a
+// counter reset: unwrap first. The search rides along the fitting pass, so it costs ~1 ns per
+// sample.
+//
+// Cost: O(N), 2-3 passes over the data plus work on subsamples; 500k samples take ~5 ms of
+// CPU on the 2-core development VM (tests/dsp/test_clock_model.cpp measures it).
 //
 // Errors: std::invalid_argument for malformed input (sizes differ, non-finite values, fewer
 // than two samples, bad options) naming what is wrong. Pure: no I/O, no threads, no globals.
@@ -66,7 +75,9 @@ struct ClockFitOptions {
   std::optional<double> nominal_period_s;
   // symmetric: Tukey cut-off and outlier flag, in units of the MAD-based sigma.
   double outlier_threshold_sigma = 5.0;
-  // one_sided: fraction of the lowest points excluded as "earlier than possible" outliers.
+  // one_sided: fraction of the lowest points set aside as possibly "earlier than possible";
+  // those that turn out to sit on the envelope of the others are put back. Must exceed the
+  // fraction of early points to expect. 0 disables.
   double one_sided_trim_fraction = 1e-4;
   bool detect_steps = true;
   // Samples averaged on each side of a candidate step (W), and the detection threshold in
@@ -77,15 +88,15 @@ struct ClockFitOptions {
 
 // One straight-line clock fit.
 struct ClockLine {
-  double index_ref = 0.0;     // mean index of the samples fitted
-  double t_origin_s = 0.0;    // first timestamp of the segment; fits are relative to it
-  double offset_s = 0.0;      // model time at index_ref (= t_origin_s + offset_from_origin_s)
+  double index_ref = 0.0;   // mean index of the samples fitted
+  double t_origin_s = 0.0;  // first timestamp of the segment; fits are relative to it
+  double offset_s = 0.0;    // model time at index_ref (= t_origin_s + offset_from_origin_s)
   double offset_from_origin_s = 0.0;
-  double period_s = 0.0;      // host seconds per index step
-  double drift_ppm = 0.0;     // (period_s / reference - 1) * 1e6, see ClockFitOptions
-  double residual_rms_s = 0.0;     // RMS residual of the used points
-  double residual_median_s = 0.0;  // ~0 symmetric; one_sided: typical delay above the minimum
-  double jitter_s = 0.0;           // 1.4826 * MAD of the used points' residuals
+  double period_s = 0.0;              // host seconds per index step
+  double drift_ppm = 0.0;             // (period_s / reference - 1) * 1e6, see ClockFitOptions
+  double residual_rms_s = 0.0;        // RMS residual of the used points
+  double residual_median_s = 0.0;     // ~0 symmetric; one_sided: typical delay above the minimum
+  double jitter_s = 0.0;              // 1.4826 * MAD of the used points' residuals
   double offset_uncertainty_s = 0.0;  // 1 sigma, at index_ref
   double period_uncertainty_s = 0.0;  // 1 sigma; infinite if the period was not fitted
   std::size_t n_used = 0;
@@ -147,26 +158,33 @@ struct InferIndexOptions {
   double max_ambiguous_fraction = 0.01;
   // More lost than this fraction of the slots: the stream is more likely slower than it looks.
   double max_lost_fraction = 0.5;
+  // Within any 1024 consecutive samples, more than this fraction of the steps skipping slots is
+  // sustained loss (a rate change, an irregular stream), not a dropout.
+  double max_local_skip_fraction = 0.5;
 };
 
 struct InferredIndex {
-  std::vector<double> index;  // integer-valued, index[0] = 0, strictly increasing
-  double period_s = 0.0;      // least-squares period over the whole stream
-  std::size_t n_lost = 0;     // empty slots between the first and the last sample
-  std::size_t n_gaps = 0;     // runs of consecutive empty slots
-  double jitter_s = 0.0;      // 1.4826 * MAD of residuals from the local clock lines
+  std::vector<double> index;            // integer-valued, index[0] = 0, strictly increasing
+  double period_s = 0.0;                // least-squares period over the whole stream
+  std::size_t n_lost = 0;               // empty slots between the first and the last sample
+  std::size_t n_gaps = 0;               // runs of consecutive empty slots
+  double jitter_s = 0.0;                // 1.4826 * MAD of residuals from the local clock lines
   double worst_residual_periods = 0.0;  // max |residual| / period: margin to 0.5 (ambiguity)
 };
 
 // Sample indices for a stream that comes with timestamps only (CSV files). Estimates the period
-// (median of differences, refined by a periodogram of the arrival phases over the first
-// samples), then assigns each sample the slot nearest its time on a clock line fitted to the
-// preceding ~1000 samples (cumulative, so single differences never decide: arrival jitter up
-// to +-40% of the period and gaps of thousands of periods are assigned correctly), and finally
-// re-checks every sample against lines centred on it. Tracks drift and slow wander. O(N).
+// (median of differences, then a periodogram of the arrival phases over a first chunk, which
+// gaps do not disturb), then assigns each sample the slot nearest its time on a clock line
+// fitted to the ~1000 samples already assigned next to it (cumulative, so single differences
+// never decide), and re-checks every sample against a line centred on it until nothing
+// changes. Tested: arrival jitter up to +-40% of the period (uniform) with gaps of 1000
+// periods, +-4% with gaps of 20000; drift and slow wander (+-5 ppm) are tracked. The rounding
+// window is centred on the middle of the arrival spread, so one-sided delays may approach a
+// period; two samples in one slot are resolved by moving the worse one into a free neighbour
+// slot (counted as ambiguous). O(N); only the output is per-sample storage.
 // Throws std::invalid_argument("timestamps are not a uniform stream: ...") when times do not
-// increase, no period dominates, samples fall between or into the same slots, or too many
-// slots are empty.
+// increase or are not finite, no period dominates, samples fall between slots or two into one,
+// too many slots are empty, or slots are skipped persistently (a rate change).
 InferredIndex infer_sample_indices(std::span<const double> t_s,
                                    const InferIndexOptions& options = {});
 
