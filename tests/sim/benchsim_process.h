@@ -1,0 +1,156 @@
+// Runs benchsim as a child process for tests that talk to it as independent clients.
+#pragma once
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace sweepbench::sim::testing {
+
+inline std::string benchsim_binary() { return std::string(SWEEPBENCH_BINARY_DIR) + "/sim/benchsim"; }
+
+// A scratch directory removed at the end of the test.
+class ScratchDir {
+ public:
+  ScratchDir() {
+    char tmpl[] = "/tmp/benchsim-test-XXXXXX";
+    if (mkdtemp(tmpl) == nullptr) throw std::runtime_error("mkdtemp failed");
+    path_ = tmpl;
+  }
+  ~ScratchDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  const std::filesystem::path& path() const { return path_; }
+  std::filesystem::path write(const std::string& name, const std::string& text) const {
+    std::ofstream(path_ / name) << text;
+    return path_ / name;
+  }
+
+ private:
+  std::filesystem::path path_;
+};
+
+struct RunResult {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+// Runs benchsim to completion with `args`, capturing stdout and stderr.
+inline RunResult run_benchsim(const std::vector<std::string>& args, const ScratchDir& dir) {
+  const auto out_file = dir.path() / "stdout.txt";
+  const auto err_file = dir.path() / "stderr.txt";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int o = open(out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int e = open(err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(o, 1);
+    dup2(e, 2);
+    std::vector<char*> argv;
+    std::string bin = benchsim_binary();
+    argv.push_back(bin.data());
+    std::vector<std::string> copy = args;
+    for (auto& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(bin.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  RunResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::stringstream o, e;
+  o << std::ifstream(out_file).rdbuf();
+  e << std::ifstream(err_file).rdbuf();
+  r.out = o.str();
+  r.err = e.str();
+  return r;
+}
+
+// benchsim in live mode; the endpoints are parsed once it listens. SIGTERM at destruction.
+class LiveBenchsim {
+ public:
+  LiveBenchsim(const std::string& scenario_json, const ScratchDir& dir) : dir_(dir) {
+    const auto scenario = dir.write("scenario.json", scenario_json);
+    const auto endpoints = dir.path() / "endpoints.json";
+    err_file_ = dir.path() / "live-stderr.txt";
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int e = open(err_file_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int o = open("/dev/null", O_WRONLY);
+      dup2(o, 1);
+      dup2(e, 2);
+      execl(benchsim_binary().c_str(), "benchsim", "--scenario", scenario.c_str(), "--endpoints",
+            endpoints.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    for (int i = 0; i < 200 && !std::filesystem::exists(endpoints); ++i) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        throw std::runtime_error("benchsim exited early: " + stderr_text());
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    std::ifstream in(endpoints);
+    if (!in) throw std::runtime_error("benchsim wrote no endpoints: " + stderr_text());
+    in >> endpoints_;
+  }
+  ~LiveBenchsim() { terminate(); }
+  // SIGTERM and wait; returns the exit code.
+  int terminate() {
+    if (pid_ <= 0) return exit_code_;
+    kill(pid_, SIGTERM);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    return exit_code_;
+  }
+  const nlohmann::json& endpoints() const { return endpoints_; }
+  std::string stderr_text() const {
+    std::stringstream s;
+    s << std::ifstream(err_file_).rdbuf();
+    return s.str();
+  }
+
+ private:
+  const ScratchDir& dir_;
+  std::filesystem::path err_file_;
+  pid_t pid_ = -1;
+  int exit_code_ = -1;
+  nlohmann::json endpoints_;
+};
+
+// A short scenario: a 2 s log sweep 2-40 Hz, IMU 2 kHz internal / 400 Hz out, ADC angle 2 kHz.
+inline nlohmann::json short_scenario() {
+  return nlohmann::json::parse(R"({
+    "name": "benchsim-test",
+    "seed": 7,
+    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 2,
+              "preroll_s": 0.3, "postroll_s": 0.2},
+    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
+              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
+                         "f_max_hz": 100}},
+    "reference": {"quantity": "angle", "rate_hz": 2000,
+                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
+    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
+            "decimation": 5},
+    "transports": {"imu_can": {}, "iio": {}},
+    "gpio": {}
+  })");
+}
+
+}  // namespace sweepbench::sim::testing
