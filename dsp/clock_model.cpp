@@ -6,7 +6,6 @@
 #include <limits>
 #include <numbers>
 #include <optional>
-#include <queue>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -229,7 +228,7 @@ void tukey_converge(const SegmentView& v, Line& line, double& sigma, double thre
 }
 
 // Full-data sums of the Tukey M-estimate at a line: psi' and psi moments give the Newton step,
-// psi^2 moments the sandwich covariance. Branch-free: one pass is memory-bound.
+// psi^2 moments the sandwich covariance. Branch-free; ~3 ns per sample, flop-bound.
 struct TukeySums {
   double a0 = 0, a1 = 0, a2 = 0;  // sum psi' * {1, x, x^2}
   double g0 = 0, g1 = 0;          // sum psi * {1, x}
@@ -330,8 +329,8 @@ class JumpScanner {
         center_(center_s),
         half_range_(options.outlier_threshold_sigma * scale_s),
         threshold_sigma_(options.step_threshold_sigma),
-        store_above_(0.5 * options.step_threshold_sigma * scale_s * std::sqrt(2.0 / double(w)) *
-                     double(w)),
+        store_above_(0.5 * options.step_threshold_sigma * scale_s *
+                     std::sqrt(2.0 / static_cast<double>(w)) * static_cast<double>(w)),
         max_hits_(n / 16),
         spread_stride_(stride_for(n - 2 * w + 1, kQuickSubsample)) {
     std::size_t size = 1;
@@ -389,7 +388,7 @@ class JumpScanner {
   }
 
   // After all n residuals. Positions of steps; `complete` false if the provisional threshold
-  // was not below the final one (the caller then rescans with find_time_jumps).
+  // was not below the final one or too many positions exceeded it (finish_scan then rescans).
   std::vector<std::size_t> finish(const SegmentView& v, const Line& line,
                                   std::vector<double>& buffer, bool& complete) {
     evaluate(n_ - w_, after_ - before_);
@@ -534,12 +533,12 @@ std::vector<std::size_t> finish_scan(std::optional<JumpScanner>& scanner, const 
                                      const ClockFitOptions& options, std::vector<double>& buffer) {
   bool complete = false;
   std::vector<std::size_t> jumps;
+  std::optional<double> store_above;  // a threshold already established, for the rescan
   if (scanner && max_line_gap(v, scan_line, final_line) <= moved_tolerance_s) {
     jumps = scanner->finish(v, scan_line, buffer, complete);
+    if (complete) return jumps;
+    if (scanner->final_threshold() > 0.0) store_above = scanner->final_threshold();
   }
-  if (complete) return jumps;
-  std::optional<double> store_above;
-  if (scanner) store_above = scanner->final_threshold();
   scanner = make_scanner(v, sub, final_line, options, buffer);
   if (!scanner) return {};
   if (store_above) scanner->rescan_storing_above(*store_above);
@@ -1047,6 +1046,83 @@ ClockFit fit_clock(std::span<const double> index, std::span<const double> t_s,
     }
     work = std::move(next);
     if (!split) break;
+  }
+
+  // A boundary found on residuals of a fit that straddled the step can be off by a few
+  // samples, and for one_sided a few samples on the wrong side of a step down are
+  // "impossible" early points that drag the envelope down. So refine each time-jump boundary
+  // within +-W, using lines fitted away from it and the model's own loss, and refit both sides.
+  if (options.detect_steps) {
+    const std::size_t w = options.step_window;
+    auto refit = [&](WorkSegment& s) {
+      const SegmentView v = view_of(s);
+      s.fitted = has_two_distinct_indices(v);
+      if (s.fitted) s.line = fit_segment(v, false).line;
+    };
+    auto line_away = [&](std::size_t first, std::size_t count, const ClockLine& whole) {
+      if (count < 2 * w + 3) return whole;
+      const SegmentView v =
+          make_view(index.subspan(first, count), t_s.subspan(first, count), first);
+      return has_two_distinct_indices(v) ? fit_segment(v, false).line : whole;
+    };
+    auto loss = [&](const ClockLine& line, std::size_t i) {
+      const double r = t_s[i] - line.time_s(index[i]);
+      if (options.delay_model == DelayModel::symmetric) {
+        const double c = options.outlier_threshold_sigma * line.jitter_s;
+        return std::min(r * r, c * c);
+      }
+      return r >= 0.0 ? r : -1e3 * r;  // below the envelope: (nearly) impossible
+    };
+    // Splits made while a fit still straddled a real step can be spurious: merge neighbours
+    // whose jump is below what the search could have detected at all.
+    for (std::size_t k = 1; k < work.size();) {
+      WorkSegment& a = work[k - 1];
+      const WorkSegment& b = work[k];
+      if (b.reset_before || !a.fitted || !b.fitted) {
+        ++k;
+        continue;
+      }
+      const double at = index[b.first];
+      const double jump = std::abs(b.line.time_s(at) - a.line.time_s(at));
+      const double detectable = options.step_threshold_sigma *
+                                std::max(a.line.jitter_s, b.line.jitter_s) *
+                                std::sqrt(2.0 / static_cast<double>(w));
+      if (jump >= detectable) {
+        ++k;
+        continue;
+      }
+      a.count += b.count;
+      work.erase(work.begin() + static_cast<std::ptrdiff_t>(k));
+      refit(work[k - 1]);
+    }
+    for (std::size_t k = 1; k < work.size(); ++k) {
+      WorkSegment& a = work[k - 1];
+      WorkSegment& b = work[k];
+      if (b.reset_before || !a.fitted || !b.fitted) continue;
+      const std::size_t p = b.first, end = b.first + b.count;
+      const std::size_t lo = p - std::min(w, a.count - 1);  // both sides keep a sample
+      const std::size_t hi = p + std::min(w, b.count - 1);
+      const ClockLine before = line_away(a.first, lo - a.first, a.line);
+      const ClockLine after = line_away(hi, end - hi, b.line);
+      // cost(s): samples [lo, s) on `before`, [s, hi) on `after`.
+      double cost = 0.0;
+      for (std::size_t i = lo; i < hi; ++i) cost += loss(after, i);
+      double best_cost = cost;
+      std::size_t best = lo;
+      for (std::size_t split = lo + 1; split <= hi; ++split) {
+        cost += loss(before, split - 1) - loss(after, split - 1);
+        if (cost < best_cost) {
+          best_cost = cost;
+          best = split;
+        }
+      }
+      if (best == p) continue;
+      a.count = best - a.first;
+      b.first = best;
+      b.count = end - best;
+      refit(a);
+      refit(b);
+    }
   }
 
   ClockFit result;

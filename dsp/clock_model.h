@@ -46,11 +46,15 @@
 // residuals after and before each sample (residuals clipped at the outlier threshold),
 // compared with its own noise (step_threshold_sigma); the location is refined by least
 // squares within the window. Segments are refitted and searched again until no step is
-// found. A step needs W samples on both sides to be seen; runs shorter than that end up as
-// outliers. The smallest step found reliably is about step_threshold_sigma * sqrt(2 / W) *
-// jitter (1.5 jitter at the defaults). Wrap-around of a short hardware counter looks like a
-// counter reset: unwrap first. The search rides along the fitting pass, so it costs ~1 ns per
-// sample.
+// found; splits whose jump is below the detectable size are merged back, and each boundary is
+// then refined within +-W using lines fitted away from it (one_sided: a few samples on the
+// wrong side of a step down would be "impossible" early points for the envelope). A step
+// needs W samples on both sides to be seen; shorter runs end up as outliers. Detection limit
+// (measured, 20k samples): 50% at ~1.6 x jitter, >95% from 2 x jitter at the defaults; it
+// scales as 1/sqrt(step_window), so raise that to see smaller steps in long streams. None
+// false in 4 x 12 streams of 500k samples (Gaussian, uniform, exponential, 5% wild points).
+// Wrap-around of a short hardware counter looks like a counter reset: unwrap first. The search
+// rides along the fitting pass, so it costs ~1 ns per sample.
 //
 // Cost: O(N), 2-3 passes over the data plus work on subsamples; 500k samples take ~5 ms of
 // CPU on the 2-core development VM (tests/dsp/test_clock_model.cpp measures it).
