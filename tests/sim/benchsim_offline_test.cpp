@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <fstream>
 
+#include "sim/scenario.h"
+#include "sim/scenario_devices.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::sim::testing {
@@ -45,6 +47,36 @@ TEST(BenchsimOffline, BadDeviceSectionNamesThePath) {
   const RunResult r = run_benchsim({"--scenario", scenario, "--endpoints", dir.path() / "e.json"}, dir);
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("faults.imu_serial.drop_evry_n"), std::string::npos) << r.err;
+}
+
+TEST(BenchsimScenarios, EveryShippedScenarioParsesWithItsDeviceSections) {
+  int n = 0;
+  for (const auto& e :
+       std::filesystem::directory_iterator(std::filesystem::path(SWEEPBENCH_SOURCE_DIR) / "sim/scenarios")) {
+    if (e.path().extension() != ".json") continue;
+    SCOPED_TRACE(e.path().string());
+    const Scenario sc = load_scenario(e.path());
+    EXPECT_NO_THROW(parse_device_scenario(sc, e.path().parent_path().string()));
+    ++n;
+  }
+  EXPECT_GE(n, 8);
+}
+
+TEST(BenchsimScenarios, DeviceSectionErrorsNameTheJsonPath) {
+  auto j = short_scenario();
+  j["transports"] = {{"modbus_tcp", {{"port", 70000}}}};
+  Scenario sc = parse_scenario(j);
+  try {
+    parse_device_scenario(sc, ".");
+    FAIL() << "accepted port 70000";
+  } catch (const ScenarioError& e) {
+    EXPECT_NE(std::string(e.what()).find("transports.modbus_tcp.port"), std::string::npos) << e.what();
+  }
+  j = short_scenario();
+  j["reference"] = {{"quantity", "rate"}, {"rate_hz", 2000}};
+  j["transports"] = {{"iio", nlohmann::json::object()}};
+  sc = parse_scenario(j);
+  EXPECT_THROW(parse_device_scenario(sc, "."), ScenarioError) << "iio without an ADC";
 }
 
 }  // namespace
