@@ -127,99 +127,13 @@ void BodeAnalyzer::compute_ready(bool final) {
     if (!final && available < data_needed_until_s(f, b)) break;
     BodePoint p = options_.method == BodeMethod::paper ? compute_paper(f) : compute_same_instant(f, b);
     judge(p);
-    computed_.push_back(std::move(p));
-    ++next_to_compute_;
-  }
-  emit_ready(final);
-}
-
-namespace {
-// Neighbours on each side used for the derivatives of the response curve (envelope correction).
-constexpr std::size_t kStencilHalf = 6;
-
-// Least-squares quadratic R(w) ~ a + b (w - w0) + c (w - w0)^2 through the given points; returns
-// dR/dw = b and d2R/dw2 = 2c at w0. A fit over several points keeps the point-to-point scatter
-// of the raw ratios out of the derivatives (which the correction multiplies). False if singular.
-bool quadratic_derivatives(std::span<const double> w, std::span<const std::complex<double>> r,
-                           double w0, std::complex<double>* d1, std::complex<double>* d2) {
-  // Normal equations in x = (w - w0) / scale for conditioning.
-  double scale = 0.0;
-  for (double wi : w) scale = std::max(scale, std::abs(wi - w0));
-  if (!(scale > 0.0) || w.size() < 3) return false;
-  double m[3][3] = {};
-  std::complex<double> rhs[3] = {};
-  for (std::size_t i = 0; i < w.size(); ++i) {
-    const double x = (w[i] - w0) / scale;
-    const double p[3] = {1.0, x, x * x};
-    for (int j = 0; j < 3; ++j) {
-      for (int k = 0; k < 3; ++k) m[j][k] += p[j] * p[k];
-      rhs[j] += p[j] * r[i];
-    }
-  }
-  // Solve by Cramer's rule (3x3).
-  auto det3 = [](const double a[3][3]) {
-    return a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
-           a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
-           a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
-  };
-  const double det = det3(m);
-  if (std::abs(det) < 1e-12) return false;
-  std::complex<double> coef[3];
-  for (int c = 0; c < 3; ++c) {
-    // Replace column c by rhs: det is linear in that column, so split real and imaginary parts.
-    double re[3][3], im[3][3];
-    for (int j = 0; j < 3; ++j)
-      for (int k = 0; k < 3; ++k) {
-        re[j][k] = k == c ? rhs[j].real() : m[j][k];
-        im[j][k] = k == c ? rhs[j].imag() : m[j][k];
-      }
-    coef[c] = std::complex<double>(det3(re), det3(im)) / det;
-  }
-  *d1 = coef[1] / scale;
-  *d2 = 2.0 * coef[2] / (scale * scale);
-  return true;
-}
-}  // namespace
-
-void BodeAnalyzer::emit_ready(bool final) {
-  // Point i is emitted once kStencilHalf points above it are known (or at the end), so that the
-  // envelope correction can use neighbours on both sides.
-  while (next_to_emit_ < computed_.size() &&
-         (next_to_emit_ + kStencilHalf < computed_.size() || final)) {
-    BodePoint p = computed_[next_to_emit_];
-    if (options_.method == BodeMethod::same_instant && p.valid) {
-      std::array<double, 2 * kStencilHalf + 1> w;
-      std::array<std::complex<double>, 2 * kStencilHalf + 1> r;
-      std::size_t n = 0;
-      const std::size_t lo = next_to_emit_ >= kStencilHalf ? next_to_emit_ - kStencilHalf : 0;
-      const std::size_t hi = std::min(computed_.size() - 1, next_to_emit_ + kStencilHalf);
-      for (std::size_t i = lo; i <= hi; ++i) {
-        if (!computed_[i].valid) continue;
-        w[n] = kTwoPi * computed_[i].f_hz;
-        r[n] = computed_[i].raw_ratio;
-        ++n;
-      }
-      std::complex<double> dr_dw, d2r_dw2;
-      if (n >= 4 && quadratic_derivatives(std::span<const double>(w.data(), n),
-                                          std::span<const std::complex<double>>(r.data(), n),
-                                          kTwoPi * p.f_hz, &dr_dw, &d2r_dw2)) {
-        const std::complex<double> j(0.0, 1.0);
-        const std::complex<double> dh_ds = -j * dr_dw;  // d/ds = -j d/dw on s = j w
-        const std::complex<double> d2h_ds2 = -d2r_dw2;
-        const std::complex<double> dD_db = j * kTwoPi * p.sweep_rate_hz_per_s;
-        p.ratio = p.raw_ratio - p.envelope_rate_per_s * dh_ds - 0.5 * dD_db * d2h_ds2;
-        p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
-        p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
-      }
-    }
     ready_.push_back(std::move(p));
-    ++next_to_emit_;
+    ++next_to_compute_;
   }
 }
 
 BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f_hz, double b_s,
-                                         double sigma_t_s, bool derivative,
-                                         double sweep_rate_hz_per_s) const {
+                                         double sigma_t_s, bool derivative) const {
   // The pair averages are weak anti-alias filters: broadband events (the abrupt start or end of a
   // record) alias into a coarse level. Windows reaching within 8 sigma of an end read level 0.
   const bool near_end = b_s - 8.0 * sigma_t_s < stream.grid().t0_s || b_s + 8.0 * sigma_t_s > stream.t_end_s();
@@ -243,15 +157,30 @@ BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f
   Reading r;
   r.c = c[0];
   if (level > 0 && std::abs(c[0].w) > 0.0) {
-    // W_l = G(D) W with G(D) = prod cosh(d_i D), D = W'/W; then W' = W_l'/G - (ln G)' W and
-    // W'' = W_l''/G - 2 (ln G)' W' - (ln G)'^2 W, with (ln G)' from dD/db ~ j 2 pi df/dt.
+    // W_l = G(D) W with G(D) = prod cosh(d_i D), D = W'/W; with L = (ln G)' (from the measured
+    // dD/db; (ln G)'' neglected), 1/G has derivatives (-L)^k / G, and by Leibniz
+    // W^(n) = sum_k C(n, k) W_l^(k) (-L)^(n-k) / G.
     const std::complex<double> d_log = c[0].dw_db / c[0].w;
+    const std::complex<double> d_log_rate = c[0].d2w_db2 / c[0].w - d_log * d_log;
     const std::complex<double> g = stream.gain(level, d_log);
-    const std::complex<double> l1 =
-        stream.log_gain_rate(level, d_log, std::complex<double>(0.0, kTwoPi * sweep_rate_hz_per_s));
-    r.c.w = c[0].w / g;
-    r.c.dw_db = c[0].dw_db / g - l1 * r.c.w;
-    r.c.d2w_db2 = c[0].d2w_db2 / g - 2.0 * l1 * r.c.dw_db - l1 * l1 * r.c.w;
+    const std::complex<double> m = -stream.log_gain_rate(level, d_log, d_log_rate);
+    const std::array<std::complex<double>, 5> wl{c[0].w, c[0].dw_db, c[0].d2w_db2, c[0].d3w_db3,
+                                                 c[0].d4w_db4};
+    std::array<std::complex<double>, 5> wt{};
+    constexpr int kBinomial[5][5] = {{1}, {1, 1}, {1, 2, 1}, {1, 3, 3, 1}, {1, 4, 6, 4, 1}};
+    for (int order = 0; order < 5; ++order) {
+      std::complex<double> sum = 0.0, power = 1.0;
+      for (int k = order; k >= 0; --k) {  // power = m^(order - k)
+        sum += static_cast<double>(kBinomial[order][k]) * wl[k] * power;
+        power *= m;
+      }
+      wt[order] = sum / g;
+    }
+    r.c.w = wt[0];
+    r.c.dw_db = wt[1];
+    r.c.d2w_db2 = wt[2];
+    r.c.d3w_db3 = wt[3];
+    r.c.d4w_db4 = wt[4];
   }
   double sum_sq = 0.0;
   for (std::size_t i = 1; i < n; ++i) {
@@ -272,6 +201,28 @@ void BodeAnalyzer::fill_quality(BodePoint& p, std::complex<double> ref_rate, dou
   // Complex noise of relative size rel: each quadrature carries rel/sqrt(2).
   p.mag_sigma_db = 20.0 / std::numbers::ln10 * rel / std::numbers::sqrt2;
   p.phase_sigma_deg = 180.0 / std::numbers::pi * rel / std::numbers::sqrt2;
+}
+
+std::complex<double> BodeAnalyzer::envelope_corrected(
+    BodePoint& p, const std::array<std::complex<double>, 4>& x,
+    const std::array<std::complex<double>, 3>& y) {
+  // x: reference-rate coefficient and its first three b-derivatives; y: the response's and its
+  // first two. D = x'/x and its derivatives; R = y/x and its derivatives.
+  const std::complex<double> q1 = x[1] / x[0], q2 = x[2] / x[0], q3 = x[3] / x[0];
+  const std::complex<double> d = q1;
+  const std::complex<double> d1 = q2 - d * d;
+  const std::complex<double> d2 = q3 - q2 * d - 2.0 * d * d1;
+  const std::complex<double> r = y[0] / x[0];
+  const std::complex<double> r1 = y[1] / x[0] - r * d;
+  const std::complex<double> r2 = y[2] / x[0] - 2.0 * r1 * d - r * q2;
+  p.envelope_rate_per_s = std::real(d);
+  // Along the sweep R(b) = H(D) + D'/2 H''(D), so to leading order R' = H_s D' and
+  // R'' = H_ss D'^2 + H_s D'' (the D'' term matters: H_s ~ tau H dwarfs H_ss ~ tau^2 H). While
+  // the sweep dwells D' vanishes, and so does the correction.
+  if (!(std::abs(d1) > 1e-9 * std::norm(d))) return r;
+  const std::complex<double> h_s = r1 / d1;
+  const std::complex<double> h_ss = (r2 - h_s * d2) / (d1 * d1);
+  return r - std::real(d) * h_s - 0.5 * d1 * h_ss;
 }
 
 BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
@@ -301,8 +252,8 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
     f_read = f_hz;
   }
   // Read both channels at the same instant and scale.
-  const Reading r_ref = read(reference_, f_read, b_s, sigma, angle, rate);
-  const Reading r_resp = read(response_, f_read, b_s, sigma, false, rate);
+  const Reading r_ref = read(reference_, f_read, b_s, sigma, angle);
+  const Reading r_resp = read(response_, f_read, b_s, sigma, false);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
 
   BodePoint p;
@@ -319,12 +270,14 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
   p.coverage = std::min(r_ref.c.coverage, r_resp.c.coverage);
   p.sweep_rate_hz_per_s = rate;
   if (std::abs(ref_rate) > 0.0) {
-    p.ratio = p.raw_ratio = r_resp.c.w / ref_rate;
+    p.raw_ratio = r_resp.c.w / ref_rate;
+    const MorletCoefficient& c = r_ref.c;
+    const std::array<std::complex<double>, 4> x =
+        angle ? std::array<std::complex<double>, 4>{c.dw_db, c.d2w_db2, c.d3w_db3, c.d4w_db4}
+              : std::array<std::complex<double>, 4>{c.w, c.dw_db, c.d2w_db2, c.d3w_db3};
+    p.ratio = envelope_corrected(p, x, {r_resp.c.w, r_resp.c.dw_db, r_resp.c.d2w_db2});
     p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
     p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
-    // Envelope slope of the reference-rate coefficient: Re(d ln W / db).
-    const std::complex<double> d_ref_rate = angle ? r_ref.c.d2w_db2 : r_ref.c.dw_db;
-    p.envelope_rate_per_s = std::real(d_ref_rate / ref_rate);
   }
   fill_quality(p, ref_rate, r_ref.noise, r_resp.c.w, r_resp.noise);
   return p;
@@ -393,10 +346,10 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   }
   const double b_ref = ridge(ref, angle);
   const double b_resp = ridge(resp, false);
-  const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle, 0.0);
-  const Reading r_resp = read(response_, f_hz, b_resp, sigma, false, 0.0);
+  const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle);
+  const Reading r_resp = read(response_, f_hz, b_resp, sigma, false);
   // Phase: both channels at the response's ridge instant (the sweep's own phase cancels there).
-  const Reading r_ref_at_resp = read(reference_, f_hz, b_resp, sigma, angle, 0.0);
+  const Reading r_ref_at_resp = read(reference_, f_hz, b_resp, sigma, angle);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
   const std::complex<double> ref_rate_at_resp = angle ? r_ref_at_resp.c.dw_db : r_ref_at_resp.c.w;
   p.t_s = b_ref;

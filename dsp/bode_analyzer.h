@@ -21,21 +21,24 @@
 // (equal spread in time and frequency for the local sweep rate), held between w0_min and w0_max;
 // a fixed w0 can be forced. paper uses w0 = 5 unless told otherwise.
 //
-// Envelope correction (same_instant): along a sweep the reference's coefficient |W(b)| is not
-// constant (the window's response to the chirp changes with the local sweep rate; an angle's
-// amplitude falls as the frequency rises), and the response's coefficient is the reference's seen
-// through H, i.e. delayed by H's group delay. To first order, with D = d ln W_ref / db =
-// eps + j*w and s = j*w,
-//     R = W_resp / W_ref = H + eps * dH/ds + (1/2) * dD/db * d2H/ds2,   dD/db ~ j*2*pi*df/dt,
-// so the analyser subtracts the two terms, with dH/ds and d2H/ds2 taken from the neighbouring
-// points' raw ratios (central differences in w). Uncorrected, the first term is a magnitude bias
-// of eps * group delay (2e-4 dB for 1.25 ms in a 60 s sweep); the second a phase bias of about
-// (1/2) * (d w/dt) * (group delay)^2.
+// Envelope correction (same_instant): the response's coefficient is the reference's seen
+// through H: W_resp(b) = integral h(s) W_ref(b - s) ds exactly, and along a sweep W_ref(b - s) is
+// not W_ref(b) times a phase (its envelope slopes as the window meets the chirp, an angle's
+// amplitude falls with frequency). With D = d ln W_ref / db = eps + j w and s = j w, to first
+// order in the sweep
+//     R = W_resp / W_ref = H + eps * dH/ds + (1/2) * dD/db * d2H/ds2,
+// and, differentiating along the sweep, R' = dH/ds * D', R'' = d2H/ds2 * D'^2 + dH/ds * D''.
+// Every quantity
+// is measured in the point's own window (the coefficients carry their b-derivatives), so the
+// analyser subtracts the two terms per point. Uncorrected, the first is a magnitude bias of
+// eps * group delay (2e-4 dB for 1.25 ms in a 60 s sweep), the second a phase bias of about
+// (1/2) * Im D' * (group delay)^2, large at a sharp resonance.
 //
 // Angle reference: its rate coefficient is dW/db (exactly the coefficient of d(angle)/dt), so no
 // finite difference and no j*2*pi*f approximation of a non-stationary signal is involved.
 #pragma once
 
+#include <array>
 #include <complex>
 #include <span>
 #include <string>
@@ -117,15 +120,16 @@ class BodeAnalyzer {
     MorletCoefficient c;  // W, dW/db, d2W/db2 of the stream itself (level gain divided out)
     double noise = 0.0;   // noise level in the same units as the (rate) coefficient
   };
-  // Reads at the coarsest pyramid level that suits f and sigma (see multirate_stream.h);
-  // sweep_rate_hz_per_s enters the level-gain correction of the derivatives.
+  // Reads at the coarsest pyramid level that suits f and sigma (see multirate_stream.h).
   Reading read(const MultirateStream& stream, double f_hz, double b_s, double sigma_t_s,
-               bool derivative, double sweep_rate_hz_per_s) const;
+               bool derivative) const;
   static void fill_quality(BodePoint& p, std::complex<double> ref_rate, double ref_noise,
                            std::complex<double> resp, double resp_noise);
   void judge(BodePoint& p) const;
   void trim();
-  void emit_ready(bool final);
+  static std::complex<double> envelope_corrected(BodePoint& p,
+                                                 const std::array<std::complex<double>, 4>& x,
+                                                 const std::array<std::complex<double>, 3>& y);
 
   BodeOptions options_;
   MultirateStream reference_;
@@ -135,8 +139,6 @@ class BodeAnalyzer {
   std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index
   std::size_t next_to_schedule_ = 0;
   std::size_t next_to_compute_ = 0;
-  std::vector<BodePoint> computed_;  // every point so far (raw ratios), by target index
-  std::size_t next_to_emit_ = 0;     // emitted once its upper neighbour exists (for the derivative)
   std::vector<BodePoint> ready_;
   std::size_t peak_buffered_ = 0;
   bool finished_ = false;

@@ -38,6 +38,8 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
   std::array<double, K> s0r{}, s0i{};  // sum x k
   double s1r = 0.0, s1i = 0.0;         // sum x k u   (frequency 0)
   double s2r = 0.0, s2i = 0.0;         // sum x k u^2 (frequency 0)
+  double s3r = 0.0, s3i = 0.0;         // sum x k u^3 (frequency 0)
+  double s4r = 0.0, s4i = 0.0;         // sum x k u^4 (frequency 0)
   double weight_present = 0.0;
   constexpr std::ptrdiff_t kBlock = 256;
   for (std::ptrdiff_t block = n_lo; block <= n_hi; block += kBlock) {
@@ -66,8 +68,14 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
         const double tur = tr * u, tui = ti * u;
         s1r += tur;
         s1i += tui;
-        s2r += tur * u;
-        s2i += tui * u;
+        const double tuur = tur * u, tuui = tui * u;
+        s2r += tuur;
+        s2i += tuui;
+        const double tuuur = tuur * u, tuuui = tuui * u;
+        s3r += tuuur;
+        s3i += tuuui;
+        s4r += tuuur * u;
+        s4i += tuuui * u;
         for (std::size_t i = 1; i < K; ++i) {
           s0r[i] += value * kr[i];
           s0i[i] += value * ki[i];
@@ -93,13 +101,24 @@ void evaluate(const UniformView& x, const double* f_hz, double b_s, double sigma
     out[i].w = norm * std::complex<double>(s0r[i], s0i[i]);
     out[i].coverage = coverage;
   }
-  // d/db of x_n g(u_n) exp(-j w u_n), u_n = t_n - b, is (u/s^2 + j w) times the same; the
-  // second derivative is ((u/s^2 + j w)^2 - 1/s^2) times the same.
-  const double inv_var = 1.0 / (sigma_t_s * sigma_t_s);
+  // With a = u/s^2 + j w (u_n = t_n - b), the b-derivatives of x_n g(u_n) exp(-j w u_n) are
+  // a, a^2 - 1/s^2, a^3 - 3 a / s^2 and a^4 - 6 a^2 / s^2 + 3 / s^4 times the same.
+  const double iv = 1.0 / (sigma_t_s * sigma_t_s);
   const std::complex<double> jw(0.0, omega[0]);
-  const std::complex<double> s0(s0r[0], s0i[0]), s1(s1r, s1i), s2(s2r, s2i);
-  out[0].dw_db = norm * (s1 * inv_var + jw * s0);
-  out[0].d2w_db2 = norm * (s2 * inv_var * inv_var + 2.0 * jw * inv_var * s1 + (jw * jw - inv_var) * s0);
+  const std::complex<double> s0(s0r[0], s0i[0]), s1(s1r, s1i), s2(s2r, s2i), s3(s3r, s3i),
+      s4(s4r, s4i);
+  const std::complex<double> a1 = s1 * iv + jw * s0;                              // sum a
+  const std::complex<double> a2 = s2 * iv * iv + 2.0 * jw * iv * s1 + jw * jw * s0;  // sum a^2
+  const std::complex<double> a3 = s3 * iv * iv * iv + 3.0 * jw * iv * iv * s2 +
+                                  3.0 * jw * jw * iv * s1 + jw * jw * jw * s0;      // sum a^3
+  const std::complex<double> jw2 = jw * jw;
+  const std::complex<double> a4 = s4 * iv * iv * iv * iv + 4.0 * jw * iv * iv * iv * s3 +
+                                  6.0 * jw2 * iv * iv * s2 + 4.0 * jw2 * jw * iv * s1 +
+                                  jw2 * jw2 * s0;                                    // sum a^4
+  out[0].dw_db = norm * a1;
+  out[0].d2w_db2 = norm * (a2 - iv * s0);
+  out[0].d3w_db3 = norm * (a3 - 3.0 * iv * a1);
+  out[0].d4w_db4 = norm * (a4 - 6.0 * iv * a2 + 3.0 * iv * iv * s0);
 }
 
 }  // namespace

@@ -40,6 +40,8 @@ struct MorletCoefficient {
   std::complex<double> w;      // W(f, b), amplitude-normalised as above
   std::complex<double> dw_db;  // dW/db in 1/s: the coefficient of dx/dt
   std::complex<double> d2w_db2;  // d2W/db2 in 1/s^2: the coefficient of d2x/dt2
+  std::complex<double> d3w_db3;  // d3W/db3 in 1/s^3
+  std::complex<double> d4w_db4;  // d4W/db4 in 1/s^4
   double coverage = 0.0;       // share of the window's Gaussian weight present in the data (0..1)
 };
 

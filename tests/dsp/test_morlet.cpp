@@ -94,7 +94,9 @@ TEST(Morlet, MultiFrequencyPassEqualsSingleEvaluations) {
   for (std::size_t i = 0; i < f.size(); ++i) {
     const auto single = morlet_coefficient(v, f[i], 5.0, 0.1);
     EXPECT_NEAR(std::abs(out[i].w - single.w), 0.0, 1e-12);
-    if (i == 0) EXPECT_NEAR(std::abs(out[i].dw_db - single.dw_db), 0.0, 1e-9);
+    if (i == 0) {
+      EXPECT_NEAR(std::abs(out[i].dw_db - single.dw_db), 0.0, 1e-9);
+    }
   }
 }
 
