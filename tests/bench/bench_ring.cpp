@@ -19,14 +19,41 @@ using sweepbench::drivers::SpscRing;
 
 constexpr std::size_t kCapacity = 4096;
 
+// Busy-waits briefly, then gives the core away: pure spinning measures the ring on a quiet
+// machine, and the yield keeps a loaded one from livelocking the two threads.
+class Backoff {
+ public:
+  void wait() {
+    if (++spins_ < 1024) {
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#endif
+      return;
+    }
+    spins_ = 0;
+    std::this_thread::yield();
+  }
+  void reset() {
+    spins_ = 0;
+  }
+
+ private:
+  unsigned spins_ = 0;
+};
+
 // Drains `ring` in batches of `batch` until told to stop, then empties it.
 template <typename T>
 class Drainer {
  public:
   Drainer(SpscRing<T>& ring, std::size_t batch) : ring_(ring), buffer_(batch) {
     thread_ = std::thread([this] {
+      Backoff backoff;
       while (!stop_.load(std::memory_order_acquire)) {
-        if (ring_.pop_bulk(buffer_.data(), buffer_.size()) == 0) std::this_thread::yield();
+        if (ring_.pop_bulk(buffer_.data(), buffer_.size()) == 0) {
+          backoff.wait();
+        } else {
+          backoff.reset();
+        }
       }
       while (ring_.pop_bulk(buffer_.data(), buffer_.size()) > 0) {
       }
@@ -62,9 +89,9 @@ void BM_TwoThreadsSinglePush(benchmark::State& state) {
   SpscRing<T> ring(kCapacity);
   Drainer<T> drainer(ring, 256);
   T item{};
+  Backoff backoff;
   for (auto _ : state) {
-    while (!ring.try_push(item)) {
-    }
+    while (!ring.try_push(item)) backoff.wait();
   }
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
 }
@@ -76,9 +103,13 @@ void BM_TwoThreadsBulkPush(benchmark::State& state) {
   SpscRing<T> ring(kCapacity);
   Drainer<T> drainer(ring, 256);
   std::vector<T> items(batch);
+  Backoff backoff;
   for (auto _ : state) {
-    std::size_t pushed = 0;
-    while (pushed < batch) pushed += ring.push_bulk(items.data() + pushed, batch - pushed);
+    std::size_t pushed = ring.push_bulk(items.data(), batch);
+    while (pushed < batch) {
+      backoff.wait();
+      pushed += ring.push_bulk(items.data() + pushed, batch - pushed);
+    }
   }
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * batch));
 }
