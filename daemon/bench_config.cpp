@@ -1,0 +1,228 @@
+#include "daemon/bench_config.h"
+
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+
+#include "drivers/config_json.h"
+
+namespace sweepbench::daemon {
+
+namespace {
+
+namespace fs = std::filesystem;
+using drivers::config_json::Json;
+using drivers::config_json::key_path;
+using drivers::config_json::Reader;
+
+std::string resolve(const std::string& name, const std::string& base_dir) {
+  if (name.empty()) return name;
+  const fs::path p(name);
+  if (p.is_absolute()) return p.string();
+  const fs::path local = fs::path(base_dir) / p;
+  if (fs::exists(local)) return fs::absolute(local).lexically_normal().string();
+  const fs::path source = fs::path(SWEEPBENCH_SOURCE_DIR) / p;
+  if (fs::exists(source)) return source.lexically_normal().string();
+  return fs::absolute(local).lexically_normal().string();  // the error will name this one
+}
+
+const Json* endpoint(const Json& endpoints, const char* key) {
+  const auto it = endpoints.find(key);
+  return it == endpoints.end() ? nullptr : &*it;
+}
+
+// A string member, or the endpoints file's key, or a failure naming both.
+std::string string_or_endpoint(const Reader& r, const Json& obj, const std::string& path,
+                               const char* key, const Json& endpoints, const char* endpoint_key) {
+  if (const Json* v = Reader::optional(obj, key)) return r.string(*v, key_path(path, key));
+  if (const Json* e = endpoint(endpoints, endpoint_key); e && e->is_string()) return e->get<std::string>();
+  r.fail(key_path(path, key), std::string("missing (and no \"") + endpoint_key +
+                                  "\" in the endpoints file)");
+}
+
+ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
+  const std::string path = "imu";
+  r.expect_object(j, path, {"transport", "layout", "serial", "can", "sensitive_axis",
+                            "latency_s", "stall_timeout_ms"});
+  ImuConfig c;
+  const std::string& transport = r.string(r.required(j, path, "transport"), "imu.transport");
+  if (transport == "serial") {
+    c.transport = ImuConfig::Transport::serial;
+  } else if (transport == "can") {
+    c.transport = ImuConfig::Transport::can;
+  } else {
+    r.fail("imu.transport", "'" + transport + "' is not serial or can");
+  }
+  if (const Json* v = Reader::optional(j, "layout")) {
+    c.layout_file = resolve(r.string(*v, "imu.layout"), base);
+    if (!fs::exists(c.layout_file)) r.fail("imu.layout", "no such file " + c.layout_file);
+  }
+  if (c.transport == ImuConfig::Transport::serial) {
+    static const Json kEmpty = Json::object();
+    const Json* s = Reader::optional(j, "serial");
+    const Json& sj = s ? *s : kEmpty;
+    r.expect_object(sj, "imu.serial", {"path", "baud", "parity", "stop_bits"});
+    c.serial.path = string_or_endpoint(r, sj, "imu.serial", "path", ep, "imu_serial_pty");
+    if (const Json* v = Reader::optional(sj, "baud"))
+      c.serial.baud = static_cast<int>(r.unsigned_integer(*v, "imu.serial.baud", 4'000'000));
+    if (const Json* v = Reader::optional(sj, "parity")) {
+      const std::string& p = r.string(*v, "imu.serial.parity");
+      if (p != "N" && p != "E" && p != "O") r.fail("imu.serial.parity", "'" + p + "' is not N, E or O");
+      c.serial.parity = p[0];
+    }
+    if (const Json* v = Reader::optional(sj, "stop_bits")) {
+      c.serial.stop_bits = static_cast<int>(r.unsigned_integer(*v, "imu.serial.stop_bits", 2));
+      if (c.serial.stop_bits < 1) r.fail("imu.serial.stop_bits", "must be 1 or 2");
+    }
+  } else {
+    const Json& cj = r.required(j, path, "can");
+    r.expect_object(cj, "imu.can", {"kind", "interface", "socket_path"});
+    const std::string& kind = r.string(r.required(cj, "imu.can", "kind"), "imu.can.kind");
+    if (kind == "socketcan") {
+      c.can.kind = drivers::CanTransportOptions::Kind::socketcan;
+      c.can.interface = r.string(r.required(cj, "imu.can", "interface"), "imu.can.interface");
+    } else if (kind == "seqpacket") {
+      c.can.kind = drivers::CanTransportOptions::Kind::seqpacket;
+      c.can.socket_path = string_or_endpoint(r, cj, "imu.can", "socket_path", ep, "imu_can_socket");
+    } else {
+      r.fail("imu.can.kind", "'" + kind + "' is not socketcan or seqpacket");
+    }
+  }
+  if (const Json* v = Reader::optional(j, "sensitive_axis")) {
+    const std::string& a = r.string(*v, "imu.sensitive_axis");
+    if (a == "x") c.sensitive_axis = 0;
+    else if (a == "y") c.sensitive_axis = 1;
+    else if (a == "z") c.sensitive_axis = 2;
+    else r.fail("imu.sensitive_axis", "'" + a + "' is not x, y or z");
+  }
+  if (const Json* v = Reader::optional(j, "latency_s")) {
+    c.latency_s = r.number(*v, "imu.latency_s");
+    if (c.latency_s < 0 || c.latency_s > 1) r.fail("imu.latency_s", "must be in [0, 1] s");
+  }
+  if (const Json* v = Reader::optional(j, "stall_timeout_ms")) {
+    c.stall_timeout_ms = static_cast<int>(r.unsigned_integer(*v, "imu.stall_timeout_ms", 60000));
+    if (c.stall_timeout_ms < 10) r.fail("imu.stall_timeout_ms", "must be >= 10");
+  }
+  return c;
+}
+
+AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
+  r.expect_object(j, "adc", {"sysfs_dir", "device", "channel", "gain_deg_per_v", "offset_v",
+                             "scale_mv_per_lsb", "offset_lsb", "buffer_length", "latency_s"});
+  AdcConfig c;
+  c.iio.sysfs_dir = string_or_endpoint(r, j, "adc", "sysfs_dir", ep, "iio_dir");
+  c.iio.device_path = string_or_endpoint(r, j, "adc", "device", ep, "iio_device");
+  if (const Json* v = Reader::optional(j, "channel")) c.iio.channel = r.string(*v, "adc.channel");
+  c.iio.gain_deg_per_v = r.number(r.required(j, "adc", "gain_deg_per_v"), "adc.gain_deg_per_v");
+  if (c.iio.gain_deg_per_v == 0.0) r.fail("adc.gain_deg_per_v", "must not be 0");
+  if (const Json* v = Reader::optional(j, "offset_v")) c.iio.feedback_offset_v = r.number(*v, "adc.offset_v");
+  if (const Json* v = Reader::optional(j, "scale_mv_per_lsb"); v && !v->is_null()) {
+    c.iio.scale_mv_per_lsb = r.number(*v, "adc.scale_mv_per_lsb");
+    if (*c.iio.scale_mv_per_lsb <= 0) r.fail("adc.scale_mv_per_lsb", "must be > 0");
+  }
+  if (const Json* v = Reader::optional(j, "offset_lsb"); v && !v->is_null())
+    c.iio.offset_lsb = r.number(*v, "adc.offset_lsb");
+  if (const Json* v = Reader::optional(j, "buffer_length")) {
+    c.iio.buffer_length_scans = static_cast<int>(r.unsigned_integer(*v, "adc.buffer_length", 1 << 20));
+    if (c.iio.buffer_length_scans < 2) r.fail("adc.buffer_length", "must be >= 2");
+  }
+  if (const Json* v = Reader::optional(j, "latency_s")) {
+    c.latency_s = r.number(*v, "adc.latency_s");
+    if (c.latency_s < 0 || c.latency_s > 1) r.fail("adc.latency_s", "must be in [0, 1] s");
+  }
+  return c;
+}
+
+TableConfig parse_table(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
+  r.expect_object(j, "table", {"modbus_tcp", "register_map"});
+  TableConfig c;
+  static const Json kEmpty = Json::object();
+  const Json* m = Reader::optional(j, "modbus_tcp");
+  const Json& mj = m ? *m : kEmpty;
+  r.expect_object(mj, "table.modbus_tcp", {"host", "port"});
+  const Json* e = endpoint(ep, "modbus_tcp");
+  if (const Json* v = Reader::optional(mj, "host")) c.host = r.string(*v, "table.modbus_tcp.host");
+  else if (e && e->contains("host")) c.host = (*e)["host"].get<std::string>();
+  if (const Json* v = Reader::optional(mj, "port"))
+    c.port = static_cast<int>(r.unsigned_integer(*v, "table.modbus_tcp.port", 65535));
+  else if (e && e->contains("port")) c.port = (*e)["port"].get<int>();
+  else r.fail("table.modbus_tcp.port", "missing (and no \"modbus_tcp\" in the endpoints file)");
+  c.register_map_file = resolve(
+      Reader::optional(j, "register_map") ? r.string(j["register_map"], "table.register_map")
+                                          : std::string("config/tables/generic.json"),
+      base);
+  if (!fs::exists(c.register_map_file))
+    r.fail("table.register_map", "no such file " + c.register_map_file);
+  return c;
+}
+
+}  // namespace
+
+BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
+                               const std::string& context, const std::string& endpoints_file) {
+  const Reader r(context);
+  r.expect_object(j, "", {"name", "data_dir", "from_endpoints", "imu", "adc", "table"});
+  BenchConfig c;
+  c.name = r.string(r.required(j, "", "name"), "name");
+  c.data_dir = Reader::optional(j, "data_dir") ? resolve(r.string(j["data_dir"], "data_dir"), base_dir)
+                                               : std::string("/var/lib/sweepbench");
+  Json endpoints = Json::object();
+  std::string ep_file = endpoints_file;
+  if (ep_file.empty() && Reader::optional(j, "from_endpoints"))
+    ep_file = resolve(r.string(j["from_endpoints"], "from_endpoints"), base_dir);
+  if (!ep_file.empty()) {
+    endpoints = drivers::config_json::load_file(context + ": from_endpoints", ep_file);
+    if (!endpoints.is_object()) r.fail("from_endpoints", ep_file + ": not a JSON object");
+  }
+  c.imu = parse_imu(r, r.required(j, "", "imu"), base_dir, endpoints);
+  if (const Json* v = Reader::optional(j, "adc")) c.adc = parse_adc(r, *v, endpoints);
+  if (const Json* v = Reader::optional(j, "table")) c.table = parse_table(r, *v, base_dir, endpoints);
+  return c;
+}
+
+BenchConfig load_bench_config(const std::string& file, const std::string& endpoints_file) {
+  const std::string context = "bench config: " + file;
+  const Json j = drivers::config_json::load_file("bench config", file);
+  BenchConfig c = parse_bench_config(j, fs::absolute(file).parent_path().string(), context,
+                                     endpoints_file);
+  c.file = fs::absolute(file).string();
+  return c;
+}
+
+Json to_json(const BenchConfig& c) {
+  Json imu = {{"transport", c.imu.transport == ImuConfig::Transport::serial ? "serial" : "can"},
+              {"sensitive_axis", std::string(1, "xyz"[c.imu.sensitive_axis])},
+              {"latency_s", c.imu.latency_s},
+              {"stall_timeout_ms", c.imu.stall_timeout_ms}};
+  if (!c.imu.layout_file.empty()) imu["layout"] = c.imu.layout_file;
+  if (c.imu.transport == ImuConfig::Transport::serial) {
+    imu["serial"] = {{"path", c.imu.serial.path},
+                     {"baud", c.imu.serial.baud},
+                     {"parity", std::string(1, c.imu.serial.parity)},
+                     {"stop_bits", c.imu.serial.stop_bits}};
+  } else if (c.imu.can.kind == drivers::CanTransportOptions::Kind::socketcan) {
+    imu["can"] = {{"kind", "socketcan"}, {"interface", c.imu.can.interface}};
+  } else {
+    imu["can"] = {{"kind", "seqpacket"}, {"socket_path", c.imu.can.socket_path}};
+  }
+  Json j = {{"name", c.name}, {"data_dir", c.data_dir}, {"imu", imu}};
+  if (c.adc) {
+    const auto& a = c.adc->iio;
+    j["adc"] = {{"sysfs_dir", a.sysfs_dir},
+                {"device", a.device_path},
+                {"channel", a.channel},
+                {"gain_deg_per_v", a.gain_deg_per_v},
+                {"offset_v", a.feedback_offset_v},
+                {"scale_mv_per_lsb", a.scale_mv_per_lsb ? Json(*a.scale_mv_per_lsb) : Json(nullptr)},
+                {"offset_lsb", a.offset_lsb ? Json(*a.offset_lsb) : Json(nullptr)},
+                {"buffer_length", a.buffer_length_scans},
+                {"latency_s", c.adc->latency_s}};
+  }
+  if (c.table) {
+    j["table"] = {{"modbus_tcp", {{"host", c.table->host}, {"port", c.table->port}}},
+                  {"register_map", c.table->register_map_file}};
+  }
+  return j;
+}
+
+}  // namespace sweepbench::daemon

@@ -1,0 +1,87 @@
+// The bench configuration: which devices a bench has, how to reach them, and the constants of
+// the bench itself (feedback gain, known latencies, where runs go). JSON, read strictly like
+// the drivers' layout files (drivers/config_json.h): unknown keys, wrong types and bad values
+// throw std::invalid_argument "bench config: <file>: <json.path>: <problem>".
+//
+//   {
+//     "name": "sim-serial",
+//     "data_dir": "/var/lib/sweepbench",           // runs go to <data_dir>/runs/<run_id>/
+//     "from_endpoints": "/tmp/bench/endpoints.json", // optional: benchsim's endpoints file;
+//                                                   //   fills every address left out below
+//     "imu": {
+//       "transport": "serial" | "can",
+//       "layout": "config/imus/default-serial.json", // frame or CAN signal layout
+//       "serial": {"path": "/dev/ttyUSB0", "baud": 921600, "parity": "N", "stop_bits": 1},
+//       "can": {"kind": "socketcan", "interface": "can0"}   // or
+//              {"kind": "seqpacket", "socket_path": "/run/imu_can.sock"},
+//       "sensitive_axis": "x",                     // the axis aligned with the table
+//       "latency_s": 0.0,                          // known fixed transport latency, subtracted
+//       "stall_timeout_ms": 200
+//     },
+//     "adc": {                                     // optional: the angle feedback
+//       "sysfs_dir": "/sys/bus/iio/devices/iio:device0", "device": "/dev/iio:device0",
+//       "channel": "voltage0", "gain_deg_per_v": 1.0, "offset_v": 0.0,
+//       "scale_mv_per_lsb": null, "offset_lsb": null,   // null/absent: read from sysfs
+//       "buffer_length": 4096, "latency_s": 0.0     // latency: the ADC filter's group delay
+//     },
+//     "table": {                                   // optional: the table over Modbus TCP
+//       "modbus_tcp": {"host": "127.0.0.1", "port": 502},
+//       "register_map": "config/tables/generic.json"
+//     }
+//   }
+// Relative file names resolve against the config file's folder, then the source tree.
+// Only the serial path, the CAN socket path, the ADC paths and the Modbus address may come from
+// the endpoints file; anything given in the config wins over it.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+
+#include "drivers/can_transport.h"
+#include "drivers/iio_adc_driver.h"
+#include "drivers/imu_serial_driver.h"
+
+namespace sweepbench::daemon {
+
+struct ImuConfig {
+  enum class Transport { serial, can };
+  Transport transport = Transport::serial;
+  std::string layout_file;  // resolved; empty = the DESIGN.md default of the transport
+  drivers::SerialPortOptions serial;
+  drivers::CanTransportOptions can;
+  int sensitive_axis = 0;  // 0 x, 1 y, 2 z
+  double latency_s = 0.0;
+  int stall_timeout_ms = 200;
+};
+
+struct AdcConfig {
+  drivers::IioAdcOptions iio;
+  double latency_s = 0.0;
+};
+
+struct TableConfig {
+  std::string host = "127.0.0.1";
+  int port = 502;
+  std::string register_map_file;  // resolved
+};
+
+struct BenchConfig {
+  std::string name;
+  std::string file;  // where it was read from ("" when parsed from memory)
+  std::string data_dir;
+  ImuConfig imu;
+  std::optional<AdcConfig> adc;
+  std::optional<TableConfig> table;
+};
+
+// endpoints_file, if not empty, replaces the config's "from_endpoints".
+BenchConfig load_bench_config(const std::string& file, const std::string& endpoints_file = "");
+// base_dir: where relative paths resolve first. context: names the source in messages.
+BenchConfig parse_bench_config(const nlohmann::json& j, const std::string& base_dir,
+                               const std::string& context, const std::string& endpoints_file = "");
+// The config as it will be run: every path resolved, every default written out. Parsing this
+// again gives the same BenchConfig.
+nlohmann::json to_json(const BenchConfig& config);
+
+}  // namespace sweepbench::daemon

@@ -1,0 +1,158 @@
+#include "drivers/can_transport.h"
+
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+namespace sweepbench::drivers {
+
+namespace {
+
+std::int64_t clock_ns(clockid_t clock) {
+  timespec ts{};
+  clock_gettime(clock, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+// One recvmsg of one frame with its SCM_TIMESTAMPNS, shared by both transports.
+IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns) {
+  alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec))];
+  iovec iov{&frame, sizeof frame};
+  msghdr msg{};
+  msg.msg_iov = &iov;
+  msg.msg_iovlen = 1;
+  msg.msg_control = control;
+  msg.msg_controllen = sizeof control;
+  const ssize_t n = recvmsg(fd, &msg, MSG_DONTWAIT);
+  if (n == 0) return IoStatus::disconnected;
+  if (n < 0) {
+    if (errno == EAGAIN || errno == EINTR) return IoStatus::would_block;
+    if (errno == ECONNRESET || errno == ENOTCONN || errno == ENETDOWN || errno == ENODEV)
+      return IoStatus::disconnected;
+    return IoStatus::error;
+  }
+  if (static_cast<std::size_t>(n) != sizeof(can_frame) || (msg.msg_flags & MSG_TRUNC))
+    return IoStatus::bad_data;
+  t_kernel_ns = -1;
+  for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+    if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+      timespec ts{};
+      std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+      const std::int64_t realtime_ns = static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+      // Offset realtime - monotonic now; a clock step between the stamp and here would shift
+      // this one stamp, which the clock model's outlier rejection is there for.
+      const std::int64_t offset = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);
+      t_kernel_ns = realtime_ns - offset;
+    }
+  }
+  return IoStatus::ok;
+}
+
+class SocketCanTransport final : public CanTransport {
+ public:
+  explicit SocketCanTransport(std::string interface) : interface_(std::move(interface)) {}
+  ~SocketCanTransport() override { close(); }
+  const std::string& describe() const override { return interface_; }
+  int fd() const override { return fd_; }
+
+  DeviceStatus open() override {
+    close();
+    const std::string what = "can: interface " + interface_ + ": ";
+    if (interface_.empty() || interface_.size() >= IFNAMSIZ)
+      return DeviceStatus::failure(what + "not a valid interface name");
+    const int fd = socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW);
+    if (fd < 0)
+      return DeviceStatus::failure(what + "cannot open a CAN_RAW socket: " + std::strerror(errno));
+    ifreq ifr{};
+    std::strncpy(ifr.ifr_name, interface_.c_str(), IFNAMSIZ - 1);
+    if (ioctl(fd, SIOCGIFINDEX, &ifr) != 0) {
+      const int err = errno;
+      ::close(fd);
+      return DeviceStatus::failure(what + std::strerror(err));
+    }
+    const int on = 1;
+    setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
+    sockaddr_can addr{};
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = ifr.ifr_ifindex;
+    if (bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+      const int err = errno;
+      ::close(fd);
+      return DeviceStatus::failure(what + "bind: " + std::strerror(err));
+    }
+    fd_ = fd;
+    return DeviceStatus::success();
+  }
+
+  void close() override {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+
+  IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
+    return receive_frame(fd_, frame, t_kernel_ns);
+  }
+
+ private:
+  std::string interface_;
+  int fd_ = -1;
+};
+
+class SeqpacketCanTransport final : public CanTransport {
+ public:
+  explicit SeqpacketCanTransport(std::string path) : path_(std::move(path)) {}
+  ~SeqpacketCanTransport() override { close(); }
+  const std::string& describe() const override { return path_; }
+  int fd() const override { return fd_; }
+
+  DeviceStatus open() override {
+    close();
+    const std::string what = "can: seqpacket socket " + path_ + ": ";
+    sockaddr_un addr{};
+    if (path_.empty() || path_.size() >= sizeof addr.sun_path)
+      return DeviceStatus::failure(what + "path empty or too long");
+    const int fd = socket(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0);
+    if (fd < 0) return DeviceStatus::failure(what + std::strerror(errno));
+    addr.sun_family = AF_UNIX;
+    std::memcpy(addr.sun_path, path_.c_str(), path_.size());
+    if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
+      const int err = errno;
+      ::close(fd);
+      return DeviceStatus::failure(what + std::strerror(err));
+    }
+    const int on = 1;
+    setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
+    fd_ = fd;
+    return DeviceStatus::success();
+  }
+
+  void close() override {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+  }
+
+  IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
+    return receive_frame(fd_, frame, t_kernel_ns);
+  }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+};
+
+}  // namespace
+
+std::unique_ptr<CanTransport> make_can_transport(const CanTransportOptions& options) {
+  if (options.kind == CanTransportOptions::Kind::socketcan)
+    return std::make_unique<SocketCanTransport>(options.interface);
+  return std::make_unique<SeqpacketCanTransport>(options.socket_path);
+}
+
+}  // namespace sweepbench::drivers

@@ -1,0 +1,51 @@
+// Where classic CAN frames come from (DESIGN.md "IMU rate output", CAN): a file descriptor
+// that yields `struct can_frame`. Two implementations behind one interface, chosen by config:
+//   socketcan  a SocketCAN raw socket (PF_CAN, SOCK_RAW, CAN_RAW) bound to an interface such
+//              as can0, with SO_TIMESTAMPNS kernel receive timestamps;
+//   seqpacket  an AF_UNIX SOCK_SEQPACKET socket carrying one 16-byte can_frame per packet
+//              (benchsim's test transport; this machine's kernel has no CAN). It asks for
+//              SO_TIMESTAMPNS too: AF_UNIX stamps the packet when it is sent, so the same
+//              cmsg path is exercised in tests.
+// Kernel timestamps are CLOCK_REALTIME; receive() converts them to CLOCK_MONOTONIC (the one
+// clock of sweepbench) with the realtime - monotonic offset read next to the call.
+#pragma once
+
+#include <linux/can.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "drivers/device.h"
+
+namespace sweepbench::drivers {
+
+struct CanTransportOptions {
+  enum class Kind { socketcan, seqpacket };
+  Kind kind = Kind::socketcan;
+  std::string interface;    // socketcan: e.g. "can0"
+  std::string socket_path;  // seqpacket: benchsim's imu_can_socket
+};
+
+class CanTransport {
+ public:
+  virtual ~CanTransport() = default;
+  // "can0" or the socket path: what error messages name.
+  virtual const std::string& describe() const = 0;
+  // Opens (or reopens) the transport. Failure messages name the interface or path, e.g.
+  // "can: interface can0: No such device".
+  virtual DeviceStatus open() = 0;
+  virtual void close() = 0;
+  // Non-negative while open (for poll()).
+  virtual int fd() const = 0;
+  // Receives one frame without blocking. t_kernel_ns: kernel receive time (CLOCK_MONOTONIC)
+  // or -1. Returns ok, would_block, disconnected (peer hung up / interface gone), bad_data (a
+  // packet that is not one can_frame; skipped) or error.
+  virtual IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) = 0;
+};
+
+// Does not open anything yet; open() does.
+std::unique_ptr<CanTransport> make_can_transport(const CanTransportOptions& options);
+
+}  // namespace sweepbench::drivers

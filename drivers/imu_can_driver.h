@@ -1,0 +1,51 @@
+// The IMU under test over CAN (DESIGN.md "IMU rate output", CAN): frames from a CanTransport
+// (SocketCAN or the SEQPACKET test socket), assembled into samples by CanSampleAssembler with
+// the layout of config/imus/*-can.json; one capture thread ("imu-can"). Lifecycle, supervision
+// and reopening: imu_stream_driver.h.
+//
+// A sample's host times bracket the receive of the frame that completed it; t_kernel_ns is
+// that frame's kernel receive time (SO_TIMESTAMPNS, CLOCK_MONOTONIC) when the transport gives
+// one, else -1.
+// Counters beyond the common ones: unknown_ids, bad_dlc, non_data_frames, duplicate_frames,
+// late_frames, incomplete_samples, counter_resets, bad_packets (not one can_frame).
+#pragma once
+
+#include <memory>
+
+#include "drivers/can_codec.h"
+#include "drivers/can_transport.h"
+#include "drivers/imu_stream_driver.h"
+
+namespace sweepbench::drivers {
+
+class ImuCanDriver final : public ImuStreamDriver {
+ public:
+  enum CanCounter : std::size_t {
+    kUnknownIds = kFirstTransportCounter,
+    kBadDlc,
+    kNonDataFrames,
+    kDuplicateFrames,
+    kLateFrames,
+    kIncompleteSamples,
+    kCounterResets,
+    kBadPackets,
+  };
+
+  ImuCanDriver(std::string name, std::unique_ptr<CanTransport> transport, CanImuLayout layout,
+               ImuStreamOptions options = {});
+  ~ImuCanDriver() override;
+
+ private:
+  DeviceStatus open_transport() override;
+  void close_transport() override;
+  int transport_fd() const override { return transport_->fd(); }
+  IoStatus read_available() override;
+  void reset_decoder() override;
+  void publish_assembler_stats();
+
+  std::unique_ptr<CanTransport> transport_;
+  CanSampleAssembler assembler_;
+  CanAssemblerStats published_{};
+};
+
+}  // namespace sweepbench::drivers
