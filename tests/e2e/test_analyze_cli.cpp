@@ -1,0 +1,145 @@
+// `sweepbench analyze` and `sweepbench simulate` as users and scripts run them (DESIGN.md
+// "Offline analysis"): the real binaries, files on disk, exit codes, and no output on bad input.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kBin = SWEEPBENCH_BINARY_DIR;
+const std::string kSweepbench = kBin + "/daemon/sweepbench";
+const std::string kScenarios = std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/";
+
+struct CommandResult {
+  int status = -1;
+  std::string output;  // stdout + stderr
+};
+
+CommandResult Shell(const std::string& command) {
+  CommandResult r;
+  FILE* p = popen((command + " 2>&1").c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
+  const int rc = pclose(p);
+  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  return r;
+}
+
+// One simulated recording (the CI scenario) shared by the tests.
+const fs::path& Recording() {
+  static const fs::path dir = [] {
+    const fs::path d = fs::temp_directory_path() / "sweepbench-cli-ci-short";
+    fs::remove_all(d);
+    const CommandResult r = Shell(kSweepbench + " simulate --scenario " + kScenarios + "ci-short.json --out " + d.string());
+    EXPECT_EQ(r.status, 0) << r.output;
+    return d;
+  }();
+  return dir;
+}
+
+std::string Analyze(const std::string& ref, const std::string& resp, const std::string& json,
+                    const std::string& extra = "") {
+  return kSweepbench + " analyze --reference " + ref + " --response " + resp +
+         " --reference-quantity rate --f-min 1 --f-max 180 --json " + json + " " + extra;
+}
+
+std::string Write(const std::string& name, const std::string& text) {
+  const fs::path p = fs::temp_directory_path() / ("sweepbench-cli-" + name);
+  std::ofstream(p, std::ios::binary) << text;
+  return p.string();
+}
+
+// Bad input: exit 2, one line on stderr naming `names`, and no output file.
+void ExpectRejected(const std::string& ref, const std::string& resp, const std::string& names) {
+  const fs::path out = fs::temp_directory_path() / "sweepbench-cli-rejected.json";
+  fs::remove(out);
+  const CommandResult r = Shell(Analyze(ref, resp, out.string(), "--csv " + out.string() + ".csv"));
+  EXPECT_EQ(r.status, 2) << r.output;
+  EXPECT_NE(r.output.find(names), std::string::npos) << r.output;
+  EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(fs::exists(out.string() + ".csv"));
+}
+}  // namespace
+
+TEST(AnalyzeCli, SimulatedRecordingGivesTheDesignJson) {
+  const fs::path out = Recording() / "analysis.json";
+  const CommandResult r = Shell(Analyze((Recording() / "reference.csv").string(),
+                              (Recording() / "response.csv").string(), out.string(),
+                              "--csv " + (Recording() / "bode.csv").string() + " --at-hz 10 --at-hz 100"));
+  ASSERT_EQ(r.status, 0) << r.output;
+  std::ifstream in(out);
+  const auto j = nlohmann::json::parse(in);
+  ASSERT_TRUE(j.contains("points"));
+  EXPECT_GT(j["points"].size(), 300u);
+  for (const char* key : {"f_hz", "mag_db", "phase_deg"}) EXPECT_TRUE(j["points"][0].contains(key));
+  EXPECT_TRUE(j["bandwidth_hz"].is_number());
+  EXPECT_TRUE(j["phase_at_bandwidth_deg"].is_number());
+  EXPECT_NEAR(j["points"][0]["phase_deg"].get<double>(), 0.0, 5.0);  // about 0 at the low end
+  EXPECT_EQ(j["at"].size(), 2u);
+  EXPECT_TRUE(fs::exists(Recording() / "bode.csv"));
+  EXPECT_TRUE(fs::exists(Recording() / "truth.json"));
+}
+
+TEST(AnalyzeCli, PaperMethodAndAngleOptionsRun) {
+  const fs::path out = Recording() / "analysis-paper.json";
+  const CommandResult r = Shell(Analyze((Recording() / "reference.csv").string(),
+                              (Recording() / "response.csv").string(), out.string(), "--method paper"));
+  ASSERT_EQ(r.status, 0) << r.output;
+  std::ifstream in(out);
+  EXPECT_EQ(nlohmann::json::parse(in)["method"], "paper");
+}
+
+TEST(AnalyzeCli, BadInputIsRejectedWithFileAndLineAndNoOutput) {
+  const std::string ref = (Recording() / "reference.csv").string();
+  const std::string resp = (Recording() / "response.csv").string();
+  ExpectRejected("/nonexistent/ref.csv", resp, "/nonexistent/ref.csv: cannot open");
+  const std::string header = Write("bad-header.csv", "time,value\n0,1\n");
+  ExpectRejected(header, resp, header + ":1: header");
+  const std::string nonnum = Write("nonnum.csv", "t_s,value\n0,1\n0.001,x\n");
+  ExpectRejected(ref, nonnum, nonnum + ":3: value 'x' is not a number");
+  const std::string back = Write("backwards.csv", "t_s,value\n0,1\n0.002,1\n0.001,1\n");
+  ExpectRejected(back, resp, back + ":4: time");
+  const std::string shortf = Write("short.csv", "t_s,value\n0,1\n0.001,1\n");
+  ExpectRejected(shortf, resp, shortf + ": too short");
+}
+
+TEST(AnalyzeCli, ASweepNotCoveringTheRangeIsRejected) {
+  // A reference that only sweeps up to ~40 Hz: cut the CI recording.
+  std::ifstream in(Recording() / "reference.csv");
+  std::string line, text;
+  std::getline(in, line);
+  text = line + "\n";
+  while (std::getline(in, line) && std::stod(line.substr(0, line.find(','))) < 16.0) text += line + "\n";
+  const std::string cut = Write("cut-ref.csv", text);
+  ExpectRejected(cut, (Recording() / "response.csv").string(), cut + ": the sweep in this file covers");
+  // And a response that stops early.
+  std::ifstream rin(Recording() / "response.csv");
+  std::getline(rin, line);
+  text = line + "\n";
+  while (std::getline(rin, line) && std::stod(line.substr(0, line.find(','))) < 10.0) text += line + "\n";
+  const std::string cut_resp = Write("cut-resp.csv", text);
+  ExpectRejected((Recording() / "reference.csv").string(), cut_resp, cut_resp + ": spans");
+}
+
+TEST(AnalyzeCli, MissingRequiredOptionsExitTwo) {
+  const CommandResult r = Shell(kSweepbench + " analyze --reference x.csv");
+  EXPECT_EQ(r.status, 2) << r.output;
+  const CommandResult bad = Shell(kSweepbench + " analyze --reference a --response b --reference-quantity speed --f-min 1 --f-max 2 --json o");
+  EXPECT_EQ(bad.status, 2) << bad.output;
+}
+
+TEST(SimulateCli, BadScenarioIsRejected) {
+  const std::string bad = Write("bad-scenario.json", R"({"name":"x","sweep":{"kind":"log"}})");
+  const CommandResult r = Shell(kSweepbench + " simulate --scenario " + bad + " --out /tmp/sweepbench-cli-never");
+  EXPECT_EQ(r.status, 2) << r.output;
+  EXPECT_NE(r.output.find("sweep"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists("/tmp/sweepbench-cli-never/reference.csv"));
+}
