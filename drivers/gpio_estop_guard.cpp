@@ -1,0 +1,38 @@
+#include "drivers/gpio_estop_guard.h"
+
+#include <time.h>
+
+namespace sweepbench::drivers {
+namespace {
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+}  // namespace
+
+EstopGuard::EstopGuard(GpioLines& gpio, TableDriver& table) : table_(table) {
+  gpio.set_estop_callback([this](const GpioEdge& edge) { on_edge(edge); });
+}
+
+void EstopGuard::on_edge(const GpioEdge& edge) {
+  if (!edge.asserting) return;  // releasing the button does not restart anything
+  const std::int64_t entered = monotonic_ns();
+  const DeviceStatus s = table_.estop();
+  const std::int64_t acked = monotonic_ns();
+  delivery_ns_ = entered - edge.t_ns;
+  ack_ns_ = acked - edge.t_ns;
+  if (!s.ok) {
+    ++failures_;
+    std::lock_guard lock(error_mutex_);
+    last_error_ = s.message;
+  }
+  ++trips_;
+}
+
+std::string EstopGuard::last_error() const {
+  std::lock_guard lock(error_mutex_);
+  return last_error_;
+}
+
+}  // namespace sweepbench::drivers
