@@ -87,13 +87,14 @@ int read_integer(const nlohmann::json& v, const std::string& path, int min, int 
   else if (max < std::numeric_limits<int>::max())
     what += " <= " + std::to_string(max);
   if (!v.is_number_integer()) fail_at(path, what);
-  if (v.is_number_unsigned()) {
-    const auto u = v.get<std::uint64_t>();
-    if (u > static_cast<std::uint64_t>(max) || static_cast<std::int64_t>(u) < min)
-      fail_at(path, what);
-    return static_cast<int>(u);
-  }
-  const auto i = v.get<std::int64_t>();
+  // nlohmann stores every non-negative literal as unsigned. Compare both bounds as signed
+  // 64-bit values: casting a negative `max` to unsigned would let any literal >= 0 through.
+  if (v.is_number_unsigned() &&
+      v.get<std::uint64_t>() > static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max()))
+    fail_at(path, what);
+  const std::int64_t i = v.is_number_unsigned()
+                             ? static_cast<std::int64_t>(v.get<std::uint64_t>())
+                             : v.get<std::int64_t>();
   if (i < min || i > max) fail_at(path, what);
   return static_cast<int>(i);
 }
