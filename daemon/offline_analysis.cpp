@@ -58,8 +58,11 @@ GriddedStream grid_stream(const TimedStream& stream) {
 OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
                                  const dsp::BodeOptions& options,
                                  const std::vector<double>& at_hz) {
-  const GriddedStream ref = grid_stream(reference);
-  const GriddedStream resp = grid_stream(response);
+  return analyze_gridded(grid_stream(reference), grid_stream(response), options, at_hz);
+}
+
+OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& resp,
+                              const dsp::BodeOptions& options, const std::vector<double>& at_hz) {
   dsp::BodeAnalyzer analyzer(options, ref.grid, resp.grid);
   std::vector<dsp::BodePoint> points;
   // Feed both in time order, as the daemon does live.
@@ -93,7 +96,7 @@ OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream
   const double f_hi = tracker.knots().empty() ? 0.0 : tracker.f_highest_hz();
   if (tracker.knots().empty() || f_lo > options.f_min_hz * (1.0 + kCoverageToleranceLow) ||
       f_hi < options.f_max_hz * (1.0 - kCoverageTolerance)) {
-    throw InputError(reference.path + ": the sweep in this file covers " +
+    throw InputError(ref.summary.path + ": the sweep in this file covers " +
                      (tracker.knots().empty() ? std::string("no recognisable sweep")
                                               : format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz") +
                      ", not the requested " + format_hz(options.f_min_hz) + "-" +
@@ -101,13 +104,13 @@ OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream
   }
   const double t_lo = tracker.time_at_frequency_s(options.f_min_hz * (1.0 + kCoverageToleranceLow));
   const double t_hi = tracker.time_at_frequency_s(options.f_max_hz * (1.0 - kCoverageTolerance));
-  if (response.t_s.front() > t_lo || response.t_s.back() < t_hi) {
+  if (resp.summary.t_first_s > t_lo || resp.summary.t_last_s < t_hi) {
     char msg[256];
     std::snprintf(msg, sizeof msg,
                   ": spans %.6g-%.6g s, but the reference sweeps %s-%s Hz during %.6g-%.6g s",
-                  response.t_s.front(), response.t_s.back(), format_hz(options.f_min_hz).c_str(),
+                  resp.summary.t_first_s, resp.summary.t_last_s, format_hz(options.f_min_hz).c_str(),
                   format_hz(options.f_max_hz).c_str(), t_lo, t_hi);
-    throw InputError(response.path + msg);
+    throw InputError(resp.summary.path + msg);
   }
 
   OfflineResult result;

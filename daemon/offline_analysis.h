@@ -62,6 +62,14 @@ OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream
                                  const dsp::BodeOptions& options,
                                  const std::vector<double>& at_hz = {});
 
+// The analysis proper, on streams already on their model grids (analyze_recordings grids CSV
+// streams with grid_stream; a run directory grids by device counters, daemon/run_analysis.h).
+// summary.path names each stream in errors; summary.t_first_s/t_last_s are the span of its
+// samples on the common clock.
+OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStream& response,
+                              const dsp::BodeOptions& options,
+                              const std::vector<double>& at_hz = {});
+
 nlohmann::json result_to_json(const OfflineResult& result);
 // bode.csv: f_hz,mag_db,phase_deg,snr_db,mag_sigma_db,phase_sigma_deg,t_s,w0
 std::string bode_csv(const dsp::BodeSummary& summary);

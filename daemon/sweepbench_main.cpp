@@ -1,6 +1,8 @@
 // sweepbench: the operator's and CI's command-line tool.
 //   analyze   offline Bode analysis of two recordings (DESIGN.md "Offline analysis")
 //   simulate  write a simulated recording (runs benchsim's offline mode)
+//   capture   record a bench's streams to a run directory (no daemon needed)
+//   analyze --run DIR  the same analysis on a run directory
 // Exit status: 0 success, 2 bad input or error (for `run`: 0 pass, 1 fail, 2 error).
 #include <CLI/CLI.hpp>
 #include <cerrno>
@@ -12,7 +14,10 @@
 #include <unistd.h>
 #include <vector>
 
+#include "daemon/bench_config.h"
+#include "daemon/capture.h"
 #include "daemon/offline_analysis.h"
+#include "daemon/run_analysis.h"
 
 namespace fs = std::filesystem;
 using namespace sweepbench;
@@ -21,7 +26,7 @@ namespace {
 
 constexpr int kExitError = 2;
 
-int run_analyze(const std::string& ref_path, const std::string& resp_path,
+int run_analyze(const std::string& run_dir, const std::string& ref_path, const std::string& resp_path,
                 const std::string& quantity, double f_min, double f_max,
                 const std::string& json_path, const std::string& csv_path,
                 const std::string& method, int points, double w0,
@@ -34,10 +39,24 @@ int run_analyze(const std::string& ref_path, const std::string& resp_path,
     options.w0 = w0;
     options.reference = quantity == "angle" ? dsp::ReferenceQuantity::angle : dsp::ReferenceQuantity::rate;
     options.method = method == "paper" ? dsp::BodeMethod::paper : dsp::BodeMethod::same_instant;
-    const daemon::TimedStream ref = daemon::read_stream_csv(ref_path);
-    const daemon::TimedStream resp = daemon::read_stream_csv(resp_path);
-    const daemon::OfflineResult result = daemon::analyze_recordings(ref, resp, options, at_hz);
-    const std::string json = result_to_json(result).dump(1) + "\n";
+    nlohmann::json run_fields;
+    daemon::OfflineResult result;
+    if (!run_dir.empty()) {
+      const daemon::RunStreams streams = daemon::load_run_streams(run_dir);
+      result = daemon::analyze_gridded(streams.reference, streams.response, options, at_hz);
+      for (const auto& note : streams.notes) std::fprintf(stderr, "sweepbench analyze: %s\n", note.c_str());
+      run_fields = {{"run_dir", run_dir},
+                    {"time_source", {{"reference", streams.time_source_reference},
+                                     {"response", streams.time_source_response}}},
+                    {"notes", streams.notes}};
+    } else {
+      const daemon::TimedStream ref = daemon::read_stream_csv(ref_path);
+      const daemon::TimedStream resp = daemon::read_stream_csv(resp_path);
+      result = daemon::analyze_recordings(ref, resp, options, at_hz);
+    }
+    nlohmann::json out = result_to_json(result);
+    if (!run_dir.empty()) out["run"] = run_fields;
+    const std::string json = out.dump(1) + "\n";
     if (!csv_path.empty()) daemon::write_file_atomically(csv_path, daemon::bode_csv(result.summary));
     daemon::write_file_atomically(json_path, json);
     const auto& s = result.summary;
@@ -53,6 +72,47 @@ int run_analyze(const std::string& ref_path, const std::string& resp_path,
     std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
   } catch (const std::invalid_argument& e) {
     std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
+  }
+  return kExitError;
+}
+
+int run_capture_command(const std::string& config_path, const std::string& endpoints,
+                        double seconds, const std::string& out_dir, const std::string& sweep_text,
+                        double amplitude_dps, double preroll_s, double postroll_s) {
+  try {
+    const daemon::BenchConfig bench = daemon::load_bench_config(config_path, endpoints);
+    daemon::CaptureOptions options;
+    options.seconds = seconds;
+    options.out_dir = out_dir;
+    options.log = [](const std::string& m) { std::fprintf(stderr, "sweepbench capture: %s\n", m.c_str()); };
+    if (!sweep_text.empty()) {
+      daemon::SweepRequest sweep;
+      char tail = 0;
+      if (std::sscanf(sweep_text.c_str(), "%lf,%lf,%lf%c", &sweep.f_start_hz, &sweep.f_end_hz,
+                      &sweep.duration_s, &tail) != 3 ||
+          !(sweep.f_start_hz > 0) || !(sweep.f_end_hz > 0) || !(sweep.duration_s > 0))
+        throw std::invalid_argument("--sweep '" + sweep_text + "': expected f0,f1,T (Hz, Hz, s; all > 0)");
+      sweep.amplitude_dps = amplitude_dps;
+      sweep.preroll_s = preroll_s;
+      sweep.postroll_s = postroll_s;
+      options.sweep = sweep;
+    }
+    const daemon::CaptureResult r = daemon::run_capture(bench, options);
+    std::printf("%s\n", nlohmann::json({{"run_dir", out_dir},
+                                        {"imu_samples", r.imu_samples},
+                                        {"adc_samples", r.adc_samples},
+                                        {"table_used", r.table_used},
+                                        {"stream_lost", r.stream_lost},
+                                        {"notes", r.notes},
+                                        {"cpu_user_s", r.cpu_user_s},
+                                        {"cpu_system_s", r.cpu_system_s},
+                                        {"wall_s", r.wall_s},
+                                        {"counters", daemon::counters_json(r.counters)}})
+                             .dump(1)
+                             .c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "sweepbench capture: %s\n", e.what());
   }
   return kExitError;
 }
@@ -91,13 +151,20 @@ int main(int argc, char** argv) {
   double f_min = 0.0, f_max = 0.0, w0 = 0.0;
   int points = 400;
   std::vector<double> at_hz;
-  analyze->add_option("--reference", ref_path, "reference CSV (t_s,value)")->required();
-  analyze->add_option("--response", resp_path, "response CSV (t_s,value), deg/s")->required();
-  analyze->add_option("--reference-quantity", quantity, "angle (deg) or rate (deg/s)")
-      ->required()->check(CLI::IsMember({"angle", "rate"}));
-  analyze->add_option("--f-min", f_min, "lowest analysis frequency, Hz")->required()->check(CLI::PositiveNumber);
-  analyze->add_option("--f-max", f_max, "highest analysis frequency, Hz")->required()->check(CLI::PositiveNumber);
-  analyze->add_option("--json", json_path, "output JSON")->required();
+  // With --run the streams come from a run directory: --reference/--response/
+  // --reference-quantity are not used, --f-min/--f-max default to the captured sweep and
+  // --json/--csv to <run>/report.json and <run>/bode.csv. Without --run all are required
+  // as before (checked below, so the messages stay CLI11's).
+  std::string run_dir;
+  auto* run_opt = analyze->add_option("--run", run_dir, "a run directory written by `capture`");
+  auto* ref_opt = analyze->add_option("--reference", ref_path, "reference CSV (t_s,value)");
+  auto* resp_opt = analyze->add_option("--response", resp_path, "response CSV (t_s,value), deg/s");
+  auto* quantity_opt = analyze->add_option("--reference-quantity", quantity, "angle (deg) or rate (deg/s)")
+      ->check(CLI::IsMember({"angle", "rate"}));
+  auto* fmin_opt = analyze->add_option("--f-min", f_min, "lowest analysis frequency, Hz")->check(CLI::PositiveNumber);
+  auto* fmax_opt = analyze->add_option("--f-max", f_max, "highest analysis frequency, Hz")->check(CLI::PositiveNumber);
+  auto* json_opt = analyze->add_option("--json", json_path, "output JSON");
+  run_opt->excludes(ref_opt)->excludes(resp_opt)->excludes(quantity_opt);
   analyze->add_option("--csv", csv_path, "also write the Bode table as CSV");
   analyze->add_option("--method", method, "default (same-instant) or paper (own maxima)")
       ->check(CLI::IsMember({"default", "paper"}));
@@ -110,15 +177,51 @@ int main(int argc, char** argv) {
   simulate->add_option("--scenario", scenario, "scenario JSON (sim/scenarios/)")->required();
   simulate->add_option("--out", out_dir, "output directory")->required();
 
+  auto* capture = app.add_subcommand("capture", "record a bench's streams to a run directory");
+  std::string bench_path, endpoints_path, capture_out, sweep_text;
+  double seconds = 0.0, amplitude_dps = 10.0, preroll_s = 1.0, postroll_s = 0.5;
+  capture->add_option("--config", bench_path, "bench config JSON (config/benches/)")->required();
+  capture->add_option("--seconds", seconds, "how long to record, s")->required()->check(CLI::PositiveNumber);
+  capture->add_option("--out", capture_out, "run directory to create")->required();
+  capture->add_option("--sweep", sweep_text, "command a log sweep f0,f1,T over Modbus (Hz, Hz, s)");
+  capture->add_option("--amplitude-dps", amplitude_dps, "sweep rate amplitude, deg/s")->check(CLI::PositiveNumber);
+  capture->add_option("--preroll-s", preroll_s, "sweep pre-roll, s")->check(CLI::NonNegativeNumber);
+  capture->add_option("--postroll-s", postroll_s, "sweep post-roll, s")->check(CLI::NonNegativeNumber);
+  capture->add_option("--endpoints", endpoints_path, "benchsim endpoints file (overrides from_endpoints)");
+
   try {
     app.parse(argc, argv);
+    if (*analyze && run_dir.empty()) {
+      for (auto* opt : {ref_opt, resp_opt, quantity_opt, fmin_opt, fmax_opt, json_opt})
+        if (opt->count() == 0) throw CLI::RequiredError(opt->get_name());
+    }
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     return code == 0 ? 0 : kExitError;
   }
-  if (*analyze)
-    return run_analyze(ref_path, resp_path, quantity, f_min, f_max, json_path, csv_path, method,
+  if (*analyze && !run_dir.empty()) {
+    try {
+      if (fmin_opt->count() == 0 || fmax_opt->count() == 0) {
+        const auto range = daemon::run_sweep_range(run_dir);
+        if (!range) throw daemon::InputError(run_dir + ": no sweep recorded: give --f-min and --f-max");
+        if (fmin_opt->count() == 0) f_min = range->first;
+        if (fmax_opt->count() == 0) f_max = range->second;
+      }
+    } catch (const daemon::InputError& e) {
+      std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
+      return kExitError;
+    }
+    if (json_path.empty()) json_path = (fs::path(run_dir) / "report.json").string();
+    if (csv_path.empty()) csv_path = (fs::path(run_dir) / "bode.csv").string();
+    return run_analyze(run_dir, "", "", "angle", f_min, f_max, json_path, csv_path, method,
                        points, w0, at_hz);
+  }
+  if (*analyze)
+    return run_analyze("", ref_path, resp_path, quantity, f_min, f_max, json_path, csv_path, method,
+                       points, w0, at_hz);
+  if (*capture)
+    return run_capture_command(bench_path, endpoints_path, seconds, capture_out, sweep_text,
+                               amplitude_dps, preroll_s, postroll_s);
   if (*simulate) return run_simulate(scenario, out_dir);
   return kExitError;
 }

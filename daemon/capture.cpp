@@ -1,0 +1,229 @@
+#include "daemon/capture.h"
+
+#include <sys/resource.h>
+#include <time.h>
+
+#include <atomic>
+#include <chrono>
+#include <memory>
+#include <stdexcept>
+#include <thread>
+
+#include "drivers/imu_can_driver.h"
+#include "drivers/table_driver.h"
+
+namespace sweepbench::daemon {
+
+namespace {
+
+using drivers::AngleSample;
+using drivers::RateSample;
+
+double cpu_seconds(const timeval& tv) {
+  return static_cast<double>(tv.tv_sec) + static_cast<double>(tv.tv_usec) * 1e-6;
+}
+
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+std::unique_ptr<drivers::ImuStreamDriver> make_imu(const ImuConfig& c) {
+  drivers::ImuStreamOptions o;
+  o.stall_timeout_ms = c.stall_timeout_ms;
+  if (c.transport == ImuConfig::Transport::serial) {
+    auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
+                                        : drivers::ImuFrameLayout::load(c.layout_file);
+    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
+  }
+  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
+                                      : drivers::CanImuLayout::load(c.layout_file);
+  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
+                                                 std::move(layout), o);
+}
+
+}  // namespace
+
+nlohmann::json counters_json(const std::vector<DeviceCounters>& counters) {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& d : counters) {
+    nlohmann::json c = nlohmann::json::object();
+    for (const auto& [k, v] : d.counters) c[k] = v;
+    j[d.device] = c;
+  }
+  return j;
+}
+
+CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& options) {
+  auto log = [&](const std::string& m) {
+    if (options.log) options.log(m);
+  };
+  CaptureResult result;
+  rusage usage0{};
+  getrusage(RUSAGE_SELF, &usage0);
+  const auto wall0 = std::chrono::steady_clock::now();
+
+  auto imu = make_imu(bench.imu);
+  std::unique_ptr<drivers::IioAdcDriver> adc;
+  if (bench.adc) adc = std::make_unique<drivers::IioAdcDriver>("adc", bench.adc->iio);
+  std::unique_ptr<drivers::TableDriver> table;
+  if (bench.table && options.sweep) {
+    drivers::TableDriverConfig tc;
+    tc.host = bench.table->host;
+    tc.port = bench.table->port;
+    tc.register_map_file = bench.table->register_map_file;
+    table = std::make_unique<drivers::TableDriver>(tc);
+  } else if (options.sweep) {
+    result.notes.push_back("--sweep given but the bench config has no table: streams only");
+  } else if (bench.table) {
+    result.notes.push_back("no --sweep: the table is not commanded (streams only)");
+  }
+  for (const auto& n : result.notes) log(n);
+
+  // Configure everything before anything moves: a bad path fails here, table untouched.
+  auto check = [](const drivers::DeviceStatus& s) {
+    if (!s.ok) throw std::runtime_error(s.message);
+  };
+  check(imu->configure());
+  if (adc) check(adc->configure());
+  if (table) check(table->configure());
+
+  std::vector<Recorder::StreamInfo> streams;
+  streams.push_back({"imu", RecordKind::rate,
+                     {{"device", "imu"},
+                      {"quantity", "rate_dps"},
+                      {"sensitive_axis", std::string(1, "xyz"[bench.imu.sensitive_axis])},
+                      {"latency_s", bench.imu.latency_s}}});
+  if (adc)
+    streams.push_back({"adc", RecordKind::angle,
+                       {{"device", "adc"},
+                        {"quantity", "angle_deg"},
+                        {"sampling_frequency_hz", adc->sampling_frequency_hz()},
+                        {"scale_mv_per_lsb", adc->scale_mv_per_lsb()},
+                        {"offset_lsb", adc->offset_lsb()},
+                        {"latency_s", bench.adc->latency_s}}});
+  nlohmann::json capture = {{"seconds", options.seconds},
+                            {"started_monotonic_ns", monotonic_ns()},
+                            {"sweep", nullptr}};
+  if (options.sweep) {
+    const auto& s = *options.sweep;
+    capture["sweep"] = {{"kind", "log"},
+                        {"f_start_hz", s.f_start_hz},
+                        {"f_end_hz", s.f_end_hz},
+                        {"duration_s", s.duration_s},
+                        {"amplitude_dps", s.amplitude_dps},
+                        {"preroll_s", s.preroll_s},
+                        {"postroll_s", s.postroll_s},
+                        {"commanded", table != nullptr}};
+  }
+  Recorder recorder(options.out_dir,
+                    {{"bench", to_json(bench)},
+                     {"capture", capture},
+                     {"software_version", SWEEPBENCH_VERSION}},
+                    streams, options.recorder);
+  recorder.event("capture_start", {{"seconds", options.seconds}});
+
+  std::atomic<bool> stream_lost{false};
+  imu->set_on_stream_lost([&](drivers::IoStatus status, const std::string& message) {
+    stream_lost = true;
+    recorder.event("stream_lost", {{"device", "imu"}, {"status", drivers::to_string(status)},
+                                   {"message", message}});
+  });
+  if (table)
+    table->set_abort_callback([&](const std::string& reason) {
+      recorder.event("table_abort", {{"reason", reason}});
+    });
+
+  const std::string recorder_warning = drivers::apply_thread_spec(drivers::thread_spec("recorder"));
+  if (!recorder_warning.empty()) log(recorder_warning);
+
+  // From here on, every exit path stops the table (the drivers' destructors do too).
+  try {
+    check(imu->activate());
+    if (adc) check(adc->activate());
+    if (table) {
+      check(table->activate());
+      drivers::SweepCommand cmd;
+      cmd.mode = drivers::SweepModeCode::logarithmic;
+      cmd.amplitude_unit = drivers::AmplitudeUnitCode::dps;
+      cmd.f_start_hz = options.sweep->f_start_hz;
+      cmd.f_end_hz = options.sweep->f_end_hz;
+      cmd.duration_s = options.sweep->duration_s;
+      cmd.amplitude = options.sweep->amplitude_dps;
+      cmd.preroll_s = options.sweep->preroll_s;
+      cmd.postroll_s = options.sweep->postroll_s;
+      check(table->start_sweep(cmd));
+      result.table_used = true;
+      recorder.event("sweep_started", capture["sweep"]);
+    }
+
+    std::vector<RateSample> rate_buf(4096);
+    std::vector<AngleSample> angle_buf(8192);
+    auto drain = [&]() {
+      std::size_t n;
+      while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) {
+        recorder.stream("imu").append(rate_buf.data(), n);
+        result.imu_samples += n;
+      }
+      if (adc) {
+        while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) {
+          recorder.stream("adc").append(angle_buf.data(), n);
+          result.adc_samples += n;
+        }
+      }
+    };
+    const auto end = std::chrono::steady_clock::now() +
+                     std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                         std::chrono::duration<double>(options.seconds));
+    bool table_stopped_for_loss = false;
+    while (std::chrono::steady_clock::now() < end) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      drain();
+      if (stream_lost && table && !table_stopped_for_loss) {
+        // DESIGN.md: the table stops when the IMU stream is lost.
+        table_stopped_for_loss = true;
+        const auto s = table->stop();
+        recorder.event("table_stopped", {{"reason", "IMU stream lost"}, {"ok", s.ok},
+                                         {"message", s.message}});
+        log("IMU stream lost: table stopped");
+      }
+      recorder.maybe_flush();
+    }
+    if (table) {
+      const auto s = table->stop();
+      recorder.event("table_stopped", {{"reason", "capture end"}, {"ok", s.ok}, {"message", s.message}});
+    }
+    imu->deactivate();
+    if (adc) adc->deactivate();
+    drain();
+  } catch (...) {
+    if (table) (void)table->stop();
+    imu->deactivate();
+    if (adc) adc->deactivate();
+    recorder.event("capture_failed");
+    recorder.flush();
+    throw;
+  }
+  if (table) table->deactivate();
+
+  result.stream_lost = stream_lost;
+  result.counters.push_back({"imu", imu->counters()});
+  if (adc) result.counters.push_back({"adc", adc->counters()});
+  if (table) result.counters.push_back({"table", table->counters()});
+  rusage usage1{};
+  getrusage(RUSAGE_SELF, &usage1);
+  result.cpu_user_s = cpu_seconds(usage1.ru_utime) - cpu_seconds(usage0.ru_utime);
+  result.cpu_system_s = cpu_seconds(usage1.ru_stime) - cpu_seconds(usage0.ru_stime);
+  result.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  recorder.event("capture_end", {{"imu_samples", result.imu_samples},
+                                 {"adc_samples", result.adc_samples},
+                                 {"counters", counters_json(result.counters)},
+                                 {"cpu_user_s", result.cpu_user_s},
+                                 {"cpu_system_s", result.cpu_system_s},
+                                 {"wall_s", result.wall_s}});
+  recorder.flush();
+  return result;
+}
+
+}  // namespace sweepbench::daemon

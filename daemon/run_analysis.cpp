@@ -1,0 +1,167 @@
+#include "daemon/run_analysis.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+
+#include "dsp/clock_model.h"
+
+namespace sweepbench::daemon {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+nlohmann::json read_config(const std::string& run_dir) {
+  const fs::path path = fs::path(run_dir) / "config.json";
+  std::ifstream in(path);
+  if (!in) throw InputError(path.string() + ": cannot open (not a run directory?)");
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(path.string() + ": invalid JSON: " + e.what());
+  }
+}
+
+// Lays (index, t, value) on the fitted clock's grid. index must be non-decreasing within the
+// used range (the caller passes one clock segment).
+GriddedStream grid(const std::string& path, const std::vector<double>& index,
+                   const std::vector<double>& t_s, const std::vector<double>& value,
+                   dsp::DelayModel model, std::vector<std::string>& notes) {
+  if (index.size() < 16) throw InputError(path + ": only " + std::to_string(index.size()) + " samples");
+  dsp::ClockFitOptions o;
+  o.delay_model = model;
+  dsp::ClockFit fit;
+  try {
+    fit = dsp::fit_clock(index, t_s, o);
+  } catch (const std::invalid_argument& e) {
+    throw InputError(path + ": clock fit: " + e.what());
+  }
+  // After a counter reset the index restarts: keep the primary (longest) segment only.
+  std::size_t first = 0, count = index.size();
+  if (fit.segments.size() > 1) {
+    const auto& seg = fit.segments[fit.primary_segment];
+    first = seg.first;
+    count = seg.count;
+    notes.push_back(path + ": " + std::to_string(fit.segments.size()) +
+                    " clock segments (counter reset or time jump); using the longest, " +
+                    std::to_string(count) + " of " + std::to_string(index.size()) + " samples");
+  }
+  const double i0 = index[first];
+  const double i1 = index[first + count - 1];
+  GriddedStream out;
+  const dsp::ClockLine& line = fit.segments.size() > 1 ? fit.segments[fit.primary_segment].line
+                                                        : static_cast<const dsp::ClockLine&>(fit);
+  out.grid = {line.time_s(i0), line.period_s};
+  out.values.assign(static_cast<std::size_t>(i1 - i0) + 1, std::numeric_limits<double>::quiet_NaN());
+  for (std::size_t k = first; k < first + count; ++k)
+    out.values[static_cast<std::size_t>(index[k] - i0)] = value[k];
+  StreamSummary& s = out.summary;
+  s.path = path;
+  s.samples = count;
+  s.lost = out.values.size() - count;
+  s.period_s = line.period_s;
+  s.rate_hz = 1.0 / line.period_s;
+  s.jitter_s = line.jitter_s;
+  s.offset_uncertainty_s = line.offset_uncertainty_s;
+  s.t_first_s = line.time_s(i0);
+  s.t_last_s = line.time_s(i1);
+  s.clock_steps = fit.steps.size();
+  return out;
+}
+
+std::string stream_file(const nlohmann::json& config, const std::string& run_dir,
+                        const std::string& name) {
+  const auto& streams = config.at("streams");
+  if (!streams.contains(name))
+    throw InputError(run_dir + "/config.json: no \"" + name + "\" stream in this run");
+  return (fs::path(run_dir) / streams[name].at("file").get<std::string>()).string();
+}
+
+}  // namespace
+
+std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir) {
+  const nlohmann::json config = read_config(run_dir);
+  const auto& sweep = config.value("capture", nlohmann::json::object()).value("sweep", nlohmann::json());
+  if (!sweep.is_object()) return std::nullopt;
+  const double a = sweep.at("f_start_hz").get<double>();
+  const double b = sweep.at("f_end_hz").get<double>();
+  return std::make_pair(std::min(a, b), std::max(a, b));
+}
+
+RunStreams load_run_streams(const std::string& run_dir) {
+  const nlohmann::json config = read_config(run_dir);
+  RunStreams out;
+  try {
+    const std::string imu_path = stream_file(config, run_dir, "imu");
+    const std::string adc_path = stream_file(config, run_dir, "adc");
+    const auto& imu_desc = config["streams"]["imu"];
+    const auto& adc_desc = config["streams"]["adc"];
+    const std::string axis_name = imu_desc.value("sensitive_axis", std::string("x"));
+    const int axis = axis_name == "y" ? 1 : axis_name == "z" ? 2 : 0;
+    const double imu_latency_s = imu_desc.value("latency_s", 0.0);
+    const double adc_latency_s = adc_desc.value("latency_s", 0.0);
+
+    RateStream imu;
+    AngleStream adc;
+    try {
+      imu = read_rate_stream(imu_path);
+      adc = read_angle_stream(adc_path);
+    } catch (const std::runtime_error& e) {
+      throw InputError(e.what());
+    }
+    for (const StreamFileReport* r : {&imu.report, &adc.report})
+      if (!r->complete)
+        out.notes.push_back(r->path + ": damaged tail ignored after " + std::to_string(r->records) +
+                            " intact records (" + r->problem + ")");
+    out.response_file = imu.report;
+    out.reference_file = adc.report;
+    if (imu.samples.empty()) throw InputError(imu_path + ": no samples");
+    if (adc.samples.empty()) throw InputError(adc_path + ": no samples");
+
+    // One origin for both streams keeps the seconds small (CLOCK_MONOTONIC ns -> s).
+    const std::int64_t origin_ns = std::min(imu.samples.front().t_host_before_ns,
+                                            adc.samples.front().t_host_before_ns);
+    auto to_s = [&](std::int64_t ns, double latency_s) {
+      return static_cast<double>(ns - origin_ns) * 1e-9 - latency_s;
+    };
+
+    const bool all_strobe = std::all_of(imu.samples.begin(), imu.samples.end(),
+                                        [](const auto& s) { return s.t_strobe_ns >= 0; });
+    const bool all_kernel = std::all_of(imu.samples.begin(), imu.samples.end(),
+                                        [](const auto& s) { return s.t_kernel_ns >= 0; });
+    out.time_source_response = all_strobe ? "strobe" : all_kernel ? "kernel" : "host_arrival";
+    std::vector<double> index, t, v;
+    index.reserve(imu.samples.size());
+    for (const auto& s : imu.samples) {
+      const std::int64_t ns = all_strobe ? s.t_strobe_ns : all_kernel ? s.t_kernel_ns : s.t_host_before_ns;
+      index.push_back(static_cast<double>(s.counter));
+      t.push_back(to_s(ns, imu_latency_s));
+      v.push_back(s.rate_dps[axis]);
+    }
+    out.response = grid(imu_path, index, t, v,
+                        all_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided,
+                        out.notes);
+
+    const bool adc_ts = std::all_of(adc.samples.begin(), adc.samples.end(),
+                                    [](const auto& s) { return s.t_device_ns >= 0; });
+    out.time_source_reference = adc_ts ? "iio_timestamp" : "host_arrival";
+    index.clear();
+    t.clear();
+    v.clear();
+    for (const auto& s : adc.samples) {
+      index.push_back(static_cast<double>(s.index));
+      t.push_back(to_s(adc_ts ? s.t_device_ns : s.t_host_before_ns, adc_latency_s));
+      v.push_back(s.angle_deg);
+    }
+    out.reference = grid(adc_path, index, t, v,
+                         adc_ts ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(run_dir + "/config.json: " + e.what());
+  }
+  return out;
+}
+
+}  // namespace sweepbench::daemon

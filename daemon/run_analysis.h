@@ -1,0 +1,42 @@
+// Analysis of a run directory (`sweepbench analyze --run DIR`): reads config.json and the
+// stream files (verifying every block's CRC; a damaged tail is reported and the intact part
+// used), lays the streams on their clock-model grids and runs the same analysis as
+// `sweepbench analyze` (daemon/offline_analysis.h: analyze_gridded).
+//
+// Clock models (DESIGN.md "Time"):
+//   IMU  index = the device counter (unwrapped); times = t_strobe_ns when every sample has one
+//        (symmetric model), else t_kernel_ns when every sample has one (one_sided), else the
+//        host time read just before the read that delivered the sample (one_sided: arrival is
+//        the true time plus a latency >= its minimum). After a counter reset only the longest
+//        segment is used (reported in notes). The bench's imu.latency_s is subtracted.
+//   ADC  index = AngleSample.index (scan slots incl. lost ones); times = the IIO timestamp
+//        channel (symmetric), else host arrival (one_sided); adc.latency_s is subtracted.
+// Reference: the ADC angle (deg). Response: the IMU's sensitive axis (deg/s).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "daemon/offline_analysis.h"
+#include "daemon/recorder.h"
+
+namespace sweepbench::daemon {
+
+struct RunStreams {
+  GriddedStream reference;  // angle, deg
+  GriddedStream response;   // rate, deg/s
+  StreamFileReport reference_file;
+  StreamFileReport response_file;
+  std::string time_source_response;  // "strobe", "kernel" or "host_arrival"
+  std::string time_source_reference; // "iio_timestamp" or "host_arrival"
+  std::vector<std::string> notes;
+};
+
+// Throws InputError naming the run directory or file on a missing/bad config.json, a missing
+// stream, too few samples or an unusable clock.
+RunStreams load_run_streams(const std::string& run_dir);
+
+// Sweep range stored by `capture --sweep`, if any (for --f-min/--f-max defaults).
+std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir);
+
+}  // namespace sweepbench::daemon
