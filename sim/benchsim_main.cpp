@@ -140,6 +140,14 @@ int run_live(const sweepbench::sim::Scenario& scenario, const std::string& scena
                         {"reference_rate_hz", scenario.reference.rate_hz}};
   if (scenario.reference.adc)
     truth_json["live"]["adc_scale_mv_per_lsb"] = scenario.reference.adc->scale_mv_per_lsb();
+  // The IMU's output grid on CLOCK_MONOTONIC, so a client can put each frame at its sample
+  // instant from the wire counter alone: output i (counter i mod 65536) is stamped
+  // imu_counter0_monotonic_ns + i * imu_output_period_ns (the host period, drift included).
+  const ImuSimulator& imu_sim = imu.simulator();
+  truth_json["live"]["imu_output_period_ns"] =
+      imu_sim.internal_period_host_s() * imu_sim.spec().decimation * 1e9;
+  truth_json["live"]["imu_counter0_monotonic_ns"] =
+      world.monotonic_ns(imu_sim.host_time_of_internal_sample(0));
   const fs::path truth_file = run_dir / "truth.json";
   write_file_atomically(truth_file, truth_json.dump(2));
   endpoints["truth"] = truth_file.string();
