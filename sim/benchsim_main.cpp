@@ -5,7 +5,8 @@
 //       would capture, and its exact truth) without opening any device; prints one line.
 //
 //   benchsim --scenario FILE.json --endpoints OUT.json
-//       Runs the live bench in real time until SIGTERM/SIGINT: the table on Modbus TCP, the IMU
+//       Runs the live bench in real time until SIGTERM/SIGINT: the table on Modbus TCP (and/or
+//       RTU on a pty), the IMU
 //       on a serial pty and/or the CAN test socket, the angle ADC as an IIO-like directory and
 //       FIFO, the sim GPIO socket. Once everything listens it writes OUT.json (and prints the
 //       same line on stdout) and the truth file; on exit it prints each worker's lateness.
@@ -122,9 +123,11 @@ int run_live(const sweepbench::sim::Scenario& scenario, const std::string& scena
     endpoints["iio_dir"] = iio->dir();
     endpoints["iio_device"] = iio->device_path();
   }
-  if (tr.modbus_tcp.enabled) {
+  if (tr.modbus_tcp.enabled || tr.modbus_rtu.enabled) {
     table = std::make_unique<SimTableServer>(world, scenario, devices);
-    endpoints["modbus_tcp"] = {{"host", table->host()}, {"port", table->port()}};
+    if (tr.modbus_tcp.enabled)
+      endpoints["modbus_tcp"] = {{"host", table->host()}, {"port", table->port()}};
+    if (tr.modbus_rtu.enabled) endpoints["modbus_rtu_pty"] = table->rtu_pty_path();
   }
   SimImuDevice imu(world, scenario, serial.get(), can.get(), gpio.get());
 

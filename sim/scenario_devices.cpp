@@ -79,6 +79,7 @@ DeviceScenario parse_device_scenario(const Scenario& scenario, const std::string
                                         integer_field("port", t.modbus_tcp.port, 0, 65535),
                                         string_field("register_map", t.modbus_tcp.register_map,
                                                      true)})},
+         {"modbus_rtu", device_section(t.modbus_rtu.enabled, {})},
          {"imu_serial",
           device_section(t.imu_serial.enabled, {string_field("layout", t.imu_serial.layout, true)})},
          {"imu_can",

@@ -24,6 +24,12 @@ struct ModbusTcpTransport {
   std::string register_map;  // file; empty = the shipped generic map
 };
 
+// The same table (and register map: modbus_tcp.register_map) also served as Modbus RTU on a
+// pseudo-terminal, for clients that need a tty path (libmodbus RTU). Off by default.
+struct ModbusRtuTransport {
+  bool enabled = false;
+};
+
 struct ImuSerialTransport {
   bool enabled = true;
   std::string layout;  // config/imus/*.json; empty = the DESIGN.md default frame
@@ -48,6 +54,7 @@ struct DeviceTransports {
   // /tmp/benchsim-XXXXXX directory.
   std::string run_dir;
   ModbusTcpTransport modbus_tcp;
+  ModbusRtuTransport modbus_rtu;
   ImuSerialTransport imu_serial;
   ImuCanTransport imu_can;
   IioTransport iio;

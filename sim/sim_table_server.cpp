@@ -3,7 +3,10 @@
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/select.h>
+#include <fcntl.h>
+#include <stdlib.h>
 #include <sys/socket.h>
+#include <termios.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -45,31 +48,63 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
       feedback_noise_(derive_seed(scenario.seed, 300)) {
   drivers::require_vibration_table_points(map_);
   const int holding_n =
-      std::max(registers_needed(map_, drivers::RegisterTable::holding), kMagicStallMsRegister + 1);
+      std::max(registers_needed(map_, drivers::RegisterTable::holding),
+               kMagicHeartbeatFreezeMsRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
-  ctx_ = modbus_new_tcp(host_.c_str(), devices.transports.modbus_tcp.port);
-  if (mapping_ == nullptr || ctx_ == nullptr)
-    throw std::runtime_error("modbus table: cannot create server context for " + host_);
-  modbus_set_slave(ctx_, map_.unit_id());
-  listen_fd_ = modbus_tcp_listen(ctx_, 8);
-  if (listen_fd_ < 0)
-    throw std::runtime_error("modbus table: cannot listen on " + host_ + ":" +
-                             std::to_string(devices.transports.modbus_tcp.port) + ": " +
-                             modbus_strerror(errno));
-  sockaddr_in addr{};
-  socklen_t len = sizeof addr;
-  getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &len);
-  port_ = ntohs(addr.sin_port);
+  if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
+  const ModbusTcpTransport& tcp = devices.transports.modbus_tcp;
+  if (tcp.enabled) {
+    ctx_ = modbus_new_tcp(host_.c_str(), tcp.port);
+    if (ctx_ == nullptr)
+      throw std::runtime_error("modbus table: cannot create server context for " + host_);
+    modbus_set_slave(ctx_, map_.unit_id());
+    listen_fd_ = modbus_tcp_listen(ctx_, 8);
+    if (listen_fd_ < 0)
+      throw std::runtime_error("modbus table: cannot listen on " + host_ + ":" +
+                               std::to_string(tcp.port) + ": " + modbus_strerror(errno));
+    sockaddr_in addr{};
+    socklen_t len = sizeof addr;
+    getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &len);
+    port_ = ntohs(addr.sin_port);
+  }
+  if (devices.transports.modbus_rtu.enabled) open_rtu_pty();
   mapping_->tab_registers[kMagicExceptionCodeRegister] = 4;
   mapping_->tab_registers[kMagicStallMsRegister] = 1000;
+  mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] = 2000;
   refresh_inputs(world_.now_s());
+}
+
+// The RTU server's context never connects: its descriptor is the pty master, and the serial
+// settings are the client's business (a pty ignores baud and parity).
+void SimTableServer::open_rtu_pty() {
+  rtu_master_fd_ = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK);
+  if (rtu_master_fd_ < 0 || grantpt(rtu_master_fd_) != 0 || unlockpt(rtu_master_fd_) != 0)
+    throw std::runtime_error(std::string("modbus table: cannot create the RTU pty: ") +
+                             std::strerror(errno));
+  rtu_pty_path_ = ptsname(rtu_master_fd_);
+  rtu_slave_fd_ = open(rtu_pty_path_.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK);
+  if (rtu_slave_fd_ < 0)
+    throw std::runtime_error("modbus table: cannot open the RTU pty " + rtu_pty_path_ + ": " +
+                             std::strerror(errno));
+  termios tio{};
+  tcgetattr(rtu_slave_fd_, &tio);
+  cfmakeraw(&tio);  // no echo or line editing until a client sets its own mode
+  tcsetattr(rtu_slave_fd_, TCSANOW, &tio);
+  rtu_ctx_ = modbus_new_rtu(rtu_pty_path_.c_str(), 115200, 'N', 8, 1);
+  if (rtu_ctx_ == nullptr)
+    throw std::runtime_error("modbus table: cannot create the RTU context on " + rtu_pty_path_);
+  modbus_set_slave(rtu_ctx_, map_.unit_id());
+  modbus_set_socket(rtu_ctx_, rtu_master_fd_);
 }
 
 SimTableServer::~SimTableServer() {
   stop();
   if (listen_fd_ >= 0) close(listen_fd_);
   if (ctx_ != nullptr) modbus_free(ctx_);
+  if (rtu_ctx_ != nullptr) modbus_free(rtu_ctx_);  // not modbus_close: the fds are ours
+  if (rtu_slave_fd_ >= 0) close(rtu_slave_fd_);
+  if (rtu_master_fd_ >= 0) close(rtu_master_fd_);
   if (mapping_ != nullptr) modbus_mapping_free(mapping_);
 }
 
@@ -211,7 +246,8 @@ void SimTableServer::refresh_inputs(double t_s) {
     angle += scenario_.table.feedback_noise_deg * feedback_noise_.normal();
   set_input(tp::state, static_cast<double>(state_));
   set_input(tp::fault_code, static_cast<double>(fault_));
-  set_input(tp::heartbeat, std::fmod(std::floor(std::max(t_s, 0.0) / 0.1), 65536.0));
+  if (t_s >= heartbeat_frozen_until_s_)
+    set_input(tp::heartbeat, std::fmod(std::floor(std::max(t_s, 0.0) / 0.1), 65536.0));
   set_input(tp::current_freq_hz, freq);
   set_input(tp::elapsed_s, last_elapsed_s_);
   set_input(tp::angle_deg, angle);
@@ -224,12 +260,13 @@ void SimTableServer::refresh_inputs(double t_s) {
 
 void SimTableServer::run() {
   struct Deferred {
+    modbus_t* ctx;
     std::vector<std::uint8_t> query;
     int length;
     std::int64_t due_ns;
   };
   std::vector<int> clients;
-  std::map<int, Deferred> deferred;  // stalled replies by client socket
+  std::map<int, Deferred> deferred;  // stalled replies by client socket (or the RTU master)
   Pending pending = Pending::none;
   const ModbusFaults& mf = devices_.faults.modbus;
   std::uint8_t query[MODBUS_TCP_MAX_ADU_LENGTH];
@@ -247,14 +284,54 @@ void SimTableServer::run() {
     if (mapping_->tab_registers[kMagicInjectRegister] != 0) {
       const std::uint16_t inject = mapping_->tab_registers[kMagicInjectRegister];
       mapping_->tab_registers[kMagicInjectRegister] = 0;
-      if (inject == 4) enter_fault(TableFault::servo_fault, t_s);
-      else if (inject <= 3) pending = static_cast<Pending>(inject);
+      if (inject == 4) {
+        enter_fault(TableFault::servo_fault, t_s);
+      } else if (inject == 5) {
+        heartbeat_frozen_until_s_ =
+            t_s + mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] * 1e-3;
+      } else if (inject <= 3) {
+        pending = static_cast<Pending>(inject);
+      }
     }
     const std::uint16_t command = mapping_->tab_registers[command_addr];
     if (command != 0) {
       mapping_->tab_registers[command_addr] = 0;
       act_on_command(command, t_s);
       refresh_inputs(t_s);
+    }
+  };
+  // One received request (rc bytes in query) on `ctx` whose descriptor is `fd`.
+  auto serve = [&](modbus_t* ctx, int fd, int rc, bool rtu) {
+    const std::uint64_t n = ++requests_;
+    const double t_s = world_.now_s();
+    Pending action = pending;
+    pending = Pending::none;
+    if (n == mf.exception_at_request) action = Pending::exception;
+    if (n == mf.stall_at_request) action = Pending::stall;
+    if (n == mf.drop_at_request) action = Pending::drop;
+    switch (action) {
+      case Pending::exception: {
+        const int code = n == mf.exception_at_request
+                             ? mf.exception_code
+                             : mapping_->tab_registers[kMagicExceptionCodeRegister];
+        modbus_reply_exception(ctx, query, static_cast<unsigned>(code));
+        break;
+      }
+      case Pending::stall: {
+        const double stall_s = n == mf.stall_at_request
+                                   ? mf.stall_s
+                                   : mapping_->tab_registers[kMagicStallMsRegister] * 1e-3;
+        deferred[fd] = Deferred{ctx, std::vector<std::uint8_t>(query, query + rc), rc,
+                                monotonic_now_ns() + static_cast<std::int64_t>(stall_s * 1e9)};
+        break;
+      }
+      case Pending::drop:
+        if (!rtu) drop_client(fd);  // on a serial line: no reply at all
+        break;
+      case Pending::none:
+        modbus_reply(ctx, query, rc, mapping_);
+        after_reply(t_s);
+        break;
     }
   };
 
@@ -275,8 +352,8 @@ void SimTableServer::run() {
     // Stalled replies that are due.
     for (auto it = deferred.begin(); it != deferred.end();) {
       if (it->second.due_ns <= now_ns) {
-        modbus_set_socket(ctx_, it->first);
-        modbus_reply(ctx_, it->second.query.data(), it->second.length, mapping_);
+        if (it->second.ctx == ctx_) modbus_set_socket(ctx_, it->first);
+        modbus_reply(it->second.ctx, it->second.query.data(), it->second.length, mapping_);
         it = deferred.erase(it);
         after_reply(world_.to_world_s(now_ns));
       } else {
@@ -286,18 +363,20 @@ void SimTableServer::run() {
 
     fd_set readable;
     FD_ZERO(&readable);
-    FD_SET(listen_fd_, &readable);
-    int max_fd = listen_fd_;
-    for (int fd : clients) {
-      if (deferred.count(fd) != 0) continue;  // one request at a time per client
+    int max_fd = -1;
+    auto watch = [&](int fd) {
       FD_SET(fd, &readable);
       max_fd = std::max(max_fd, fd);
-    }
+    };
+    if (listen_fd_ >= 0) watch(listen_fd_);
+    for (int fd : clients)
+      if (deferred.count(fd) == 0) watch(fd);  // one request at a time per client
+    if (rtu_master_fd_ >= 0 && deferred.count(rtu_master_fd_) == 0) watch(rtu_master_fd_);
     const std::int64_t wait_ns = std::clamp<std::int64_t>(next_refresh_ns - now_ns, 0, kRefreshPeriodNs);
     timeval tv{0, static_cast<suseconds_t>(wait_ns / 1000)};
     const int ready = select(max_fd + 1, &readable, nullptr, nullptr, &tv);
     if (ready <= 0) continue;
-    if (FD_ISSET(listen_fd_, &readable)) {
+    if (listen_fd_ >= 0 && FD_ISSET(listen_fd_, &readable)) {
       const int fd = accept(listen_fd_, nullptr, nullptr);
       if (fd >= 0) clients.push_back(fd);
     }
@@ -309,37 +388,13 @@ void SimTableServer::run() {
         if (rc < 0) drop_client(fd);  // closed by the client, or a broken request
         continue;
       }
-      const std::uint64_t n = ++requests_;
-      const double t_s = world_.now_s();
-      Pending action = pending;
-      pending = Pending::none;
-      if (n == mf.exception_at_request) action = Pending::exception;
-      if (n == mf.stall_at_request) action = Pending::stall;
-      if (n == mf.drop_at_request) action = Pending::drop;
-      switch (action) {
-        case Pending::exception: {
-          const int code = n == mf.exception_at_request
-                               ? mf.exception_code
-                               : mapping_->tab_registers[kMagicExceptionCodeRegister];
-          modbus_reply_exception(ctx_, query, static_cast<unsigned>(code));
-          break;
-        }
-        case Pending::stall: {
-          const double stall_s = n == mf.stall_at_request
-                                     ? mf.stall_s
-                                     : mapping_->tab_registers[kMagicStallMsRegister] * 1e-3;
-          deferred[fd] = Deferred{std::vector<std::uint8_t>(query, query + rc), rc,
-                                  monotonic_now_ns() + static_cast<std::int64_t>(stall_s * 1e9)};
-          break;
-        }
-        case Pending::drop:
-          drop_client(fd);
-          break;
-        case Pending::none:
-          modbus_reply(ctx_, query, rc, mapping_);
-          after_reply(t_s);
-          break;
-      }
+      serve(ctx_, fd, rc, false);
+    }
+    if (rtu_master_fd_ >= 0 && FD_ISSET(rtu_master_fd_, &readable)) {
+      // rc 0: a frame for another unit id; < 0: a broken frame (libmodbus flushed it). The
+      // line stays up either way, as a real RTU slave's does.
+      const int rc = modbus_receive(rtu_ctx_, query);
+      if (rc > 0) serve(rtu_ctx_, rtu_master_fd_, rc, true);
     }
   }
   for (int fd : clients) close(fd);

@@ -1,8 +1,11 @@
 // The simulated vibration table: a Modbus TCP server (libmodbus) serving a register map of the
-// generic protocol (drivers/register_map.h, DESIGN.md), moving BenchWorld's table.
+// generic protocol (drivers/register_map.h, DESIGN.md), moving BenchWorld's table; optionally
+// the same registers as Modbus RTU on a pseudo-terminal (transports.modbus_rtu): libmodbus's
+// RTU backend needs a tty path, so clients open rtu_pty_path() (the pts slave) and the server
+// speaks RTU on the pty master.
 //
-// Behaviour (one worker thread; select() over the listening socket and every client, waking
-// at least every 5 ms to refresh the input registers):
+// Behaviour (one worker thread; select() over the listening socket, every client and the RTU
+// pty master, waking at least every 5 ms to refresh the input registers):
 //  - command (holding): acted on at each write of a nonzero value, then read back as 0.
 //    start: parameters are checked (bad_parameters, then amplitude/rate/accel/frequency limits
 //    at the worst point of the sweep, TableMotion::nominal_peaks); beyond them the table goes
@@ -18,7 +21,10 @@
 //    act on the NEXT request the server receives, from any client:
 //      100 inject: 1 reply with exception (code in 101, default 4), 2 stall the reply by
 //          register 102 ms (default 1000), 3 close the connection without replying,
-//          4 servo fault now (fault_code 7, the table drops out within 50 ms);
+//          4 servo fault now (fault_code 7, the table drops out within 50 ms),
+//          5 freeze the heartbeat now for register 103 ms (default 2000; the other inputs go
+//            on), as when the table's controller hangs while its Modbus interface answers;
+//      on RTU, "close the connection" sends no reply (a serial line cannot be closed);
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
 #pragma once
 
@@ -40,6 +46,7 @@ namespace sweepbench::sim {
 inline constexpr int kMagicInjectRegister = 100;
 inline constexpr int kMagicExceptionCodeRegister = 101;
 inline constexpr int kMagicStallMsRegister = 102;
+inline constexpr int kMagicHeartbeatFreezeMsRegister = 103;
 
 class SimTableServer {
  public:
@@ -50,7 +57,10 @@ class SimTableServer {
   SimTableServer(const SimTableServer&) = delete;
   SimTableServer& operator=(const SimTableServer&) = delete;
 
+  // TCP port (0 when transports.modbus_tcp is off).
   int port() const { return port_; }
+  // The pts path RTU clients open; "" when transports.modbus_rtu is off.
+  const std::string& rtu_pty_path() const { return rtu_pty_path_; }
   const std::string& host() const { return host_; }
   void start();
   void stop();
@@ -59,6 +69,7 @@ class SimTableServer {
 
  private:
   enum class Pending : std::uint16_t { none = 0, exception = 1, stall = 2, drop = 3 };
+  void open_rtu_pty();
   void run();
   void refresh_inputs(double t_s);
   void act_on_command(std::uint16_t command, double t_s);
@@ -76,6 +87,10 @@ class SimTableServer {
   modbus_t* ctx_ = nullptr;
   modbus_mapping_t* mapping_ = nullptr;
   int listen_fd_ = -1;
+  modbus_t* rtu_ctx_ = nullptr;
+  int rtu_master_fd_ = -1;
+  int rtu_slave_fd_ = -1;  // held open so the master never reads EIO between clients
+  std::string rtu_pty_path_;
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> requests_{0};
@@ -90,6 +105,7 @@ class SimTableServer {
   bool stopping_motion_ = false;
   double last_elapsed_s_ = 0.0;
   std::uint64_t estops_seen_ = 0;
+  double heartbeat_frozen_until_s_ = -1.0;
   RandomSource feedback_noise_;
 };
 
