@@ -69,7 +69,8 @@ bool command_sweep(const nlohmann::json& ep, double sweep_s) {
   auto put = [&](std::string_view name, double v) {
     const auto& p = map.at(name);
     const auto regs = sweepbench::drivers::encode(p, v);
-    ok = ok && modbus_write_registers(ctx, p.address, static_cast<int>(regs.size()), regs.data()) >= 0;
+    ok = ok &&
+         modbus_write_registers(ctx, p.address, static_cast<int>(regs.size()), regs.data()) >= 0;
   };
   put(tp::sweep_mode, 0);
   put(tp::amplitude_unit, 1);
@@ -93,9 +94,12 @@ int main(int argc, char** argv) {
   double sweep_s = 0.0;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i];
-    if (a == "--endpoints") endpoints_path = argv[i + 1];
-    else if (a == "--seconds") seconds = std::stod(argv[i + 1]);
-    else if (a == "--sweep-s") sweep_s = std::stod(argv[i + 1]);
+    if (a == "--endpoints")
+      endpoints_path = argv[i + 1];
+    else if (a == "--seconds")
+      seconds = std::stod(argv[i + 1]);
+    else if (a == "--sweep-s")
+      sweep_s = std::stod(argv[i + 1]);
     else {
       std::fprintf(stderr, "benchsim_drain: unknown option %s\n", a.c_str());
       return 2;
@@ -128,12 +132,19 @@ int main(int argc, char** argv) {
   if (ep.contains("iio_dir")) {
     const std::string dir = ep["iio_dir"];
     std::vector<sweepbench::drivers::IioChannel> ch;
-    ch.push_back({"voltage0", static_cast<std::uint32_t>(std::stoul(read_attr(dir, "scan_elements/in_voltage0_index"))),
-                  sweepbench::drivers::parse_iio_scan_type(read_attr(dir, "scan_elements/in_voltage0_type"))});
-    ch.push_back({"timestamp", static_cast<std::uint32_t>(std::stoul(read_attr(dir, "scan_elements/in_timestamp_index"))),
-                  sweepbench::drivers::parse_iio_scan_type(read_attr(dir, "scan_elements/in_timestamp_type"))});
+    ch.push_back(
+        {"voltage0",
+         static_cast<std::uint32_t>(std::stoul(read_attr(dir, "scan_elements/in_voltage0_index"))),
+         sweepbench::drivers::parse_iio_scan_type(
+             read_attr(dir, "scan_elements/in_voltage0_type"))});
+    ch.push_back(
+        {"timestamp",
+         static_cast<std::uint32_t>(std::stoul(read_attr(dir, "scan_elements/in_timestamp_index"))),
+         sweepbench::drivers::parse_iio_scan_type(
+             read_attr(dir, "scan_elements/in_timestamp_type"))});
     layout.emplace(ch);
-    iio_period_ns = static_cast<std::int64_t>(1e9 / std::stod(read_attr(dir, "sampling_frequency")) + 0.5);
+    iio_period_ns =
+        static_cast<std::int64_t>(1e9 / std::stod(read_attr(dir, "sampling_frequency")) + 0.5);
     std::ofstream(dir + "/buffer/enable") << "1\n";
     iio = open(ep["iio_device"].get<std::string>().c_str(), O_RDONLY | O_NONBLOCK);
     if (iio < 0) return std::perror("open iio"), 1;
@@ -231,14 +242,20 @@ int main(int argc, char** argv) {
   getrusage(RUSAGE_SELF, &ru);
   const double cpu_s = static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
                        1e-6 * static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
-  nlohmann::json out = {
-      {"seconds", seconds},
-      {"reader_cpu_s", cpu_s},
-      {"imu_serial", {{"bytes", ps.bytes}, {"frames", ps.frames}, {"lost", ps.lost},
-                      {"bad_bytes", ps.bad_bytes}}},
-      {"imu_can", {{"packets", cs.packets}, {"samples", cs.samples}, {"lost", cs.lost},
-                   {"bad_packets", cs.bad_packets}, {"unknown_id", cs.unknown_id}}},
-      {"iio", {{"scans", is.scans}, {"lost", is.lost}}}};
+  nlohmann::json out = {{"seconds", seconds},
+                        {"reader_cpu_s", cpu_s},
+                        {"imu_serial",
+                         {{"bytes", ps.bytes},
+                          {"frames", ps.frames},
+                          {"lost", ps.lost},
+                          {"bad_bytes", ps.bad_bytes}}},
+                        {"imu_can",
+                         {{"packets", cs.packets},
+                          {"samples", cs.samples},
+                          {"lost", cs.lost},
+                          {"bad_packets", cs.bad_packets},
+                          {"unknown_id", cs.unknown_id}}},
+                        {"iio", {{"scans", is.scans}, {"lost", is.lost}}}};
   std::printf("%s\n", out.dump().c_str());
   return 0;
 }

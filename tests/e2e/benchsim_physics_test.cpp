@@ -20,10 +20,10 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -54,7 +54,8 @@ constexpr double kFHi_hz = 130.0;
 constexpr double kMagBound_db = 0.01;
 constexpr double kPhaseBound_deg = 0.1;
 
-const std::string kScenario = std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/physics-short.json";
+const std::string kScenario =
+    std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/physics-short.json";
 
 std::int64_t now_monotonic_ns() {
   timespec ts{};
@@ -141,12 +142,15 @@ class IioReader {
  public:
   explicit IioReader(const nlohmann::json& ep) : dir_(ep.at("iio_dir")) {
     std::vector<drivers::IioChannel> ch;
-    ch.push_back({"voltage0",
-                  static_cast<std::uint32_t>(std::stoul(read_attr(dir_, "scan_elements/in_voltage0_index"))),
-                  drivers::parse_iio_scan_type(read_attr(dir_, "scan_elements/in_voltage0_type"))});
-    ch.push_back({"timestamp",
-                  static_cast<std::uint32_t>(std::stoul(read_attr(dir_, "scan_elements/in_timestamp_index"))),
-                  drivers::parse_iio_scan_type(read_attr(dir_, "scan_elements/in_timestamp_type"))});
+    ch.push_back(
+        {"voltage0",
+         static_cast<std::uint32_t>(std::stoul(read_attr(dir_, "scan_elements/in_voltage0_index"))),
+         drivers::parse_iio_scan_type(read_attr(dir_, "scan_elements/in_voltage0_type"))});
+    ch.push_back(
+        {"timestamp",
+         static_cast<std::uint32_t>(
+             std::stoul(read_attr(dir_, "scan_elements/in_timestamp_index"))),
+         drivers::parse_iio_scan_type(read_attr(dir_, "scan_elements/in_timestamp_type"))});
     layout_.emplace(ch);
     voltage_at_ = layout_->find("voltage0") == &layout_->channels()[0] ? 0 : 1;
     scale_mv_per_lsb_ = std::stod(read_attr(dir_, "in_voltage0_scale"));
@@ -285,7 +289,8 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
   }
   ASSERT_EQ(state, 2) << "the sweep ran to done; fault_code " << table.input(tp::fault_code);
   std::this_thread::sleep_for(200ms);  // the last frames and scans in flight
-  EXPECT_EQ(pty.read_error(), -1) << "the pty stream ended early: " << std::strerror(pty.read_error());
+  EXPECT_EQ(pty.read_error(), -1) << "the pty stream ended early: "
+                                  << std::strerror(pty.read_error());
   pty.stop();
   iio.stop();
   EXPECT_EQ(sim.terminate(), 0);
@@ -315,14 +320,16 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
   for (std::size_t i = 0; i < frames.size(); ++i) {
     if (i == 0) {
       const double since0 = static_cast<double>(frames[0].arrival_ns - counter0_ns) / period_ns;
-      const auto wraps = static_cast<std::int64_t>(std::floor((since0 - frames[0].counter) / 65536.0));
+      const auto wraps =
+          static_cast<std::int64_t>(std::floor((since0 - frames[0].counter) / 65536.0));
       index = frames[0].counter + wraps * 65536;
     } else {
       const auto step = static_cast<std::uint16_t>(frames[i].counter - frames[i - 1].counter);
       lost += step - 1;
       index += step;
     }
-    const double t_ns = static_cast<double>(counter0_ns - epoch_ns) + static_cast<double>(index) * period_ns;
+    const double t_ns =
+        static_cast<double>(counter0_ns - epoch_ns) + static_cast<double>(index) * period_ns;
     const std::int64_t delay_ns = frames[i].arrival_ns - epoch_ns - static_cast<std::int64_t>(t_ns);
     ASSERT_GE(delay_ns, 0) << "frame " << i << " reconstructed after its arrival";
     ASSERT_LT(delay_ns, 1'000'000'000) << "frame " << i << " reconstructed > 1 s before arrival";
@@ -372,9 +379,10 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
     f_hi = std::max(f_hi, f[i]);
     ++n;
   }
-  std::printf("physics check: %zu reference scans, %zu IMU frames; %d points over %.3f-%.3f Hz: "
-              "max |mag error| %.5f dB, max |phase error| %.4f deg\n",
-              ref.size(), resp.size(), n, f_lo, f_hi, max_mag, max_phase);
+  std::printf(
+      "physics check: %zu reference scans, %zu IMU frames; %d points over %.3f-%.3f Hz: "
+      "max |mag error| %.5f dB, max |phase error| %.4f deg\n",
+      ref.size(), resp.size(), n, f_lo, f_hi, max_mag, max_phase);
   // The analysis must cover the stated range densely (400 log points over 2-150 Hz: ~1 per %).
   EXPECT_GT(n, 280);
   EXPECT_LT(f_lo, kFLo_hz * 1.05);
@@ -392,9 +400,10 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
   const double true_phase_bw =
       dsp::exact_unwrapped_phase_deg(h, f.front(), std::vector<double>{*true_bw})[0];
   const double phase_bw = out.at("phase_at_bandwidth_deg");
-  std::printf("physics check: bandwidth %.4f Hz, truth %.4f Hz (%+.4f %%); phase there %.4f deg, "
-              "truth %.4f deg\n",
-              bw, *true_bw, 100.0 * (bw / *true_bw - 1.0), phase_bw, true_phase_bw);
+  std::printf(
+      "physics check: bandwidth %.4f Hz, truth %.4f Hz (%+.4f %%); phase there %.4f deg, "
+      "truth %.4f deg\n",
+      bw, *true_bw, 100.0 * (bw / *true_bw - 1.0), phase_bw, true_phase_bw);
   EXPECT_LE(std::abs(100.0 * (bw / *true_bw - 1.0)), 0.05);
   EXPECT_LE(std::abs(phase_bw - true_phase_bw), 0.1);
 }

@@ -43,8 +43,11 @@ TEST(BenchsimFaults, ModbusExceptionStallAndDropByRequestNumber) {
   ScratchDir dir;
   auto j = short_scenario();
   j["faults"] = {{"modbus",
-                  {{"exception_at_request", 3}, {"exception_code", 2}, {"stall_at_request", 5},
-                   {"stall_s", 0.6}, {"drop_at_request", 7}}}};
+                  {{"exception_at_request", 3},
+                   {"exception_code", 2},
+                   {"stall_at_request", 5},
+                   {"stall_s", 0.6},
+                   {"drop_at_request", 7}}}};
   LiveBenchsim sim(j.dump(), dir);
   modbus_t* c = connect_modbus(sim.endpoints());
   std::uint16_t r[2];
@@ -57,7 +60,8 @@ TEST(BenchsimFaults, ModbusExceptionStallAndDropByRequestNumber) {
   // Request 5 is answered, but only after the stall (a lower bound: timers are only late).
   const auto t0 = std::chrono::steady_clock::now();
   EXPECT_EQ(modbus_read_input_registers(c, 0, 2, r), 2) << "request 5: stalled, then answered";
-  const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double waited_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_GE(waited_s, 0.55);
   EXPECT_EQ(modbus_read_input_registers(c, 0, 2, r), 2) << "request 6";
 
@@ -174,8 +178,9 @@ int connect_can(const std::string& path) {
 TEST(BenchsimFaults, CanDropsEveryNthSampleStallsThenClosesTheSocket) {
   ScratchDir dir;
   auto j = short_scenario();
-  j["faults"] = {{"imu_can", {{"drop_every_n", 10}, {"stall_at_s", 1.0}, {"stall_s", 0.4},
-                              {"close_at_s", 2.2}}}};
+  j["faults"] = {
+      {"imu_can",
+       {{"drop_every_n", 10}, {"stall_at_s", 1.0}, {"stall_s", 0.4}, {"close_at_s", 2.2}}}};
   LiveBenchsim sim(j.dump(), dir);
   const int fd = connect_can(sim.endpoints().at("imu_can_socket"));
   // Counters seen per CAN id (x, y, z of the default layout).
@@ -194,7 +199,8 @@ TEST(BenchsimFaults, CanDropsEveryNthSampleStallsThenClosesTheSocket) {
     }
     ASSERT_EQ(r, static_cast<ssize_t>(sizeof f)) << "one whole can_frame per packet";
     if (f.can_dlc != 8) ++bad;
-    seen[f.can_id & CAN_SFF_MASK].push_back(static_cast<std::uint16_t>(f.data[0] | (f.data[1] << 8)));
+    seen[f.can_id & CAN_SFF_MASK].push_back(
+        static_cast<std::uint16_t>(f.data[0] | (f.data[1] << 8)));
   }
   close(fd);
   EXPECT_TRUE(eof) << "close_at_s ends the stream for the client";
@@ -233,9 +239,8 @@ TEST(BenchsimFaults, CanCorruptFramesAreNotAScenarioFault) {
   auto j = short_scenario();
   j["faults"] = {{"imu_can", {{"corrupt_every_n", 5}}}};
   const auto file = dir.write("bad.json", j.dump());
-  const RunResult r = run_benchsim({"--scenario", file.string(), "--endpoints",
-                                    (dir.path() / "ep.json").string()},
-                                   dir);
+  const RunResult r = run_benchsim(
+      {"--scenario", file.string(), "--endpoints", (dir.path() / "ep.json").string()}, dir);
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("faults.imu_can.corrupt_every_n"), std::string::npos) << r.err;
 }
