@@ -1,0 +1,105 @@
+// End to end: benchsim live, `sweepbench capture` (table commanded over Modbus, IMU via serial
+// or CAN, angle via IIO), `sweepbench analyze --run`, compared with benchsim's truth.json.
+//
+// Bounds (stated here, measured values printed): magnitude within 0.05 dB over 8-35 Hz (the
+// response uses the counter-based device-time model, so magnitude is essentially exact).
+// Phase: the IMU clock is fitted to arrival times with the one-sided (lower envelope) model,
+// so model time = sample time + the *minimum* transport latency, while truth carries the mean
+// (latency_s = 1 ms, jitter +-0.2 ms uniform): a lead of up to jitter_s = 0.2 ms is expected,
+// i.e. 360 * f * 0.2e-3 deg (2.5 deg at 35 Hz). We allow 360 * f * 0.3e-3 + 0.3 deg.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "tests/sim/benchsim_process.h"
+
+namespace {
+
+using sweepbench::sim::testing::LiveBenchsim;
+using sweepbench::sim::testing::ScratchDir;
+
+nlohmann::json scenario() {
+  return nlohmann::json::parse(R"({
+    "name": "capture-e2e", "seed": 7,
+    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
+              "preroll_s": 1.0, "postroll_s": 0.5},
+    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
+              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
+                         "f_max_hz": 100}},
+    "reference": {"quantity": "angle", "rate_hz": 2000,
+                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
+    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
+            "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
+    "transports": {"imu_can": {}, "iio": {}}
+  })");
+}
+
+double interpolate(const nlohmann::json& points, double f, const char* key) {
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
+    if (f <= f1) {
+      const double w = (f - f0) / (f1 - f0);
+      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
+    }
+  }
+  return points.back()[key];
+}
+
+int run(const std::string& command) { return std::system(command.c_str()); }
+
+class CaptureEndToEnd : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
+  ScratchDir dir;
+  LiveBenchsim bench(scenario().dump(), dir);
+  const std::string sweepbench = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
+  const std::string config = std::string(SWEEPBENCH_SOURCE_DIR) + "/config/benches/" + GetParam();
+  const std::string run_dir = (dir.path() / "run").string();
+  const std::string endpoints = (dir.path() / "endpoints.json").string();
+  ASSERT_EQ(run(sweepbench + " capture --config " + config + " --endpoints " + endpoints +
+                " --seconds 6.5 --sweep 2,40,4 --amplitude-dps 20 --out " + run_dir + " > " +
+                (dir.path() / "capture.json").string()),
+            0);
+  const auto cap = nlohmann::json::parse(std::ifstream(dir.path() / "capture.json"));
+  EXPECT_TRUE(cap["table_used"].get<bool>());
+  EXPECT_EQ(cap["counters"]["imu"]["lost_samples"], 0);
+  EXPECT_EQ(cap["counters"]["imu"]["overruns"], 0);
+  EXPECT_EQ(cap["counters"]["adc"]["overruns"], 0);
+  EXPECT_GT(cap["imu_samples"].get<int>(), 2000);
+
+  ASSERT_EQ(run(sweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
+  const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
+  EXPECT_TRUE(std::filesystem::exists(run_dir + "/bode.csv"));
+  const auto truth = nlohmann::json::parse(std::ifstream(bench.endpoints()["truth"].get<std::string>()));
+  double max_mag = 0, max_phase_excess = 0, phase_err_at_30 = 0;
+  int checked = 0;
+  for (const auto& p : report["points"]) {
+    const double f = p["f_hz"];
+    if (f < 8 || f > 35) continue;
+    const double mag_err = p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db");
+    const double phase_err = p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+    max_mag = std::max(max_mag, std::abs(mag_err));
+    max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - (360 * f * 0.3e-3 + 0.3));
+    if (std::abs(f - 30) < 0.5) phase_err_at_30 = phase_err;
+    ++checked;
+  }
+  std::printf("[ %s ] time source %s; %d points 8-35 Hz: max |mag err| %.4f dB, phase err at 30 Hz "
+              "%+.3f deg (%.3f ms)\n",
+              GetParam(), report["run"]["time_source"]["response"].get<std::string>().c_str(),
+              checked, max_mag, phase_err_at_30, phase_err_at_30 / (360 * 30) * 1e3);
+  EXPECT_GT(checked, 50);
+  EXPECT_LT(max_mag, 0.05);
+  EXPECT_LE(max_phase_excess, 0.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(Transports, CaptureEndToEnd,
+                         ::testing::Values("sim-serial.json", "sim-can.json"),
+                         [](const auto& info) {
+                           return std::string(info.param).find("can") != std::string::npos
+                                      ? "Can" : "Serial";
+                         });
+
+}  // namespace
