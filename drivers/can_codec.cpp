@@ -40,32 +40,17 @@ constexpr const char* kDefaultCanJson = R"json({
 
 constexpr canid_t kIdKeyMask = CAN_EFF_FLAG | CAN_EFF_MASK;
 
+constexpr config_json::Choice<CanSignalRole> kRoles[] = {{"counter", CanSignalRole::counter},
+                                                         {"rate_x", CanSignalRole::rate_x},
+                                                         {"rate_y", CanSignalRole::rate_y},
+                                                         {"rate_z", CanSignalRole::rate_z},
+                                                         {"status", CanSignalRole::status}};
+
 CanSignalRole parse_role(const Reader& reader, const Json& value, const std::string& path) {
-  const std::string& text = reader.string(value, path);
-  if (text == "counter") return CanSignalRole::counter;
-  if (text == "rate_x") return CanSignalRole::rate_x;
-  if (text == "rate_y") return CanSignalRole::rate_y;
-  if (text == "rate_z") return CanSignalRole::rate_z;
-  if (text == "status") return CanSignalRole::status;
-  reader.fail(path,
-              "unknown signal '" + text + "' (expected counter, rate_x, rate_y, rate_z or status)");
+  return config_json::choice(reader, value, path, "signal", kRoles);
 }
 
-const char* role_name(CanSignalRole role) {
-  switch (role) {
-    case CanSignalRole::counter:
-      return "counter";
-    case CanSignalRole::rate_x:
-      return "rate_x";
-    case CanSignalRole::rate_y:
-      return "rate_y";
-    case CanSignalRole::rate_z:
-      return "rate_z";
-    case CanSignalRole::status:
-      return "status";
-  }
-  return "?";
-}
+const char* role_name(CanSignalRole role) { return config_json::choice_name(role, kRoles); }
 
 std::string id_text(canid_t id) {
   char text[16];
@@ -263,12 +248,7 @@ CanImuLayout CanImuLayout::from_json(const nlohmann::json& json) {
 }
 
 CanImuLayout CanImuLayout::load(const std::string& file_path) {
-  const Json json = config_json::load_file(kContext, file_path);
-  try {
-    return from_json(json);
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(file_path + ": " + e.what());
-  }
+  return config_json::load_as<CanImuLayout>(kContext, file_path);
 }
 
 CanImuLayout CanImuLayout::default_can() {

@@ -63,4 +63,43 @@ class Reader {
 // cannot be opened or is not valid JSON.
 Json load_file(const std::string& context, const std::string& file_path);
 
+// A file read with T::from_json, errors prefixed with the file's path.
+template <typename T>
+T load_as(const std::string& context, const std::string& file_path) {
+  const Json json = load_file(context, file_path);
+  try {
+    return T::from_json(json);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(file_path + ": " + e.what());
+  }
+}
+
+// A JSON string that names one of a fixed set of values ("u16" -> RegisterType::u16), with one
+// table serving both directions. An unknown name fails listing the choices:
+//   "<path>: unknown type 'i24' (expected u8, u16, i16, u32, i32 or f32)".
+template <typename E>
+struct Choice {
+  std::string_view name;
+  E value;
+};
+
+template <typename E, std::size_t N>
+E choice(const Reader& reader, const Json& value, const std::string& path, const char* what,
+         const Choice<E> (&choices)[N]) {
+  const std::string& text = reader.string(value, path);
+  std::string expected;
+  for (std::size_t i = 0; i < N; ++i) {
+    if (text == choices[i].name) return choices[i].value;
+    expected += (i == 0 ? "" : i + 1 == N ? " or " : ", ") + std::string(choices[i].name);
+  }
+  reader.fail(path, std::string("unknown ") + what + " '" + text + "' (expected " + expected + ")");
+}
+
+template <typename E, std::size_t N>
+const char* choice_name(E value, const Choice<E> (&choices)[N]) {
+  for (const auto& c : choices)
+    if (c.value == value) return c.name.data();
+  return "?";
+}
+
 }  // namespace sweepbench::drivers::config_json

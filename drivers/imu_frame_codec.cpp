@@ -42,43 +42,24 @@ constexpr const char* kDefaultSerialJson = R"json({
 }
 )json";
 
+constexpr config_json::Choice<ImuFieldType> kTypes[] = {
+    {"u8", ImuFieldType::u8},   {"u16", ImuFieldType::u16}, {"i16", ImuFieldType::i16},
+    {"u32", ImuFieldType::u32}, {"i32", ImuFieldType::i32}, {"f32", ImuFieldType::f32}};
+constexpr config_json::Choice<ImuFieldRole> kRoles[] = {{"counter", ImuFieldRole::counter},
+                                                        {"rate_x", ImuFieldRole::rate_x},
+                                                        {"rate_y", ImuFieldRole::rate_y},
+                                                        {"rate_z", ImuFieldRole::rate_z},
+                                                        {"status", ImuFieldRole::status}};
+
 ImuFieldType parse_type(const Reader& reader, const Json& value, const std::string& path) {
-  const std::string& text = reader.string(value, path);
-  if (text == "u8") return ImuFieldType::u8;
-  if (text == "u16") return ImuFieldType::u16;
-  if (text == "i16") return ImuFieldType::i16;
-  if (text == "u32") return ImuFieldType::u32;
-  if (text == "i32") return ImuFieldType::i32;
-  if (text == "f32") return ImuFieldType::f32;
-  reader.fail(path, "unknown type '" + text + "' (expected u8, u16, i16, u32, i32 or f32)");
+  return config_json::choice(reader, value, path, "type", kTypes);
 }
 
 ImuFieldRole parse_role(const Reader& reader, const Json& value, const std::string& path) {
-  const std::string& text = reader.string(value, path);
-  if (text == "counter") return ImuFieldRole::counter;
-  if (text == "rate_x") return ImuFieldRole::rate_x;
-  if (text == "rate_y") return ImuFieldRole::rate_y;
-  if (text == "rate_z") return ImuFieldRole::rate_z;
-  if (text == "status") return ImuFieldRole::status;
-  reader.fail(path,
-              "unknown field '" + text + "' (expected counter, rate_x, rate_y, rate_z or status)");
+  return config_json::choice(reader, value, path, "field", kRoles);
 }
 
-const char* role_name(ImuFieldRole role) {
-  switch (role) {
-    case ImuFieldRole::counter:
-      return "counter";
-    case ImuFieldRole::rate_x:
-      return "rate_x";
-    case ImuFieldRole::rate_y:
-      return "rate_y";
-    case ImuFieldRole::rate_z:
-      return "rate_z";
-    case ImuFieldRole::status:
-      return "status";
-  }
-  return "?";
-}
+const char* role_name(ImuFieldRole role) { return config_json::choice_name(role, kRoles); }
 
 bool is_rate(ImuFieldRole role) {
   return role == ImuFieldRole::rate_x || role == ImuFieldRole::rate_y ||
@@ -324,12 +305,7 @@ ImuFrameLayout ImuFrameLayout::from_json(const nlohmann::json& json) {
 }
 
 ImuFrameLayout ImuFrameLayout::load(const std::string& file_path) {
-  const Json json = config_json::load_file(kContext, file_path);
-  try {
-    return from_json(json);
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(file_path + ": " + e.what());
-  }
+  return config_json::load_as<ImuFrameLayout>(kContext, file_path);
 }
 
 ImuFrameLayout ImuFrameLayout::default_serial() {

@@ -54,20 +54,19 @@ RegisterTable parse_table(const Reader& reader, const Json& value, const std::st
   reader.fail(path, "unknown table '" + text + "' (expected holding or input)");
 }
 
+constexpr config_json::Choice<RegisterType> kTypes[] = {{"u16", RegisterType::u16},
+                                                        {"i16", RegisterType::i16},
+                                                        {"u32", RegisterType::u32},
+                                                        {"f32", RegisterType::f32}};
+constexpr config_json::Choice<WordOrder> kWordOrders[] = {{"high_first", WordOrder::high_first},
+                                                          {"low_first", WordOrder::low_first}};
+
 RegisterType parse_type(const Reader& reader, const Json& value, const std::string& path) {
-  const std::string& text = reader.string(value, path);
-  if (text == "u16") return RegisterType::u16;
-  if (text == "i16") return RegisterType::i16;
-  if (text == "u32") return RegisterType::u32;
-  if (text == "f32") return RegisterType::f32;
-  reader.fail(path, "unknown type '" + text + "' (expected u16, i16, u32 or f32)");
+  return config_json::choice(reader, value, path, "type", kTypes);
 }
 
 WordOrder parse_word_order(const Reader& reader, const Json& value, const std::string& path) {
-  const std::string& text = reader.string(value, path);
-  if (text == "high_first") return WordOrder::high_first;
-  if (text == "low_first") return WordOrder::low_first;
-  reader.fail(path, "unknown word order '" + text + "' (expected high_first or low_first)");
+  return config_json::choice(reader, value, path, "word order", kWordOrders);
 }
 
 const char* table_name(RegisterTable table) {
@@ -241,12 +240,7 @@ RegisterMap RegisterMap::from_json(const nlohmann::json& json) {
 }
 
 RegisterMap RegisterMap::load(const std::string& file_path) {
-  const Json json = config_json::load_file(kContext, file_path);
-  try {
-    return from_json(json);
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(file_path + ": " + e.what());
-  }
+  return config_json::load_as<RegisterMap>(kContext, file_path);
 }
 
 RegisterMap RegisterMap::generic() {
