@@ -135,8 +135,11 @@ void BodeAnalyzer::compute_ready(bool final) {
 BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f_hz, double b_s,
                                          double sigma_t_s, bool derivative) const {
   // The pair averages are weak anti-alias filters: broadband events (the abrupt start or end of a
-  // record) alias into a coarse level. Windows reaching within 8 sigma of an end read level 0.
-  const bool near_end = b_s - 8.0 * sigma_t_s < stream.grid().t0_s || b_s + 8.0 * sigma_t_s > stream.t_end_s();
+  // record) alias into a coarse level. Windows that reach an end of the record (the start, or
+  // the end once the data is complete; live, the data simply has not arrived yet) read level 0.
+  const double reach_s = (kMorletSupportSigmas + 0.5) * sigma_t_s;
+  const bool near_end = b_s - reach_s < stream.grid().t0_s ||
+                        (finished_ && b_s + reach_s > stream.t_end_s());
   const std::size_t level =
       near_end ? 0 : stream.level_for_rate(minimum_read_rate_hz(f_hz, sigma_t_s));
   const UniformView v = stream.view(level);
@@ -231,11 +234,20 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
   // The sweep rate is taken once, at the scheduled instant, from a fixed window of knots, so the
   // result does not depend on how the data was cut into blocks.
   const double rate = tracker_.frequency_rate_hz_per_s(b_s, rate_window_s(f_hz));
-  const double sigma = sigma_for(f_hz, rate);
+  double sigma = sigma_for(f_hz, rate);
+  // Near the start of the record the window shrinks to fit (down to w0_min; a forced w0 is kept):
+  // at the end of a pre-roll dwell the sweep rate is near zero and the chirp-matched window
+  // would reach tens of seconds back, past the start.
+  if (options_.w0 <= 0.0) {
+    const double room_s = b_s - std::max(reference_.grid().t0_s, response_.grid().t0_s);
+    sigma = std::min(sigma, std::max(room_s / kMorletSupportSigmas,
+                                     morlet_sigma_t_s(options_.w0_min, f_hz)));
+  }
   // Newton steps on the reference's instantaneous frequency, with a quarter-length window (the
   // instant only has to be close: the point is given the frequency measured there at the end).
   const double sigma_newton = std::max(0.25 * sigma, morlet_sigma_t_s(kPaperW0, f_hz));
-  const bool near_start = b_s - 8.0 * sigma_newton < reference_.grid().t0_s;
+  const bool near_start =
+      b_s - (kMorletSupportSigmas + 0.5) * sigma_newton < reference_.grid().t0_s;
   const UniformView ref_newton = reference_.view(
       near_start ? 0 : reference_.level_for_rate(minimum_read_rate_hz(f_hz, sigma_newton)));
   double f_read = f_hz;
