@@ -1,0 +1,163 @@
+// Test config validation: every mistake is an error naming its JSON path; the bench check
+// refuses sweeps beyond the table's limits or above the IMU's Nyquist before anything moves.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+#include <string>
+
+#include "daemon/test_config.h"
+
+namespace {
+
+using sweepbench::daemon::BenchCapabilities;
+using sweepbench::daemon::check_against_bench;
+using sweepbench::daemon::parse_test_config;
+using ::testing::HasSubstr;
+using Json = nlohmann::json;
+
+Json valid() {
+  return Json::parse(R"({
+    "name": "t",
+    "unit": {"serial_number": "SN-1", "part_number": "PN"},
+    "steps": [{"axis": "x", "sign": 1}, {"axis": "y", "sign": -1}],
+    "sweep": {"law": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4},
+    "amplitude": {"value": 20, "unit": "deg/s"},
+    "analysis": {"f_min_hz": 3, "f_max_hz": 35, "points": 100},
+    "limits": {"min_bandwidth_hz": 10, "phase_at_bandwidth_deg": {"min": -120},
+               "gains": [{"f_hz": 5, "mag_db": 0, "tolerance_db": 0.5}]}
+  })");
+}
+
+std::string error_of(const Json& j) {
+  try {
+    parse_test_config(j, "t.json");
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(TestConfig, ValidConfigParsesWithDefaults) {
+  const auto t = parse_test_config(valid(), "t.json");
+  EXPECT_EQ(t.serial_number, "SN-1");
+  ASSERT_EQ(t.steps.size(), 2u);
+  EXPECT_EQ(t.steps[1].axis, 1);
+  EXPECT_EQ(t.steps[1].sign, -1);
+  EXPECT_TRUE(t.confirm_between_steps);
+  EXPECT_DOUBLE_EQ(t.sweep.preroll_s, 1.0);
+  EXPECT_DOUBLE_EQ(t.sweep.total_s(), 5.5);
+  EXPECT_EQ(t.analysis.points, 100);
+  ASSERT_TRUE(t.limits.phase_at_bandwidth_min_deg);
+  EXPECT_FALSE(t.limits.phase_at_bandwidth_max_deg);
+  ASSERT_EQ(t.limits.gains.size(), 1u);
+}
+
+TEST(TestConfig, ShippedExampleParses) {
+  EXPECT_NO_THROW(sweepbench::daemon::load_test_config(std::string(SWEEPBENCH_SOURCE_DIR) +
+                                                       "/config/tests/sim-short-x.json"));
+}
+
+TEST(TestConfig, EachMistakeNamesItsPath) {
+  struct Case {
+    const char* pointer;  // JSON pointer to change
+    Json value;
+    const char* expected;
+  };
+  const Case cases[] = {
+      {"/unit/serial_numbr", "x", "unit.serial_numbr: unknown key"},
+      {"/unit/serial_number", 5, "unit.serial_number"},
+      {"/unit/serial_number", "a/b", "unit.serial_number"},
+      {"/steps/1/axis", "w", "steps[1].axis"},
+      {"/steps/0/sign", 2, "steps[0].sign"},
+      {"/sweep/law", "cubic", "sweep.law"},
+      {"/sweep/f_start_hz", -1, "sweep.f_start_hz"},
+      {"/sweep/f_end_hz", 1, "sweep.f_end_hz"},
+      {"/sweep/duration_s", "4", "sweep.duration_s"},
+      {"/sweep/preroll_s", -0.5, "sweep.preroll_s"},
+      {"/amplitude/unit", "rad", "amplitude.unit"},
+      {"/amplitude/value", 0, "amplitude.value"},
+      {"/analysis/f_min_hz", 1, "analysis.f_min_hz"},
+      {"/analysis/f_max_hz", 50, "analysis.f_max_hz"},
+      {"/analysis/method", "best", "analysis.method"},
+      {"/analysis/points", 1, "analysis.points"},
+      {"/limits/min_bandwidth_hz", 36, "limits.min_bandwidth_hz"},
+      {"/limits/gains/0/f_hz", 39, "limits.gains[0].f_hz"},
+      {"/limits/gains/0/tolerance_db", 0, "limits.gains[0].tolerance_db"},
+      {"/limits/phase_at_bandwidth_deg/max", -130, "limits.phase_at_bandwidth_deg.min"},
+      {"/extra", 1, "extra: unknown key"},
+  };
+  for (const auto& c : cases) {
+    Json j = valid();
+    j[Json::json_pointer(c.pointer)] = c.value;
+    const std::string e = error_of(j);
+    EXPECT_THAT(e, HasSubstr(c.expected)) << c.pointer;
+    EXPECT_THAT(e, HasSubstr("t.json")) << c.pointer;
+  }
+}
+
+TEST(TestConfig, MissingRequiredFieldsAreNamed) {
+  for (const char* key : {"name", "unit", "steps", "sweep", "amplitude", "limits"}) {
+    Json j = valid();
+    j.erase(key);
+    EXPECT_THAT(error_of(j), HasSubstr(key)) << key;
+  }
+  Json j = valid();
+  j["steps"] = Json::array();
+  EXPECT_THAT(error_of(j), HasSubstr("steps"));
+  j = valid();
+  j["limits"] = Json::object();
+  EXPECT_THAT(error_of(j), HasSubstr("no acceptance limit"));
+}
+
+TEST(TestConfig, BenchCheckRefusesMotionBeyondTableLimits) {
+  const auto t = parse_test_config(valid(), "t.json");
+  BenchCapabilities bench;
+  bench.table_limits.max_angle_deg = 5;
+  bench.table_limits.max_rate_dps = 300;
+  bench.table_limits.max_accel_dps2 = 100000;
+  bench.table_limits.f_max_hz = 100;
+  bench.imu_rate_hz = 400;
+  EXPECT_TRUE(check_against_bench(t, bench).empty());
+
+  // 20 deg/s at 2 Hz is 1.59 deg: a 1 deg table refuses, naming the amplitude.
+  BenchCapabilities small = bench;
+  small.table_limits.max_angle_deg = 1;
+  auto p = check_against_bench(t, small);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("amplitude.value"));
+  EXPECT_THAT(p[0], HasSubstr("max_angle_deg"));
+
+  BenchCapabilities slow = bench;
+  slow.table_limits.f_max_hz = 30;
+  p = check_against_bench(t, slow);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("sweep.f_end_hz"));
+
+  BenchCapabilities weak = bench;
+  weak.table_limits.max_accel_dps2 = 1000;  // 20 deg/s * 2 pi 40 Hz = 5027 deg/s^2
+  p = check_against_bench(t, weak);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("max_accel_dps2"));
+}
+
+TEST(TestConfig, BenchCheckRefusesSweepAboveImuNyquist) {
+  const auto t = parse_test_config(valid(), "t.json");
+  BenchCapabilities bench;
+  bench.imu_rate_hz = 60;  // Nyquist 30 Hz < 40 Hz
+  const auto p = check_against_bench(t, bench);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("sweep.f_end_hz"));
+  EXPECT_THAT(p[0], HasSubstr("Nyquist"));
+}
+
+TEST(TestConfig, HashIsStableAndSensitive) {
+  const Json a = valid();
+  Json b = valid();
+  EXPECT_EQ(sweepbench::daemon::config_hash(a), sweepbench::daemon::config_hash(b));
+  b["name"] = "u";
+  EXPECT_NE(sweepbench::daemon::config_hash(a), sweepbench::daemon::config_hash(b));
+  EXPECT_EQ(sweepbench::daemon::config_hash(a).size(), 16u);
+}
+
+}  // namespace
