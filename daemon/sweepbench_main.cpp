@@ -16,6 +16,7 @@
 
 #include "daemon/bench_config.h"
 #include "daemon/capture.h"
+#include "daemon/cli_client.h"
 #include "daemon/offline_analysis.h"
 #include "daemon/run_analysis.h"
 
@@ -189,6 +190,9 @@ int main(int argc, char** argv) {
   capture->add_option("--postroll-s", postroll_s, "sweep post-roll, s")->check(CLI::NonNegativeNumber);
   capture->add_option("--endpoints", endpoints_path, "benchsim endpoints file (overrides from_endpoints)");
 
+  // The daemon client: run, status, abort, confirm, list, report (daemon/cli_client.h).
+  daemon::ClientCommands* client = daemon::add_client_commands(app);
+
   try {
     app.parse(argc, argv);
     if (*analyze && run_dir.empty()) {
@@ -223,5 +227,6 @@ int main(int argc, char** argv) {
     return run_capture_command(bench_path, endpoints_path, seconds, capture_out, sweep_text,
                                amplitude_dps, preroll_s, postroll_s);
   if (*simulate) return run_simulate(scenario, out_dir);
+  if (const int code = daemon::run_client_command(client); code >= 0) return code;
   return kExitError;
 }

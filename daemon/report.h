@@ -1,0 +1,65 @@
+// The run's reports (DESIGN.md "Run directory"): report.json (every result, the verdict per
+// limit with its margin, counters, software version, config hash), bode.csv and report.html, a
+// self-contained page (inline SVG Bode magnitude and phase with the limits drawn, the verdict,
+// the run's facts). report.html is rendered from report.json alone, so a report can be redrawn
+// from its JSON.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "daemon/offline_analysis.h"
+#include "daemon/test_config.h"
+
+namespace sweepbench::daemon {
+
+// One limit applied to one step's result. margin > 0 is inside the limit, in the limit's unit
+// (Hz, deg or dB); a limit that cannot be evaluated (bandwidth not reached where a phase at
+// bandwidth is asked, a frequency outside the valid band) fails with evaluated = false.
+struct LimitVerdict {
+  std::string limit;  // "min_bandwidth_hz", "phase_at_bandwidth_deg", "gains[0]"
+  bool pass = false;
+  bool evaluated = false;
+  double measured = 0.0;
+  double margin = 0.0;
+  std::string text;  // one line for humans
+};
+
+std::vector<LimitVerdict> judge(const AcceptanceLimits& limits, const OfflineResult& result);
+
+struct StepReport {
+  AxisStep step;
+  std::string dir;  // the step's recording
+  bool analysed = false;
+  OfflineResult result;  // when analysed
+  std::vector<LimitVerdict> verdicts;
+  std::string time_source_reference;
+  std::string time_source_response;
+  std::vector<std::string> notes;
+  nlohmann::json counters = nlohmann::json::object();
+  std::uint64_t imu_samples = 0;
+  std::uint64_t adc_samples = 0;
+};
+
+struct RunFacts {
+  std::string run_id;
+  std::string state;   // done, aborted, fault
+  std::string reason;  // why aborted / fault ("" when done)
+  std::string started_utc;
+  double wall_s = 0.0;
+  std::string bench_name;
+  std::string config_hash;
+};
+
+// verdict: "pass" (done and every limit of every step passed), "fail", or "error" (not done).
+nlohmann::json report_json(const RunFacts& facts, const TestConfig& test,
+                           const std::vector<StepReport>& steps);
+std::string report_html(const nlohmann::json& report);
+
+// Writes report.json, report.html and bode.csv (of the first analysed step; every step's
+// bode.csv also in its own directory when there are several) into run_dir, atomically.
+void write_report_files(const std::string& run_dir, const nlohmann::json& report,
+                        const std::vector<StepReport>& steps);
+
+}  // namespace sweepbench::daemon

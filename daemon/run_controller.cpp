@@ -1,0 +1,753 @@
+#include "daemon/run_controller.h"
+
+#include <spdlog/spdlog.h>
+#include <time.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+
+#include "daemon/recorder.h"
+#include "daemon/report.h"
+#include "daemon/run_analysis.h"
+#include "drivers/imu_can_driver.h"
+#include "drivers/imu_serial_driver.h"
+#include "drivers/table_driver.h"
+#include "dsp/bode_metrics.h"
+#include "dsp/clock_model.h"
+
+namespace sweepbench::daemon {
+
+namespace {
+
+namespace fs = std::filesystem;
+using drivers::AngleSample;
+using drivers::RateSample;
+using Clock = std::chrono::steady_clock;
+
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+std::string utc_now(const char* format) {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[64];
+  std::strftime(buf, sizeof buf, format, &tm);
+  return buf;
+}
+
+// Same construction as `sweepbench capture` (daemon/capture.cpp keeps its copy private).
+std::unique_ptr<drivers::ImuStreamDriver> make_imu(const ImuConfig& c) {
+  drivers::ImuStreamOptions o;
+  o.stall_timeout_ms = c.stall_timeout_ms;
+  if (c.transport == ImuConfig::Transport::serial) {
+    auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
+                                        : drivers::ImuFrameLayout::load(c.layout_file);
+    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
+  }
+  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
+                                      : drivers::CanImuLayout::load(c.layout_file);
+  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
+                                                 std::move(layout), o);
+}
+
+drivers::TableDriverConfig table_config(const TableConfig& t) {
+  drivers::TableDriverConfig tc;
+  tc.host = t.host;
+  tc.port = t.port;
+  tc.register_map_file = t.register_map_file;
+  return tc;
+}
+
+void check(const drivers::DeviceStatus& s) {
+  if (!s.ok) throw std::runtime_error(s.message);
+}
+
+// Samples lost on the way, whatever the device calls them.
+std::uint64_t drops(const std::vector<std::pair<std::string, std::uint64_t>>& counters) {
+  std::uint64_t n = 0;
+  for (const auto& [name, value] : counters)
+    if (name == "lost_samples" || name == "overruns") n += value;
+  return n;
+}
+
+nlohmann::json counters_object(const std::vector<std::pair<std::string, std::uint64_t>>& c) {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [k, v] : c) j[k] = v;
+  return j;
+}
+
+nlohmann::json point_json(const dsp::BodePoint& p) {
+  return {{"f_hz", p.f_hz}, {"mag_db", p.mag_db}, {"phase_deg", p.phase_deg},
+          {"snr_db", p.snr_db}, {"valid", p.valid}};
+}
+
+// Live Bode points while sweeping. The analyser needs each stream on a model grid from its
+// first sample on, so the first ~0.5 s (the pre-roll) are buffered, a clock line is fitted to
+// them and extrapolated; the drift this misses over a short run is far below what a live
+// estimate needs. The final analysis refits the whole record (run_analysis.h).
+class LiveBode {
+ public:
+  LiveBode(const dsp::BodeOptions& options, int axis, int sign, double imu_latency_s,
+           double adc_latency_s)
+      : options_(options), axis_(axis), sign_(sign), imu_latency_s_(imu_latency_s),
+        adc_latency_s_(adc_latency_s) {}
+
+  void add(const RateSample* s, std::size_t n) {
+    if (failed_) return;
+    for (std::size_t i = 0; i < n; ++i) imu_.push_back(s[i]);
+    step();
+  }
+  void add(const AngleSample* s, std::size_t n) {
+    if (failed_) return;
+    for (std::size_t i = 0; i < n; ++i) adc_.push_back(s[i]);
+    step();
+  }
+  void finish() {
+    if (!analyzer_ || failed_) return;
+    guarded([&] { analyzer_->finish(); });
+  }
+  std::vector<dsp::BodePoint> take() {
+    if (!analyzer_ || failed_) return {};
+    std::vector<dsp::BodePoint> out;
+    guarded([&] { out = analyzer_->take_new_points(); });
+    for (const auto& p : out) all_.push_back(p);
+    return out;
+  }
+  std::optional<double> bandwidth_hz() const {
+    if (all_.size() < 8) return std::nullopt;
+    return dsp::summarise_bode(all_).bandwidth_hz;
+  }
+  const std::string& problem() const { return problem_; }
+  std::size_t points() const { return all_.size(); }
+
+ private:
+  template <typename F>
+  void guarded(F&& f) {
+    try {
+      f();
+    } catch (const std::exception& e) {
+      failed_ = true;
+      problem_ = std::string("live analysis stopped: ") + e.what();
+    }
+  }
+  double to_s(std::int64_t ns, double latency_s) const {
+    return static_cast<double>(ns - origin_ns_) * 1e-9 - latency_s;
+  }
+  static std::int64_t imu_time(const RateSample& s) {
+    return s.t_strobe_ns >= 0 ? s.t_strobe_ns : s.t_kernel_ns >= 0 ? s.t_kernel_ns
+                                                                   : s.t_host_before_ns;
+  }
+  static std::int64_t adc_time(const AngleSample& s) {
+    return s.t_device_ns >= 0 ? s.t_device_ns : s.t_host_before_ns;
+  }
+
+  void step() {
+    if (!analyzer_) {
+      if (imu_.size() < 64 || adc_.size() < 64) return;
+      if (origin_ns_ == 0)
+        origin_ns_ = std::min(imu_.front().t_host_before_ns, adc_.front().t_host_before_ns);
+      const double span_s = std::min(to_s(imu_time(imu_.back()), 0) - to_s(imu_time(imu_.front()), 0),
+                                     to_s(adc_time(adc_.back()), 0) - to_s(adc_time(adc_.front()), 0));
+      if (span_s < 0.5) return;
+      guarded([&] { start(); });
+      if (failed_) return;
+    }
+    guarded([&] { push(); });
+  }
+
+  void start() {
+    std::vector<double> index, t;
+    for (const auto& s : imu_) {
+      index.push_back(s.counter);
+      t.push_back(to_s(imu_time(s), imu_latency_s_));
+    }
+    dsp::ClockFitOptions o;
+    o.delay_model = imu_.front().t_strobe_ns >= 0 ? dsp::DelayModel::symmetric
+                                                  : dsp::DelayModel::one_sided;
+    const dsp::ClockFit imu_fit = dsp::fit_clock(index, t, o);
+    index.clear();
+    t.clear();
+    for (const auto& s : adc_) {
+      index.push_back(static_cast<double>(s.index));
+      t.push_back(to_s(adc_time(s), adc_latency_s_));
+    }
+    o.delay_model = adc_.front().t_device_ns >= 0 ? dsp::DelayModel::symmetric
+                                                  : dsp::DelayModel::one_sided;
+    const dsp::ClockFit adc_fit = dsp::fit_clock(index, t, o);
+    imu_next_ = imu_.front().counter;
+    adc_next_ = adc_.front().index;
+    analyzer_ = std::make_unique<dsp::BodeAnalyzer>(
+        options_, dsp::StreamGrid{adc_fit.time_s(static_cast<double>(adc_next_)), adc_fit.period_s},
+        dsp::StreamGrid{imu_fit.time_s(imu_next_), imu_fit.period_s});
+  }
+
+  void push() {
+    constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+    values_.clear();
+    for (const auto& s : imu_) {
+      if (s.counter < imu_next_) continue;  // a counter reset: the live curve just skips it
+      while (imu_next_ < s.counter && values_.size() < 100000) {
+        values_.push_back(nan);
+        ++imu_next_;
+      }
+      values_.push_back(sign_ * s.rate_dps[axis_]);
+      imu_next_ = s.counter + 1;
+    }
+    imu_.clear();
+    if (!values_.empty()) analyzer_->push_response(values_);
+    values_.clear();
+    for (const auto& s : adc_) {
+      if (s.index < adc_next_) continue;
+      while (adc_next_ < s.index && values_.size() < 100000) {
+        values_.push_back(nan);
+        ++adc_next_;
+      }
+      values_.push_back(s.angle_deg);
+      adc_next_ = s.index + 1;
+    }
+    adc_.clear();
+    if (!values_.empty()) analyzer_->push_reference(values_);
+  }
+
+  dsp::BodeOptions options_;
+  int axis_;
+  int sign_;
+  double imu_latency_s_;
+  double adc_latency_s_;
+  std::int64_t origin_ns_ = 0;
+  std::vector<RateSample> imu_;
+  std::vector<AngleSample> adc_;
+  std::vector<double> values_;
+  std::uint32_t imu_next_ = 0;
+  std::uint64_t adc_next_ = 0;
+  std::unique_ptr<dsp::BodeAnalyzer> analyzer_;
+  std::vector<dsp::BodePoint> all_;
+  bool failed_ = false;
+  std::string problem_;
+};
+
+dsp::BodeOptions bode_options(const AnalysisPlan& a) {
+  dsp::BodeOptions o;
+  o.method = a.method;
+  o.reference = dsp::ReferenceQuantity::angle;
+  o.f_min_hz = a.f_min_hz;
+  o.f_max_hz = a.f_max_hz;
+  o.n_points = a.points;
+  return o;
+}
+
+// How a step ended.
+struct StepEnd {
+  RunState state = RunState::done;  // done (recorded), aborted or fault
+  std::string reason;
+};
+
+}  // namespace
+
+const char* to_string(RunState state) {
+  switch (state) {
+    case RunState::idle: return "idle";
+    case RunState::arming: return "arming";
+    case RunState::sweeping: return "sweeping";
+    case RunState::settling: return "settling";
+    case RunState::analysing: return "analysing";
+    case RunState::done: return "done";
+    case RunState::aborted: return "aborted";
+    case RunState::fault: return "fault";
+  }
+  return "unknown";
+}
+
+RunController::RunController(BenchConfig bench, EventSink sink)
+    : bench_(std::move(bench)), sink_(std::move(sink)) {
+  status_ = {{"state", "idle"}, {"run_id", nullptr}};
+}
+
+RunController::~RunController() {
+  abort("daemon shutting down");
+  if (thread_.joinable()) thread_.join();
+}
+
+std::string RunController::runs_dir() const { return (fs::path(bench_.data_dir) / "runs").string(); }
+
+void RunController::self_check() {
+  if (!bench_.table) throw std::runtime_error("bench config: no table: the daemon needs one");
+  if (!bench_.adc)
+    throw std::runtime_error("bench config: no adc: the analysis needs the table's angle feedback");
+  {
+    drivers::TableDriver table(table_config(*bench_.table));
+    check(table.configure());
+    capabilities_.table_limits = table.effective_limits();
+  }
+  auto imu = make_imu(bench_.imu);
+  check(imu->configure());
+  check(imu->activate());
+  std::vector<RateSample> buf(8192);
+  std::vector<RateSample> got;
+  const auto end = Clock::now() + std::chrono::milliseconds(600);
+  while (Clock::now() < end) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const std::size_t n = imu->samples().pop_bulk(buf.data(), buf.size());
+    got.insert(got.end(), buf.begin(), buf.begin() + n);
+  }
+  imu->deactivate();
+  if (got.size() < 16)
+    throw std::runtime_error("imu: self-check: only " + std::to_string(got.size()) +
+                             " samples in 0.6 s (is the IMU streaming?)");
+  const double dt_s = static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
+  const double n = static_cast<double>(got.back().counter - got.front().counter);
+  if (dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
+  std::error_code ec;
+  fs::create_directories(runs_dir(), ec);
+  if (ec) throw std::runtime_error(runs_dir() + ": cannot create: " + ec.message());
+  spdlog::info("self-check: table limits angle {} deg, rate {} deg/s, accel {} deg/s^2, f_max {} Hz; "
+               "IMU {:.1f} Hz",
+               capabilities_.table_limits.max_angle_deg, capabilities_.table_limits.max_rate_dps,
+               capabilities_.table_limits.max_accel_dps2, capabilities_.table_limits.f_max_hz,
+               capabilities_.imu_rate_hz.value_or(0.0));
+}
+
+std::string RunController::start(const nlohmann::json& test_json, const std::string& context) {
+  TestConfig test = parse_test_config(test_json, context);
+  const auto problems = check_against_bench(test, capabilities_);
+  if (!problems.empty()) {
+    std::string m = "test config: " + context + ": does not fit the bench:";
+    for (const auto& p : problems) m += " " + p + ";";
+    m.pop_back();
+    throw std::invalid_argument(m);
+  }
+  std::unique_lock lock(mutex_);
+  if (active_) throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
+  if (thread_.joinable()) thread_.join();
+  std::string run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number;
+  for (int k = 2; fs::exists(fs::path(runs_dir()) / run_id); ++k)
+    run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number + "-" + std::to_string(k);
+  const std::string run_dir = (fs::path(runs_dir()) / run_id).string();
+  active_ = true;
+  abort_requested_ = false;
+  abort_reason_.clear();
+  awaiting_confirm_ = false;
+  confirmed_ = false;
+  status_ = {{"state", "arming"}, {"run_id", run_id}, {"run_dir", run_dir}};
+  thread_ = std::thread(&RunController::run_thread, this, std::move(test), run_id, run_dir);
+  return run_id;
+}
+
+bool RunController::abort(const std::string& reason) {
+  std::lock_guard lock(mutex_);
+  if (!active_) return false;
+  if (!abort_requested_) {
+    abort_requested_ = true;
+    abort_reason_ = reason;
+  }
+  cv_.notify_all();
+  return true;
+}
+
+bool RunController::confirm() {
+  std::lock_guard lock(mutex_);
+  if (!active_ || !awaiting_confirm_) return false;
+  confirmed_ = true;
+  cv_.notify_all();
+  return true;
+}
+
+bool RunController::active() const {
+  std::lock_guard lock(mutex_);
+  return active_;
+}
+
+nlohmann::json RunController::status() const {
+  std::lock_guard lock(mutex_);
+  nlohmann::json s = status_;
+  s["active"] = active_;
+  s["awaiting_confirm"] = awaiting_confirm_;
+  return s;
+}
+
+void RunController::wait_idle() {
+  std::unique_lock lock(mutex_);
+  cv_.wait(lock, [&] { return !active_; });
+}
+
+void RunController::run_thread(TestConfig test, std::string run_id, std::string run_dir) {
+  const std::string thread_warning = drivers::apply_thread_spec(drivers::thread_spec("recorder"));
+  const auto wall0 = Clock::now();
+  const std::string started_utc = utc_now("%Y-%m-%dT%H:%M:%SZ");
+  const std::string hash = config_hash(test.source);
+  const bool multi = test.steps.size() > 1;
+  std::unique_ptr<Recorder> recorder;
+  std::vector<nlohmann::json> pending_events;  // before the step's recorder exists
+  RunState state = RunState::arming;
+  std::size_t step_index = 0;
+
+  auto emit = [&](nlohmann::json e) {
+    e["run_id"] = run_id;
+    if (sink_) sink_(e);
+  };
+  auto set_status = [&](const nlohmann::json& fields) {
+    std::lock_guard lock(mutex_);
+    for (auto it = fields.begin(); it != fields.end(); ++it) status_[it.key()] = it.value();
+  };
+  auto transition = [&](RunState to, const std::string& why) {
+    spdlog::info("run {}: {} -> {}{}{}", run_id, to_string(state), to_string(to),
+                 why.empty() ? "" : ": ", why);
+    nlohmann::json fields = {{"from", to_string(state)}, {"to", to_string(to)},
+                             {"step", step_index}, {"reason", why}};
+    if (recorder) recorder->event("state", fields);
+    else pending_events.push_back(fields);
+    state = to;
+    set_status({{"state", to_string(to)}, {"step", step_index}, {"reason", why}});
+    nlohmann::json e = fields;
+    e["event"] = "state";
+    emit(e);
+  };
+  auto aborted = [&](std::string& reason) {
+    std::lock_guard lock(mutex_);
+    if (abort_requested_) reason = abort_reason_;
+    return abort_requested_;
+  };
+
+  spdlog::info("run {}: {} ({} {}), {} step(s), config {}", run_id, test.name, test.part_number,
+               test.serial_number, test.steps.size(), hash);
+  pending_events.push_back({{"from", "idle"}, {"to", "arming"}, {"step", 0}, {"reason", ""}});
+  emit({{"event", "state"}, {"from", "idle"}, {"to", "arming"}, {"step", 0}, {"reason", ""}});
+  if (!thread_warning.empty()) spdlog::warn("run {}: {}", run_id, thread_warning);
+
+  std::vector<StepReport> reports;
+  StepEnd end;
+  const double total_s = test.sweep.total_s() * static_cast<double>(test.steps.size());
+  set_status({{"total_s", total_s}, {"steps", test.steps.size()}, {"serial_number", test.serial_number}});
+
+  try {
+    if (multi) fs::create_directories(run_dir);
+    for (step_index = 0; step_index < test.steps.size(); ++step_index) {
+      const AxisStep step = test.steps[step_index];
+      const std::string step_dir =
+          multi ? (fs::path(run_dir) / ("step" + std::to_string(step_index + 1) + "-" +
+                                        axis_name(step.axis)))
+                      .string()
+                : run_dir;
+      if (step_index > 0) {
+        if (state != RunState::arming) transition(RunState::arming, "next step");
+        if (test.confirm_between_steps) {
+          std::unique_lock lock(mutex_);
+          awaiting_confirm_ = true;
+          confirmed_ = false;
+          lock.unlock();
+          emit({{"event", "awaiting_confirm"}, {"step", step_index},
+                {"axis", axis_name(step.axis)}, {"sign", step.sign}});
+          spdlog::info("run {}: waiting for confirmation: mount axis {} sign {:+d}", run_id,
+                       axis_name(step.axis), step.sign);
+          lock.lock();
+          cv_.wait(lock, [&] { return confirmed_ || abort_requested_; });
+          awaiting_confirm_ = false;
+        }
+      }
+      std::string reason;
+      if (aborted(reason)) {
+        end = {RunState::aborted, reason};
+        break;
+      }
+
+      // ---- arming: everything configured and checked before anything moves.
+      StepReport report;
+      report.step = step;
+      report.dir = step_dir;
+      auto imu = make_imu(bench_.imu);
+      auto adc = std::make_unique<drivers::IioAdcDriver>("adc", bench_.adc->iio);
+      auto table = std::make_unique<drivers::TableDriver>(table_config(*bench_.table));
+      check(imu->configure());
+      check(adc->configure());
+      check(table->configure());
+      BenchCapabilities caps = capabilities_;
+      caps.table_limits = table->effective_limits();
+      const auto problems = check_against_bench(test, caps);
+      if (!problems.empty())
+        throw std::invalid_argument("test config: the table's limits changed: " + problems.front());
+
+      std::vector<Recorder::StreamInfo> streams;
+      streams.push_back({"imu", RecordKind::rate,
+                         {{"device", "imu"},
+                          {"quantity", "rate_dps"},
+                          {"sensitive_axis", axis_name(step.axis)},
+                          {"sign", step.sign},
+                          {"latency_s", bench_.imu.latency_s}}});
+      streams.push_back({"adc", RecordKind::angle,
+                         {{"device", "adc"},
+                          {"quantity", "angle_deg"},
+                          {"sampling_frequency_hz", adc->sampling_frequency_hz()},
+                          {"scale_mv_per_lsb", adc->scale_mv_per_lsb()},
+                          {"offset_lsb", adc->offset_lsb()},
+                          {"latency_s", bench_.adc->latency_s}}});
+      const auto& sw = test.sweep;
+      nlohmann::json capture = {
+          {"seconds", sw.total_s()},
+          {"started_monotonic_ns", monotonic_ns()},
+          {"sweep", {{"kind", sw.law == drivers::SweepModeCode::linear ? "linear" : "log"},
+                     {"f_start_hz", sw.f_start_hz},
+                     {"f_end_hz", sw.f_end_hz},
+                     {"duration_s", sw.duration_s},
+                     {"amplitude", sw.amplitude},
+                     {"amplitude_unit",
+                      sw.amplitude_unit == drivers::AmplitudeUnitCode::deg ? "deg" : "deg/s"},
+                     {"preroll_s", sw.preroll_s},
+                     {"postroll_s", sw.postroll_s},
+                     {"commanded", true}}}};
+      recorder = std::make_unique<Recorder>(
+          step_dir,
+          nlohmann::json{{"bench", to_json(bench_)},
+                         {"capture", capture},
+                         {"test", test.source},
+                         {"run_id", run_id},
+                         {"step", {{"index", step_index}, {"axis", axis_name(step.axis)}, {"sign", step.sign}}},
+                         {"config_hash", hash},
+                         {"software_version", SWEEPBENCH_VERSION}},
+          streams);
+      for (auto& e : pending_events) recorder->event("state", e);
+      pending_events.clear();
+      if (!multi || step_index == 0)
+        write_file_atomically((fs::path(run_dir) / "test.json").string(), test.source.dump(1) + "\n");
+
+      std::mutex fault_mutex;
+      std::string fault_reason;  // set from driver threads
+      auto raise_fault = [&](const std::string& why) {
+        std::lock_guard lock(fault_mutex);
+        if (fault_reason.empty()) fault_reason = why;
+      };
+      drivers::TableDriver* table_ptr = table.get();
+      imu->set_on_stream_lost([&, table_ptr](drivers::IoStatus status, const std::string& message) {
+        // DESIGN.md: the table stops when the IMU stream is lost; do it here, not a poll later.
+        (void)table_ptr->stop();
+        recorder->event("stream_lost", {{"device", "imu"}, {"status", drivers::to_string(status)},
+                                        {"message", message}});
+        raise_fault("IMU stream lost: " + message);
+      });
+      table->set_abort_callback([&](const std::string& why) {
+        recorder->event("table_abort", {{"reason", why}});
+        raise_fault("table: " + why);
+      });
+      auto current_fault = [&] {
+        std::lock_guard lock(fault_mutex);
+        return fault_reason;
+      };
+
+      LiveBode live(bode_options(test.analysis), step.axis, step.sign, bench_.imu.latency_s,
+                    bench_.adc->latency_s);
+      std::vector<RateSample> rate_buf(4096);
+      std::vector<AngleSample> angle_buf(8192);
+      auto drain = [&] {
+        std::size_t n;
+        while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) {
+          recorder->stream("imu").append(rate_buf.data(), n);
+          live.add(rate_buf.data(), n);
+          report.imu_samples += n;
+        }
+        while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) {
+          recorder->stream("adc").append(angle_buf.data(), n);
+          live.add(angle_buf.data(), n);
+          report.adc_samples += n;
+        }
+      };
+      auto publish_live = [&] {
+        const auto points = live.take();
+        if (points.empty()) return;
+        nlohmann::json arr = nlohmann::json::array();
+        for (const auto& p : points) arr.push_back(point_json(p));
+        emit({{"event", "bode_points"}, {"step", step_index}, {"points", arr}});
+      };
+
+      try {
+        check(imu->activate());
+        check(adc->activate());
+        check(table->activate());
+        if (aborted(reason)) throw std::runtime_error("");  // handled below as an abort
+
+        // ---- sweeping
+        check(table->start_sweep(sw.command()));
+        transition(RunState::sweeping, "");
+        recorder->event("sweep_started", capture["sweep"]);
+        const auto t0 = Clock::now();
+        const double timeout_s = sw.total_s() + 5.0;  // the table says done long before this
+        bool seen_running = false;
+        auto next_progress = Clock::now();
+        while (true) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(5));
+          drain();
+          recorder->maybe_flush();
+          if (aborted(reason)) {
+            const auto s = table->stop();
+            recorder->event("table_stopped", {{"reason", reason}, {"ok", s.ok}, {"message", s.message}});
+            end = {RunState::aborted, reason};
+            break;
+          }
+          if (const std::string f = current_fault(); !f.empty()) {
+            const auto s = table->stop();
+            recorder->event("table_stopped", {{"reason", f}, {"ok", s.ok}, {"message", s.message}});
+            end = {RunState::fault, f};
+            break;
+          }
+          const drivers::TableSnapshot snap = table->snapshot();
+          const double elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
+          if (snap.state == drivers::TableState::running) seen_running = true;
+          if (snap.state == drivers::TableState::fault ||
+              snap.state == drivers::TableState::estopped) {
+            const auto s = table->stop();
+            const std::string f = std::string("table ") + drivers::to_string(*snap.state) +
+                                  " (fault_code " + std::to_string(snap.fault_code) + ")";
+            recorder->event("table_stopped", {{"reason", f}, {"ok", s.ok}, {"message", s.message}});
+            end = {RunState::fault, f};
+            break;
+          }
+          if (seen_running && (snap.state == drivers::TableState::done ||
+                               snap.state == drivers::TableState::idle))
+            break;
+          if (elapsed_s > timeout_s) {
+            (void)table->stop();
+            end = {RunState::fault, "table did not finish the sweep within " +
+                                        std::to_string(timeout_s) + " s"};
+            break;
+          }
+          if (Clock::now() >= next_progress) {
+            next_progress += std::chrono::milliseconds(200);
+            publish_live();
+            const auto bw = live.bandwidth_hz();
+            const nlohmann::json progress = {
+                {"step", step_index},
+                {"elapsed_s", static_cast<double>(step_index) * sw.total_s() + elapsed_s},
+                {"total_s", total_s},
+                {"current_freq_hz", snap.current_freq_hz},
+                {"imu_samples", report.imu_samples},
+                {"adc_samples", report.adc_samples},
+                {"drops", drops(imu->counters()) + drops(adc->counters())},
+                {"live_points", live.points()},
+                {"live_bandwidth_hz", bw ? nlohmann::json(*bw) : nlohmann::json()}};
+            set_status(progress);
+            nlohmann::json e = progress;
+            e["event"] = "progress";
+            e["state"] = to_string(state);
+            emit(e);
+          }
+        }
+      } catch (const std::exception& e) {
+        (void)table->stop();
+        if (aborted(reason)) end = {RunState::aborted, reason};
+        else end = {RunState::fault, e.what()};
+      }
+
+      // ---- settling: the table is stopped whatever happened; the streams' tails recorded.
+      transition(RunState::settling, end.state == RunState::done ? "" : end.reason);
+      (void)table->stop();
+      const auto settle_end = Clock::now() + std::chrono::milliseconds(200);
+      while (Clock::now() < settle_end) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        drain();
+      }
+      imu->deactivate();
+      adc->deactivate();
+      drain();
+      table->deactivate();
+      live.finish();
+      publish_live();
+      if (!live.problem().empty()) spdlog::warn("run {}: {}", run_id, live.problem());
+      report.counters = {{"imu", counters_object(imu->counters())},
+                         {"adc", counters_object(adc->counters())},
+                         {"table", counters_object(table->counters())}};
+      recorder->event("step_end", {{"step", step_index},
+                                   {"imu_samples", report.imu_samples},
+                                   {"adc_samples", report.adc_samples},
+                                   {"counters", report.counters}});
+      recorder->flush();
+      reports.push_back(std::move(report));
+      if (end.state != RunState::done) break;
+      // The recorder of a finished step stays open only until the next one starts.
+      if (step_index + 1 < test.steps.size()) recorder.reset();
+    }
+  } catch (const std::exception& e) {
+    // Arming failed (a device, the run directory): nothing moved, or the drivers' destructors
+    // stopped it.
+    end = {RunState::fault, e.what()};
+  }
+
+  // ---- analysing (what was recorded; an aborted run keeps its data but gets no verdict)
+  if (end.state == RunState::done) {
+    transition(RunState::analysing, "");
+    for (auto& r : reports) {
+      try {
+        RunStreams streams = load_run_streams(r.dir);
+        for (double& v : streams.response.values) v *= r.step.sign;
+        std::vector<double> at_hz;
+        for (const auto& g : test.limits.gains) at_hz.push_back(g.f_hz);
+        r.result = analyze_gridded(streams.reference, streams.response,
+                                   bode_options(test.analysis), at_hz);
+        r.analysed = true;
+        r.verdicts = judge(test.limits, r.result);
+        r.time_source_reference = streams.time_source_reference;
+        r.time_source_response = streams.time_source_response;
+        r.notes = streams.notes;
+      } catch (const std::exception& e) {
+        end = {RunState::fault, std::string("analysis: ") + e.what()};
+        break;
+      }
+    }
+  }
+  RunFacts facts{run_id, to_string(end.state), end.reason, started_utc,
+                 std::chrono::duration<double>(Clock::now() - wall0).count(), bench_.name, hash};
+  nlohmann::json report;
+  try {
+    report = report_json(facts, test, reports);
+    if (fs::exists(run_dir)) write_report_files(run_dir, report, reports);
+  } catch (const std::exception& e) {
+    spdlog::error("run {}: cannot write the report: {}", run_id, e.what());
+    end = {RunState::fault, std::string("report: ") + e.what()};
+    report["state"] = "fault";
+    report["verdict"] = "error";
+  }
+  transition(end.state, end.reason);
+  if (recorder) recorder->flush();
+  recorder.reset();
+  if (!pending_events.empty()) {
+    // Arming failed before any recorder existed: keep the story in the run directory anyway.
+    std::error_code ec;
+    fs::create_directories(run_dir, ec);
+    std::string text;
+    for (auto& e : pending_events) {
+      nlohmann::json line = {{"t_ns", monotonic_ns()}, {"event", "state"}};
+      line.update(e);
+      text += line.dump() + "\n";
+    }
+    try {
+      write_file_atomically((fs::path(run_dir) / "events.jsonl").string(), text);
+      write_file_atomically((fs::path(run_dir) / "test.json").string(), test.source.dump(1) + "\n");
+      if (!report.is_null()) write_report_files(run_dir, report, reports);
+    } catch (const std::exception& e) {
+      spdlog::error("run {}: {}", run_id, e.what());
+    }
+  }
+  nlohmann::json finished = {{"event", "finished"},
+                             {"state", to_string(end.state)},
+                             {"reason", end.reason},
+                             {"verdict", report.value("verdict", "error")},
+                             {"run_dir", run_dir},
+                             {"summary", report.value("summary", nlohmann::json::object())}};
+  {
+    std::lock_guard lock(mutex_);
+    status_ = {{"state", "idle"}, {"run_id", nullptr},
+               {"last_run", {{"run_id", run_id}, {"state", to_string(end.state)},
+                             {"reason", end.reason}, {"verdict", finished["verdict"]},
+                             {"run_dir", run_dir}}}};
+    active_ = false;
+  }
+  cv_.notify_all();
+  emit(finished);
+}
+
+}  // namespace sweepbench::daemon
