@@ -35,15 +35,17 @@ const Json* endpoint(const Json& endpoints, const char* key) {
 std::string string_or_endpoint(const Reader& r, const Json& obj, const std::string& path,
                                const char* key, const Json& endpoints, const char* endpoint_key) {
   if (const Json* v = Reader::optional(obj, key)) return r.string(*v, key_path(path, key));
-  if (const Json* e = endpoint(endpoints, endpoint_key); e && e->is_string()) return e->get<std::string>();
-  r.fail(key_path(path, key), std::string("missing (and no \"") + endpoint_key +
-                                  "\" in the endpoints file)");
+  if (const Json* e = endpoint(endpoints, endpoint_key); e && e->is_string())
+    return e->get<std::string>();
+  r.fail(key_path(path, key),
+         std::string("missing (and no \"") + endpoint_key + "\" in the endpoints file)");
 }
 
 ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
   const std::string path = "imu";
-  r.expect_object(j, path, {"transport", "layout", "serial", "can", "sensitive_axis",
-                            "latency_s", "stall_timeout_ms"});
+  r.expect_object(
+      j, path,
+      {"transport", "layout", "serial", "can", "sensitive_axis", "latency_s", "stall_timeout_ms"});
   ImuConfig c;
   const std::string& transport = r.string(r.required(j, path, "transport"), "imu.transport");
   if (transport == "serial") {
@@ -67,7 +69,8 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
       c.serial.baud = static_cast<int>(r.unsigned_integer(*v, "imu.serial.baud", 4'000'000));
     if (const Json* v = Reader::optional(sj, "parity")) {
       const std::string& p = r.string(*v, "imu.serial.parity");
-      if (p != "N" && p != "E" && p != "O") r.fail("imu.serial.parity", "'" + p + "' is not N, E or O");
+      if (p != "N" && p != "E" && p != "O")
+        r.fail("imu.serial.parity", "'" + p + "' is not N, E or O");
       c.serial.parity = p[0];
     }
     if (const Json* v = Reader::optional(sj, "stop_bits")) {
@@ -90,10 +93,14 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
   }
   if (const Json* v = Reader::optional(j, "sensitive_axis")) {
     const std::string& a = r.string(*v, "imu.sensitive_axis");
-    if (a == "x") c.sensitive_axis = 0;
-    else if (a == "y") c.sensitive_axis = 1;
-    else if (a == "z") c.sensitive_axis = 2;
-    else r.fail("imu.sensitive_axis", "'" + a + "' is not x, y or z");
+    if (a == "x")
+      c.sensitive_axis = 0;
+    else if (a == "y")
+      c.sensitive_axis = 1;
+    else if (a == "z")
+      c.sensitive_axis = 2;
+    else
+      r.fail("imu.sensitive_axis", "'" + a + "' is not x, y or z");
   }
   if (const Json* v = Reader::optional(j, "latency_s")) {
     c.latency_s = r.number(*v, "imu.latency_s");
@@ -107,15 +114,17 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
 }
 
 AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
-  r.expect_object(j, "adc", {"sysfs_dir", "device", "channel", "gain_deg_per_v", "offset_v",
-                             "scale_mv_per_lsb", "offset_lsb", "buffer_length", "latency_s"});
+  r.expect_object(j, "adc",
+                  {"sysfs_dir", "device", "channel", "gain_deg_per_v", "offset_v",
+                   "scale_mv_per_lsb", "offset_lsb", "buffer_length", "latency_s"});
   AdcConfig c;
   c.iio.sysfs_dir = string_or_endpoint(r, j, "adc", "sysfs_dir", ep, "iio_dir");
   c.iio.device_path = string_or_endpoint(r, j, "adc", "device", ep, "iio_device");
   if (const Json* v = Reader::optional(j, "channel")) c.iio.channel = r.string(*v, "adc.channel");
   c.iio.gain_deg_per_v = r.number(r.required(j, "adc", "gain_deg_per_v"), "adc.gain_deg_per_v");
   if (c.iio.gain_deg_per_v == 0.0) r.fail("adc.gain_deg_per_v", "must not be 0");
-  if (const Json* v = Reader::optional(j, "offset_v")) c.iio.feedback_offset_v = r.number(*v, "adc.offset_v");
+  if (const Json* v = Reader::optional(j, "offset_v"))
+    c.iio.feedback_offset_v = r.number(*v, "adc.offset_v");
   if (const Json* v = Reader::optional(j, "scale_mv_per_lsb"); v && !v->is_null()) {
     c.iio.scale_mv_per_lsb = r.number(*v, "adc.scale_mv_per_lsb");
     if (*c.iio.scale_mv_per_lsb <= 0) r.fail("adc.scale_mv_per_lsb", "must be > 0");
@@ -123,7 +132,8 @@ AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
   if (const Json* v = Reader::optional(j, "offset_lsb"); v && !v->is_null())
     c.iio.offset_lsb = r.number(*v, "adc.offset_lsb");
   if (const Json* v = Reader::optional(j, "buffer_length")) {
-    c.iio.buffer_length_scans = static_cast<int>(r.unsigned_integer(*v, "adc.buffer_length", 1 << 20));
+    c.iio.buffer_length_scans =
+        static_cast<int>(r.unsigned_integer(*v, "adc.buffer_length", 1 << 20));
     if (c.iio.buffer_length_scans < 2) r.fail("adc.buffer_length", "must be >= 2");
   }
   if (const Json* v = Reader::optional(j, "latency_s")) {
@@ -141,16 +151,20 @@ TableConfig parse_table(const Reader& r, const Json& j, const std::string& base,
   const Json& mj = m ? *m : kEmpty;
   r.expect_object(mj, "table.modbus_tcp", {"host", "port"});
   const Json* e = endpoint(ep, "modbus_tcp");
-  if (const Json* v = Reader::optional(mj, "host")) c.host = r.string(*v, "table.modbus_tcp.host");
-  else if (e && e->contains("host")) c.host = (*e)["host"].get<std::string>();
+  if (const Json* v = Reader::optional(mj, "host"))
+    c.host = r.string(*v, "table.modbus_tcp.host");
+  else if (e && e->contains("host"))
+    c.host = (*e)["host"].get<std::string>();
   if (const Json* v = Reader::optional(mj, "port"))
     c.port = static_cast<int>(r.unsigned_integer(*v, "table.modbus_tcp.port", 65535));
-  else if (e && e->contains("port")) c.port = (*e)["port"].get<int>();
-  else r.fail("table.modbus_tcp.port", "missing (and no \"modbus_tcp\" in the endpoints file)");
-  c.register_map_file = resolve(
-      Reader::optional(j, "register_map") ? r.string(j["register_map"], "table.register_map")
-                                          : std::string("config/tables/generic.json"),
-      base);
+  else if (e && e->contains("port"))
+    c.port = (*e)["port"].get<int>();
+  else
+    r.fail("table.modbus_tcp.port", "missing (and no \"modbus_tcp\" in the endpoints file)");
+  c.register_map_file = resolve(Reader::optional(j, "register_map")
+                                    ? r.string(j["register_map"], "table.register_map")
+                                    : std::string("config/tables/generic.json"),
+                                base);
   if (!fs::exists(c.register_map_file))
     r.fail("table.register_map", "no such file " + c.register_map_file);
   return c;
@@ -164,8 +178,9 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   r.expect_object(j, "", {"name", "data_dir", "from_endpoints", "imu", "adc", "table"});
   BenchConfig c;
   c.name = r.string(r.required(j, "", "name"), "name");
-  c.data_dir = Reader::optional(j, "data_dir") ? resolve(r.string(j["data_dir"], "data_dir"), base_dir)
-                                               : std::string("/var/lib/sweepbench");
+  c.data_dir = Reader::optional(j, "data_dir")
+                   ? resolve(r.string(j["data_dir"], "data_dir"), base_dir)
+                   : std::string("/var/lib/sweepbench");
   Json endpoints = Json::object();
   std::string ep_file = endpoints_file;
   if (ep_file.empty() && Reader::optional(j, "from_endpoints"))
@@ -176,15 +191,16 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   }
   c.imu = parse_imu(r, r.required(j, "", "imu"), base_dir, endpoints);
   if (const Json* v = Reader::optional(j, "adc")) c.adc = parse_adc(r, *v, endpoints);
-  if (const Json* v = Reader::optional(j, "table")) c.table = parse_table(r, *v, base_dir, endpoints);
+  if (const Json* v = Reader::optional(j, "table"))
+    c.table = parse_table(r, *v, base_dir, endpoints);
   return c;
 }
 
 BenchConfig load_bench_config(const std::string& file, const std::string& endpoints_file) {
   const std::string context = "bench config: " + file;
   const Json j = drivers::config_json::load_file("bench config", file);
-  BenchConfig c = parse_bench_config(j, fs::absolute(file).parent_path().string(), context,
-                                     endpoints_file);
+  BenchConfig c =
+      parse_bench_config(j, fs::absolute(file).parent_path().string(), context, endpoints_file);
   c.file = fs::absolute(file).string();
   return c;
 }
@@ -208,15 +224,16 @@ Json to_json(const BenchConfig& c) {
   Json j = {{"name", c.name}, {"data_dir", c.data_dir}, {"imu", imu}};
   if (c.adc) {
     const auto& a = c.adc->iio;
-    j["adc"] = {{"sysfs_dir", a.sysfs_dir},
-                {"device", a.device_path},
-                {"channel", a.channel},
-                {"gain_deg_per_v", a.gain_deg_per_v},
-                {"offset_v", a.feedback_offset_v},
-                {"scale_mv_per_lsb", a.scale_mv_per_lsb ? Json(*a.scale_mv_per_lsb) : Json(nullptr)},
-                {"offset_lsb", a.offset_lsb ? Json(*a.offset_lsb) : Json(nullptr)},
-                {"buffer_length", a.buffer_length_scans},
-                {"latency_s", c.adc->latency_s}};
+    j["adc"] = {
+        {"sysfs_dir", a.sysfs_dir},
+        {"device", a.device_path},
+        {"channel", a.channel},
+        {"gain_deg_per_v", a.gain_deg_per_v},
+        {"offset_v", a.feedback_offset_v},
+        {"scale_mv_per_lsb", a.scale_mv_per_lsb ? Json(*a.scale_mv_per_lsb) : Json(nullptr)},
+        {"offset_lsb", a.offset_lsb ? Json(*a.offset_lsb) : Json(nullptr)},
+        {"buffer_length", a.buffer_length_scans},
+        {"latency_s", c.adc->latency_s}};
   }
   if (c.table) {
     j["table"] = {{"modbus_tcp", {{"host", c.table->host}, {"port", c.table->port}}},

@@ -90,22 +90,23 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   if (table) check(table->configure());
 
   std::vector<Recorder::StreamInfo> streams;
-  streams.push_back({"imu", RecordKind::rate,
+  streams.push_back({"imu",
+                     RecordKind::rate,
                      {{"device", "imu"},
                       {"quantity", "rate_dps"},
                       {"sensitive_axis", std::string(1, "xyz"[bench.imu.sensitive_axis])},
                       {"latency_s", bench.imu.latency_s}}});
   if (adc)
-    streams.push_back({"adc", RecordKind::angle,
+    streams.push_back({"adc",
+                       RecordKind::angle,
                        {{"device", "adc"},
                         {"quantity", "angle_deg"},
                         {"sampling_frequency_hz", adc->sampling_frequency_hz()},
                         {"scale_mv_per_lsb", adc->scale_mv_per_lsb()},
                         {"offset_lsb", adc->offset_lsb()},
                         {"latency_s", bench.adc->latency_s}}});
-  nlohmann::json capture = {{"seconds", options.seconds},
-                            {"started_monotonic_ns", monotonic_ns()},
-                            {"sweep", nullptr}};
+  nlohmann::json capture = {
+      {"seconds", options.seconds}, {"started_monotonic_ns", monotonic_ns()}, {"sweep", nullptr}};
   if (options.sweep) {
     const auto& s = *options.sweep;
     capture["sweep"] = {{"kind", "log"},
@@ -117,18 +118,18 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
                         {"postroll_s", s.postroll_s},
                         {"commanded", table != nullptr}};
   }
-  Recorder recorder(options.out_dir,
-                    {{"bench", to_json(bench)},
-                     {"capture", capture},
-                     {"software_version", SWEEPBENCH_VERSION}},
-                    streams, options.recorder);
+  Recorder recorder(
+      options.out_dir,
+      {{"bench", to_json(bench)}, {"capture", capture}, {"software_version", SWEEPBENCH_VERSION}},
+      streams, options.recorder);
   recorder.event("capture_start", {{"seconds", options.seconds}});
 
   std::atomic<bool> stream_lost{false};
   imu->set_on_stream_lost([&](drivers::IoStatus status, const std::string& message) {
     stream_lost = true;
-    recorder.event("stream_lost", {{"device", "imu"}, {"status", drivers::to_string(status)},
-                                   {"message", message}});
+    recorder.event(
+        "stream_lost",
+        {{"device", "imu"}, {"status", drivers::to_string(status)}, {"message", message}});
   });
   if (table)
     table->set_abort_callback([&](const std::string& reason) {
@@ -184,15 +185,16 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
         // DESIGN.md: the table stops when the IMU stream is lost.
         table_stopped_for_loss = true;
         const auto s = table->stop();
-        recorder.event("table_stopped", {{"reason", "IMU stream lost"}, {"ok", s.ok},
-                                         {"message", s.message}});
+        recorder.event("table_stopped",
+                       {{"reason", "IMU stream lost"}, {"ok", s.ok}, {"message", s.message}});
         log("IMU stream lost: table stopped");
       }
       recorder.maybe_flush();
     }
     if (table) {
       const auto s = table->stop();
-      recorder.event("table_stopped", {{"reason", "capture end"}, {"ok", s.ok}, {"message", s.message}});
+      recorder.event("table_stopped",
+                     {{"reason", "capture end"}, {"ok", s.ok}, {"message", s.message}});
     }
     imu->deactivate();
     if (adc) adc->deactivate();

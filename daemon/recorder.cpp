@@ -222,9 +222,9 @@ Recorder::Recorder(std::string run_dir, nlohmann::json config,
   std::uint32_t id = 1;
   for (const auto& s : streams) {
     const std::string rel = "streams/" + s.name + ".sbs";
-    streams_.emplace_back(s.name, std::make_unique<StreamWriter>(
-                                      (fs::path(run_dir_) / rel).string(), id, s.kind, s.name,
-                                      options_.block_records));
+    streams_.emplace_back(
+        s.name, std::make_unique<StreamWriter>((fs::path(run_dir_) / rel).string(), id, s.kind,
+                                               s.name, options_.block_records));
     nlohmann::json d = s.description;
     d["file"] = rel;
     d["kind"] = s.kind == RecordKind::rate ? "rate" : "angle";
@@ -285,7 +285,8 @@ void Recorder::flush() {
   if (events_fd_ >= 0) {
     const std::string path = run_dir_ + "/events.jsonl";
     if (!events.empty()) write_all(events_fd_, events.data(), events.size(), path);
-    if (fdatasync(events_fd_) != 0) throw std::runtime_error(path + ": fdatasync: " + std::strerror(errno));
+    if (fdatasync(events_fd_) != 0)
+      throw std::runtime_error(path + ": fdatasync: " + std::strerror(errno));
   }
   last_flush_ = std::chrono::steady_clock::now();
   ++flushes_;
@@ -326,8 +327,8 @@ void read_stream(const std::string& path, RecordKind want, StreamFileReport& rep
   report.intact_bytes = pos;
   auto stop = [&](const std::string& why) {
     report.complete = false;
-    report.problem = "block " + std::to_string(report.blocks) + " at byte " + std::to_string(pos) +
-                     ": " + why;
+    report.problem =
+        "block " + std::to_string(report.blocks) + " at byte " + std::to_string(pos) + ": " + why;
   };
   while (pos < data.size()) {
     if (data.size() - pos < kBlockHeaderBytes + 4) {

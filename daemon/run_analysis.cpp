@@ -30,7 +30,8 @@ nlohmann::json read_config(const std::string& run_dir) {
 GriddedStream grid(const std::string& path, const std::vector<double>& index,
                    const std::vector<double>& t_s, const std::vector<double>& value,
                    dsp::DelayModel model, std::vector<std::string>& notes) {
-  if (index.size() < 16) throw InputError(path + ": only " + std::to_string(index.size()) + " samples");
+  if (index.size() < 16)
+    throw InputError(path + ": only " + std::to_string(index.size()) + " samples");
   dsp::ClockFitOptions o;
   o.delay_model = model;
   dsp::ClockFit fit;
@@ -53,9 +54,10 @@ GriddedStream grid(const std::string& path, const std::vector<double>& index,
   const double i1 = index[first + count - 1];
   GriddedStream out;
   const dsp::ClockLine& line = fit.segments.size() > 1 ? fit.segments[fit.primary_segment].line
-                                                        : static_cast<const dsp::ClockLine&>(fit);
+                                                       : static_cast<const dsp::ClockLine&>(fit);
   out.grid = {line.time_s(i0), line.period_s};
-  out.values.assign(static_cast<std::size_t>(i1 - i0) + 1, std::numeric_limits<double>::quiet_NaN());
+  out.values.assign(static_cast<std::size_t>(i1 - i0) + 1,
+                    std::numeric_limits<double>::quiet_NaN());
   for (std::size_t k = first; k < first + count; ++k)
     out.values[static_cast<std::size_t>(index[k] - i0)] = value[k];
   StreamSummary& s = out.summary;
@@ -84,7 +86,8 @@ std::string stream_file(const nlohmann::json& config, const std::string& run_dir
 
 std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir) {
   const nlohmann::json config = read_config(run_dir);
-  const auto& sweep = config.value("capture", nlohmann::json::object()).value("sweep", nlohmann::json());
+  const auto& sweep =
+      config.value("capture", nlohmann::json::object()).value("sweep", nlohmann::json());
   if (!sweep.is_object()) return std::nullopt;
   const double a = sweep.at("f_start_hz").get<double>();
   const double b = sweep.at("f_end_hz").get<double>();
@@ -122,8 +125,8 @@ RunStreams load_run_streams(const std::string& run_dir) {
     if (adc.samples.empty()) throw InputError(adc_path + ": no samples");
 
     // One origin for both streams keeps the seconds small (CLOCK_MONOTONIC ns -> s).
-    const std::int64_t origin_ns = std::min(imu.samples.front().t_host_before_ns,
-                                            adc.samples.front().t_host_before_ns);
+    const std::int64_t origin_ns =
+        std::min(imu.samples.front().t_host_before_ns, adc.samples.front().t_host_before_ns);
     auto to_s = [&](std::int64_t ns, double latency_s) {
       return static_cast<double>(ns - origin_ns) * 1e-9 - latency_s;
     };
@@ -136,14 +139,16 @@ RunStreams load_run_streams(const std::string& run_dir) {
     std::vector<double> index, t, v;
     index.reserve(imu.samples.size());
     for (const auto& s : imu.samples) {
-      const std::int64_t ns = all_strobe ? s.t_strobe_ns : all_kernel ? s.t_kernel_ns : s.t_host_before_ns;
+      const std::int64_t ns = all_strobe   ? s.t_strobe_ns
+                              : all_kernel ? s.t_kernel_ns
+                                           : s.t_host_before_ns;
       index.push_back(static_cast<double>(s.counter));
       t.push_back(to_s(ns, imu_latency_s));
       v.push_back(s.rate_dps[axis]);
     }
-    out.response = grid(imu_path, index, t, v,
-                        all_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided,
-                        out.notes);
+    out.response =
+        grid(imu_path, index, t, v,
+             all_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
 
     const bool adc_ts = std::all_of(adc.samples.begin(), adc.samples.end(),
                                     [](const auto& s) { return s.t_device_ns >= 0; });
@@ -156,8 +161,9 @@ RunStreams load_run_streams(const std::string& run_dir) {
       t.push_back(to_s(adc_ts ? s.t_device_ns : s.t_host_before_ns, adc_latency_s));
       v.push_back(s.angle_deg);
     }
-    out.reference = grid(adc_path, index, t, v,
-                         adc_ts ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
+    out.reference =
+        grid(adc_path, index, t, v,
+             adc_ts ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
   } catch (const nlohmann::json::exception& e) {
     throw InputError(run_dir + "/config.json: " + e.what());
   }

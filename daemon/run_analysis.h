@@ -27,8 +27,8 @@ struct RunStreams {
   GriddedStream response;   // rate, deg/s
   StreamFileReport reference_file;
   StreamFileReport response_file;
-  std::string time_source_response;  // "strobe", "kernel" or "host_arrival"
-  std::string time_source_reference; // "iio_timestamp" or "host_arrival"
+  std::string time_source_response;   // "strobe", "kernel" or "host_arrival"
+  std::string time_source_reference;  // "iio_timestamp" or "host_arrival"
   std::vector<std::string> notes;
 };
 

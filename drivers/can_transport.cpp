@@ -45,7 +45,8 @@ IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns) {
     if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
       timespec ts{};
       std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
-      const std::int64_t realtime_ns = static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+      const std::int64_t realtime_ns =
+          static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
       // Offset realtime - monotonic now; a clock step between the stamp and here would shift
       // this one stamp, which the clock model's outlier rejection is there for.
       const std::int64_t offset = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);

@@ -63,13 +63,15 @@ double parse_number(const std::string& path, const std::string& text) {
 IioAdcDriver::IioAdcDriver(std::string name, IioAdcOptions options)
     : name_(std::move(name)),
       options_(std::move(options)),
-      counters_({"scans", "overruns", "short_reads", "read_errors", "disconnects",
-                 "ring_overruns", "timeouts"}),
+      counters_({"scans", "overruns", "short_reads", "read_errors", "disconnects", "ring_overruns",
+                 "timeouts"}),
       ring_(options_.ring_capacity) {
   (void)thread_spec("adc-iio");
 }
 
-IioAdcDriver::~IioAdcDriver() { deactivate(); }
+IioAdcDriver::~IioAdcDriver() {
+  deactivate();
+}
 
 std::string IioAdcDriver::attr_path(const std::string& rel) const {
   return (fs::path(options_.sysfs_dir) / rel).string();
@@ -209,8 +211,8 @@ void IioAdcDriver::handle_scan(const std::uint8_t* scan, std::int64_t before, st
     s.t_device_ns = v[*timestamp_value_];
     if (last_timestamp_ns_ >= 0) {
       // Scans the kernel dropped show as a gap of whole periods in the timestamp channel.
-      const double periods = static_cast<double>(s.t_device_ns - last_timestamp_ns_) * 1e-9 *
-                             sampling_frequency_hz_;
+      const double periods =
+          static_cast<double>(s.t_device_ns - last_timestamp_ns_) * 1e-9 * sampling_frequency_hz_;
       if (periods >= 1.5) {
         const auto k = static_cast<std::uint64_t>(std::llround(periods));
         counters_.add(kOverruns, k - 1);
@@ -242,7 +244,8 @@ void IioAdcDriver::run() {
       if (n > 0) {
         held += static_cast<std::size_t>(n);
         const std::size_t whole = held / scan_bytes;
-        for (std::size_t i = 0; i < whole; ++i) handle_scan(buffer.data() + i * scan_bytes, before, after);
+        for (std::size_t i = 0; i < whole; ++i)
+          handle_scan(buffer.data() + i * scan_bytes, before, after);
         const std::size_t rest = held - whole * scan_bytes;
         if (rest) {
           counters_.add(kShortReads);

@@ -39,12 +39,12 @@ struct IioAdcOptions {
   std::string device_path;  // the node scans are read from
   std::string channel = "voltage0";
   bool use_timestamp = true;
-  double gain_deg_per_v = 1.0;                  // the table's feedback gain
-  double feedback_offset_v = 0.0;               // the feedback's calibrated offset at the input
-  std::optional<double> scale_mv_per_lsb;       // override of in_<ch>_scale
-  std::optional<double> offset_lsb;             // override of in_<ch>_offset
+  double gain_deg_per_v = 1.0;             // the table's feedback gain
+  double feedback_offset_v = 0.0;          // the feedback's calibrated offset at the input
+  std::optional<double> scale_mv_per_lsb;  // override of in_<ch>_scale
+  std::optional<double> offset_lsb;        // override of in_<ch>_offset
   int buffer_length_scans = 4096;
-  std::size_t ring_capacity = 1 << 18;          // scans; 26 s at 10 kHz
+  std::size_t ring_capacity = 1 << 18;  // scans; 26 s at 10 kHz
   int stall_timeout_ms = 500;
 };
 

@@ -10,7 +10,9 @@ ImuCanDriver::ImuCanDriver(std::string name, std::unique_ptr<CanTransport> trans
       transport_(std::move(transport)),
       assembler_(std::move(layout)) {}
 
-ImuCanDriver::~ImuCanDriver() { deactivate(); }
+ImuCanDriver::~ImuCanDriver() {
+  deactivate();
+}
 
 DeviceStatus ImuCanDriver::open_transport() {
   DeviceStatus s = transport_->open();
@@ -18,7 +20,9 @@ DeviceStatus ImuCanDriver::open_transport() {
   return s;
 }
 
-void ImuCanDriver::close_transport() { transport_->close(); }
+void ImuCanDriver::close_transport() {
+  transport_->close();
+}
 
 void ImuCanDriver::reset_decoder() {
   assembler_.finish();

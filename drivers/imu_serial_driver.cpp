@@ -14,20 +14,34 @@ namespace {
 
 speed_t termios_speed(int baud) {
   switch (baud) {
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 500000: return B500000;
-    case 921600: return B921600;
-    case 1000000: return B1000000;
-    case 1500000: return B1500000;
-    case 2000000: return B2000000;
-    case 3000000: return B3000000;
-    case 4000000: return B4000000;
+    case 9600:
+      return B9600;
+    case 19200:
+      return B19200;
+    case 38400:
+      return B38400;
+    case 57600:
+      return B57600;
+    case 115200:
+      return B115200;
+    case 230400:
+      return B230400;
+    case 460800:
+      return B460800;
+    case 500000:
+      return B500000;
+    case 921600:
+      return B921600;
+    case 1000000:
+      return B1000000;
+    case 1500000:
+      return B1500000;
+    case 2000000:
+      return B2000000;
+    case 3000000:
+      return B3000000;
+    case 4000000:
+      return B4000000;
     default:
       throw std::invalid_argument("serial: baud " + std::to_string(baud) +
                                   " is not a termios rate (9600 .. 4000000)");
@@ -51,7 +65,9 @@ ImuSerialDriver::ImuSerialDriver(std::string name, SerialPortOptions port, ImuFr
                                 " is not 1 or 2");
 }
 
-ImuSerialDriver::~ImuSerialDriver() { deactivate(); }
+ImuSerialDriver::~ImuSerialDriver() {
+  deactivate();
+}
 
 DeviceStatus ImuSerialDriver::open_transport() {
   close_transport();
@@ -94,7 +110,9 @@ void ImuSerialDriver::close_transport() {
   fd_ = -1;
 }
 
-void ImuSerialDriver::reset_decoder() { decoder_.reset(); }
+void ImuSerialDriver::reset_decoder() {
+  decoder_.reset();
+}
 
 void ImuSerialDriver::publish_decoder_stats() {
   const ImuDecoderStats& s = decoder_.stats();

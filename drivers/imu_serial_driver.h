@@ -17,10 +17,10 @@
 namespace sweepbench::drivers {
 
 struct SerialPortOptions {
-  std::string path;      // e.g. /dev/ttyUSB0, or benchsim's pty
-  int baud = 921600;     // one of the termios rates (9600 .. 4000000)
-  char parity = 'N';     // 'N', 'E' or 'O'
-  int stop_bits = 1;     // 1 or 2
+  std::string path;   // e.g. /dev/ttyUSB0, or benchsim's pty
+  int baud = 921600;  // one of the termios rates (9600 .. 4000000)
+  char parity = 'N';  // 'N', 'E' or 'O'
+  int stop_bits = 1;  // 1 or 2
 };
 
 class ImuSerialDriver final : public ImuStreamDriver {

@@ -31,8 +31,8 @@ ImuStreamDriver::~ImuStreamDriver() {
 }
 
 std::vector<std::string> ImuStreamDriver::counter_names(std::vector<std::string> transport) {
-  std::vector<std::string> names = {"frames",     "samples",     "lost_samples", "overruns",
-                                    "reconnects", "timeouts",    "disconnects",  "read_errors"};
+  std::vector<std::string> names = {"frames",     "samples",  "lost_samples", "overruns",
+                                    "reconnects", "timeouts", "disconnects",  "read_errors"};
   names.insert(names.end(), transport.begin(), transport.end());
   return names;
 }
@@ -49,7 +49,8 @@ std::string ImuStreamDriver::thread_warning() const {
 }
 
 DeviceStatus ImuStreamDriver::configure() {
-  if (state_ == LifecycleState::active) return DeviceStatus::failure(name_ + ": configure while active");
+  if (state_ == LifecycleState::active)
+    return DeviceStatus::failure(name_ + ": configure while active");
   DeviceStatus status = open_transport();
   state_ = status.ok ? LifecycleState::inactive : LifecycleState::error;
   return status;

@@ -49,14 +49,14 @@ class ImuStreamDriver : public Device {
  public:
   // Counter indices (names in counter_names()).
   enum Counter : std::size_t {
-    kFrames,        // transport frames received (serial: good frames; CAN: can_frames)
-    kSamples,       // samples delivered into the ring
-    kLostSamples,   // device counter gaps
-    kOverruns,      // ring full: samples dropped on our side
-    kReconnects,    // successful reopens after a hang-up
-    kTimeouts,      // stall episodes (no frame for stall_timeout_ms)
-    kDisconnects,   // hang-ups seen
-    kReadErrors,    // read errors other than hang-ups
+    kFrames,       // transport frames received (serial: good frames; CAN: can_frames)
+    kSamples,      // samples delivered into the ring
+    kLostSamples,  // device counter gaps
+    kOverruns,     // ring full: samples dropped on our side
+    kReconnects,   // successful reopens after a hang-up
+    kTimeouts,     // stall episodes (no frame for stall_timeout_ms)
+    kDisconnects,  // hang-ups seen
+    kReadErrors,   // read errors other than hang-ups
     kFirstTransportCounter
   };
 

@@ -102,7 +102,8 @@ TEST(Recorder, TruncatedFinalBlockIsReportedAndEarlierBlocksKept) {
   EXPECT_EQ(r.samples.size(), 300u);
   EXPECT_NE(r.report.problem.find("block 3"), std::string::npos) << r.report.problem;
   EXPECT_NE(r.report.problem.find("truncated"), std::string::npos) << r.report.problem;
-  EXPECT_EQ(r.report.intact_bytes, kStreamHeaderBytes + 3 * (kBlockHeaderBytes + 100 * kRateRecordBytes + 4));
+  EXPECT_EQ(r.report.intact_bytes,
+            kStreamHeaderBytes + 3 * (kBlockHeaderBytes + 100 * kRateRecordBytes + 4));
 }
 
 TEST(Recorder, CorruptedBlockFailsItsCrcAndStopsThere) {

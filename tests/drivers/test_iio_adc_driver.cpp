@@ -58,7 +58,8 @@ TEST(IioAdcDriver, ReadsBenchsimScansWithTimestampsScaleAndGain) {
   EXPECT_EQ(attr(bench.endpoints()["iio_dir"], "buffer/length"), "2048");
   ASSERT_TRUE(adc.activate().ok);
   EXPECT_EQ(attr(bench.endpoints()["iio_dir"], "buffer/enable"), "1");
-  ASSERT_TRUE(wait_for([&] { return adc.counter(IioAdcDriver::kScans) >= 2000; }, std::chrono::seconds(10)));
+  ASSERT_TRUE(wait_for([&] { return adc.counter(IioAdcDriver::kScans) >= 2000; },
+                       std::chrono::seconds(10)));
   adc.deactivate();
   EXPECT_EQ(attr(bench.endpoints()["iio_dir"], "buffer/enable"), "0");
   const auto s = drain(adc.samples());
@@ -81,16 +82,19 @@ TEST(IioAdcDriver, BenchsimOverrunCountsTheLostScansAndKeepsIndexOnSlots) {
   IioAdcDriver adc("adc", options_for(bench));
   ASSERT_TRUE(adc.configure().ok);
   ASSERT_TRUE(adc.activate().ok);
-  ASSERT_TRUE(wait_for([&] { return adc.counter(IioAdcDriver::kOverruns) > 0 &&
-                                    adc.counter(IioAdcDriver::kScans) > 500; },
-                       std::chrono::seconds(10)));
+  ASSERT_TRUE(wait_for(
+      [&] {
+        return adc.counter(IioAdcDriver::kOverruns) > 0 && adc.counter(IioAdcDriver::kScans) > 500;
+      },
+      std::chrono::seconds(10)));
   adc.deactivate();
   // 0.2 s at 2 kHz = 400 scans (+-1 for where the window edges fall between samples).
   EXPECT_NEAR(static_cast<double>(adc.counter(IioAdcDriver::kOverruns)), 400.0, 1.0);
   const auto s = drain(adc.samples());
   for (std::size_t i = 1; i < s.size(); ++i) {
     const auto slots = static_cast<double>(s[i].index - s[i - 1].index);
-    EXPECT_NEAR(static_cast<double>(s[i].t_device_ns - s[i - 1].t_device_ns), slots * 500'000.0, 2.0);
+    EXPECT_NEAR(static_cast<double>(s[i].t_device_ns - s[i - 1].t_device_ns), slots * 500'000.0,
+                2.0);
   }
 }
 

@@ -47,7 +47,8 @@ std::vector<RateSample> drain(SpscRing<RateSample>& ring) {
 TEST(ImuCanDriver, DecodesBenchsimSeqpacketFramesWithKernelTimes) {
   ScratchDir dir;
   LiveBenchsim bench(sim::testing::short_scenario().dump(), dir);
-  ImuCanDriver driver("imu", seqpacket(bench.endpoints()["imu_can_socket"]), CanImuLayout::default_can());
+  ImuCanDriver driver("imu", seqpacket(bench.endpoints()["imu_can_socket"]),
+                      CanImuLayout::default_can());
   ASSERT_TRUE(driver.configure().ok);
   ASSERT_TRUE(driver.activate().ok);
   ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) >= 400; },
@@ -71,10 +72,12 @@ TEST(ImuCanDriver, DecodesBenchsimSeqpacketFramesWithKernelTimes) {
 TEST(ImuCanDriver, BenchsimDropStallAndCloseAreCounted) {
   ScratchDir dir;
   nlohmann::json scenario = sim::testing::short_scenario();
-  scenario["faults"] = {{"imu_can", {{"drop_every_n", 40}, {"stall_at_s", 1.5}, {"stall_s", 0.5},
-                                     {"close_at_s", 3.0}}}};
+  scenario["faults"] = {
+      {"imu_can",
+       {{"drop_every_n", 40}, {"stall_at_s", 1.5}, {"stall_s", 0.5}, {"close_at_s", 3.0}}}};
   LiveBenchsim bench(scenario.dump(), dir);
-  ImuCanDriver driver("imu", seqpacket(bench.endpoints()["imu_can_socket"]), CanImuLayout::default_can());
+  ImuCanDriver driver("imu", seqpacket(bench.endpoints()["imu_can_socket"]),
+                      CanImuLayout::default_can());
   std::atomic<int> lost{0};
   driver.set_on_stream_lost([&](IoStatus, const std::string&) { ++lost; });
   ASSERT_TRUE(driver.configure().ok);
@@ -113,7 +116,9 @@ class CanServer {
     close(client_);
     client_ = -1;
   }
-  void send(const can_frame& f) { ASSERT_EQ(::send(client_, &f, sizeof f, 0), static_cast<ssize_t>(sizeof f)); }
+  void send(const can_frame& f) {
+    ASSERT_EQ(::send(client_, &f, sizeof f, 0), static_cast<ssize_t>(sizeof f));
+  }
   void send_sample(std::uint32_t counter, std::size_t frames = 3) {
     ImuFrameFields fields;
     fields.counter = counter;

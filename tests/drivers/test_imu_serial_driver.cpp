@@ -69,8 +69,12 @@ TEST(ImuSerialDriver, BenchsimFaultsShowInCountersAndFlags) {
   ScratchDir dir;
   nlohmann::json scenario = sim::testing::short_scenario();
   scenario["faults"] = {{"imu_serial",
-                         {{"drop_every_n", 50}, {"corrupt_every_n", 37}, {"garbage_every_n", 23},
-                          {"garbage_bytes", 7}, {"stall_at_s", 1.5}, {"stall_s", 0.5},
+                         {{"drop_every_n", 50},
+                          {"corrupt_every_n", 37},
+                          {"garbage_every_n", 23},
+                          {"garbage_bytes", 7},
+                          {"stall_at_s", 1.5},
+                          {"stall_s", 0.5},
                           {"close_at_s", 3.0}}}};
   LiveBenchsim bench(scenario.dump(), dir);
   ImuStreamOptions options;
@@ -99,7 +103,8 @@ TEST(ImuSerialDriver, BenchsimFaultsShowInCountersAndFlags) {
   const auto samples = drain(driver.samples());
   EXPECT_EQ(samples.size(), driver.counter(ImuStreamDriver::kFrames));
   std::uint64_t gaps = 0;
-  for (std::size_t i = 1; i < samples.size(); ++i) gaps += samples[i].counter - samples[i - 1].counter - 1;
+  for (std::size_t i = 1; i < samples.size(); ++i)
+    gaps += samples[i].counter - samples[i - 1].counter - 1;
   EXPECT_EQ(gaps, driver.counter(ImuStreamDriver::kLostSamples));
 }
 
@@ -144,7 +149,8 @@ TEST(ImuSerialDriver, ReopensAfterHangUp) {
   for (std::uint32_t c = 100; c < 110; ++c) send(master, c);
   ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) == 20; },
                        std::chrono::seconds(5)));
-  EXPECT_TRUE(wait_for([&] { return driver.link_status() == IoStatus::ok; }, std::chrono::seconds(2)));
+  EXPECT_TRUE(
+      wait_for([&] { return driver.link_status() == IoStatus::ok; }, std::chrono::seconds(2)));
   driver.deactivate();
   close(master);
   const auto samples = drain(driver.samples());

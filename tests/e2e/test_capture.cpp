@@ -48,7 +48,9 @@ double interpolate(const nlohmann::json& points, double f, const char* key) {
   return points.back()[key];
 }
 
-int run(const std::string& command) { return std::system(command.c_str()); }
+int run(const std::string& command) {
+  return std::system(command.c_str());
+}
 
 class CaptureEndToEnd : public ::testing::TestWithParam<const char*> {};
 
@@ -73,23 +75,26 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   ASSERT_EQ(run(sweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
   const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
   EXPECT_TRUE(std::filesystem::exists(run_dir + "/bode.csv"));
-  const auto truth = nlohmann::json::parse(std::ifstream(bench.endpoints()["truth"].get<std::string>()));
+  const auto truth =
+      nlohmann::json::parse(std::ifstream(bench.endpoints()["truth"].get<std::string>()));
   double max_mag = 0, max_phase_excess = 0, phase_err_at_30 = 0;
   int checked = 0;
   for (const auto& p : report["points"]) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
     const double mag_err = p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db");
-    const double phase_err = p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+    const double phase_err =
+        p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
     max_mag = std::max(max_mag, std::abs(mag_err));
     max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - (360 * f * 0.3e-3 + 0.3));
     if (std::abs(f - 30) < 0.5) phase_err_at_30 = phase_err;
     ++checked;
   }
-  std::printf("[ %s ] time source %s; %d points 8-35 Hz: max |mag err| %.4f dB, phase err at 30 Hz "
-              "%+.3f deg (%.3f ms)\n",
-              GetParam(), report["run"]["time_source"]["response"].get<std::string>().c_str(),
-              checked, max_mag, phase_err_at_30, phase_err_at_30 / (360 * 30) * 1e3);
+  std::printf(
+      "[ %s ] time source %s; %d points 8-35 Hz: max |mag err| %.4f dB, phase err at 30 Hz "
+      "%+.3f deg (%.3f ms)\n",
+      GetParam(), report["run"]["time_source"]["response"].get<std::string>().c_str(), checked,
+      max_mag, phase_err_at_30, phase_err_at_30 / (360 * 30) * 1e3);
   EXPECT_GT(checked, 50);
   EXPECT_LT(max_mag, 0.05);
   EXPECT_LE(max_phase_excess, 0.0);
@@ -99,7 +104,8 @@ INSTANTIATE_TEST_SUITE_P(Transports, CaptureEndToEnd,
                          ::testing::Values("sim-serial.json", "sim-can.json"),
                          [](const auto& info) {
                            return std::string(info.param).find("can") != std::string::npos
-                                      ? "Can" : "Serial";
+                                      ? "Can"
+                                      : "Serial";
                          });
 
 }  // namespace
