@@ -9,6 +9,7 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <utility>
 
 #include "daemon/recorder.h"
 #include "daemon/report.h"
@@ -232,6 +233,99 @@ class LiveBode {
   std::vector<dsp::BodePoint> all_;
   bool failed_ = false;
   std::string problem_;
+};
+
+// LiveBode on the "analysis" thread (normal priority): the recorder thread runs SCHED_FIFO
+// where it may, and the analysis' bursts (the first points, FFT planning) must not starve the
+// capture side of anything sharing the CPUs (benchsim's writers, here).
+class LiveWorker {
+ public:
+  LiveWorker(const dsp::BodeOptions& options, int axis, int sign, double imu_latency_s,
+             double adc_latency_s)
+      : live_(options, axis, sign, imu_latency_s, adc_latency_s),
+        thread_(&LiveWorker::loop, this) {}
+  ~LiveWorker() { finish(); }
+  void add(const RateSample* s, std::size_t n) {
+    std::lock_guard lock(mutex_);
+    imu_.insert(imu_.end(), s, s + n);
+    cv_.notify_one();
+  }
+  void add(const AngleSample* s, std::size_t n) {
+    std::lock_guard lock(mutex_);
+    adc_.insert(adc_.end(), s, s + n);
+    cv_.notify_one();
+  }
+  // Evaluates what is pending and joins the thread.
+  void finish() {
+    {
+      std::lock_guard lock(mutex_);
+      if (finishing_) return;
+      finishing_ = true;
+      cv_.notify_one();
+    }
+    thread_.join();
+  }
+  std::vector<dsp::BodePoint> take() {
+    std::lock_guard lock(mutex_);
+    return std::exchange(points_, {});
+  }
+  std::optional<double> bandwidth_hz() const {
+    std::lock_guard lock(mutex_);
+    return bandwidth_hz_;
+  }
+  std::size_t points() const {
+    std::lock_guard lock(mutex_);
+    return count_;
+  }
+  std::string problem() const {
+    std::lock_guard lock(mutex_);
+    return problem_;
+  }
+
+ private:
+  void loop() {
+    (void)drivers::apply_thread_spec(drivers::thread_spec("analysis"));
+    std::vector<RateSample> imu;
+    std::vector<AngleSample> adc;
+    while (true) {
+      bool last;
+      {
+        std::unique_lock lock(mutex_);
+        cv_.wait_for(lock, std::chrono::milliseconds(100),
+                     [&] { return finishing_ || !imu_.empty() || !adc_.empty(); });
+        imu.swap(imu_);
+        adc.swap(adc_);
+        last = finishing_;
+      }
+      if (!imu.empty()) live_.add(imu.data(), imu.size());
+      if (!adc.empty()) live_.add(adc.data(), adc.size());
+      imu.clear();
+      adc.clear();
+      if (last) live_.finish();
+      auto got = live_.take();
+      const auto bw = got.empty() ? std::nullopt : live_.bandwidth_hz();
+      {
+        std::lock_guard lock(mutex_);
+        points_.insert(points_.end(), got.begin(), got.end());
+        if (!got.empty()) bandwidth_hz_ = bw;
+        count_ = live_.points();
+        problem_ = live_.problem();
+      }
+      if (last) return;
+    }
+  }
+
+  LiveBode live_;
+  mutable std::mutex mutex_;
+  std::condition_variable cv_;
+  std::vector<RateSample> imu_;
+  std::vector<AngleSample> adc_;
+  std::vector<dsp::BodePoint> points_;
+  std::optional<double> bandwidth_hz_;
+  std::size_t count_ = 0;
+  std::string problem_;
+  bool finishing_ = false;
+  std::thread thread_;
 };
 
 dsp::BodeOptions bode_options(const AnalysisPlan& a) {
@@ -540,8 +634,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         return fault_reason;
       };
 
-      LiveBode live(bode_options(test.analysis), step.axis, step.sign, bench_.imu.latency_s,
-                    bench_.adc->latency_s);
+      LiveWorker live(bode_options(test.analysis), step.axis, step.sign, bench_.imu.latency_s,
+                      bench_.adc->latency_s);
       std::vector<RateSample> rate_buf(4096);
       std::vector<AngleSample> angle_buf(8192);
       auto drain = [&] {
@@ -569,6 +663,16 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         check(imu->activate());
         check(adc->activate());
         check(table->activate());
+        // A source that nobody read since the last run (a pty, a FIFO) hands over its backlog
+        // in one burst on open, and its clock paused while the buffer was full: recorded, that
+        // would be a clock step at the start of the stream. Let the streams run live first.
+        const auto live_from = Clock::now() + std::chrono::milliseconds(300);
+        while (Clock::now() < live_from) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(10));
+          while (imu->samples().pop_bulk(rate_buf.data(), rate_buf.size()) > 0) {}
+          while (adc->samples().pop_bulk(angle_buf.data(), angle_buf.size()) > 0) {}
+        }
+        recorder->event("streams_live", {{"discarded_backlog_ms", 300}});
         if (aborted(reason)) throw std::runtime_error("");  // handled below as an abort
 
         // ---- sweeping
