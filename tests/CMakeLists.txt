@@ -10,7 +10,13 @@ function(sweepbench_add_test_dir dir libs label)
     target_compile_definitions(test_${dir} PRIVATE
       SWEEPBENCH_BINARY_DIR="${PROJECT_BINARY_DIR}")
     set_target_properties(test_${dir} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-    gtest_discover_tests(test_${dir} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+    # End-to-end tests run benchsim in real time: one at a time, so that parallel tests do not
+    # starve their readers (they assert no deadlines, but a starved reader loses FIFO data).
+    if(label STREQUAL "e2e")
+      gtest_discover_tests(test_${dir} PROPERTIES LABELS ${label} RUN_SERIAL TRUE DISCOVERY_TIMEOUT 60)
+    else()
+      gtest_discover_tests(test_${dir} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+    endif()
   endif()
 endfunction()
 

@@ -332,7 +332,9 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
         static_cast<double>(counter0_ns - epoch_ns) + static_cast<double>(index) * period_ns;
     const std::int64_t delay_ns = frames[i].arrival_ns - epoch_ns - static_cast<std::int64_t>(t_ns);
     ASSERT_GE(delay_ns, 0) << "frame " << i << " reconstructed after its arrival";
-    ASSERT_LT(delay_ns, 1'000'000'000) << "frame " << i << " reconstructed > 1 s before arrival";
+    // Not a deadline: a loaded machine delays the reader by seconds; a wrong epoch or period
+    // puts frames minutes away.
+    ASSERT_LT(delay_ns, 60'000'000'000) << "frame " << i << " reconstructed > 60 s before arrival";
     resp.emplace_back(t_ns * 1e-9, frames[i].rate_x_dps);
   }
   EXPECT_EQ(lost, 0) << "counter gaps on the pty";
