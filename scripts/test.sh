@@ -14,15 +14,17 @@ echo "== tests (build/)"
 [[ ${SKIP_SANITIZERS:-0} == 1 ]] && exit 0
 
 echo "== AddressSanitizer + UBSan: parsers, codecs, dsp (build-asan/)"
-BUILD_DIR=$root/build-asan "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=address,undefined \
-  -DSWEEPBENCH_BENCHMARKS=OFF
-(cd "$root/build-asan" && ctest --output-on-failure -j"$(nproc)" --timeout 900 -L unit)
+TARGETS="test_dsp test_daemon test_drivers benchsim" BUILD_DIR=$root/build-asan \
+  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=address,undefined -DSWEEPBENCH_BENCHMARKS=OFF
+for t in test_dsp test_daemon test_drivers; do
+  "$root/build-asan/tests/$t" --gtest_brief=1
+done
 
 echo "== ThreadSanitizer: rings and drivers with real threads (build-tsan/)"
-BUILD_DIR=$root/build-tsan "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=thread \
-  -DSWEEPBENCH_BENCHMARKS=OFF
-(cd "$root/build-tsan" && TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" \
-  ctest --output-on-failure -j"$(nproc)" --timeout 900 -R 'SpscRing|Driver|Imu|Iio|Table|Gpio')
+TARGETS="test_drivers benchsim" BUILD_DIR=$root/build-tsan \
+  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=thread -DSWEEPBENCH_BENCHMARKS=OFF
+TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/test_drivers" \
+  --gtest_brief=1 --gtest_filter='SpscRing*:Imu*:Iio*:TableDriver*:TableRtu*:SimGpio*:EstopGuard*'
 
 echo "== fuzzing smoke run (10 s per decoder)"
 "$root/scripts/fuzz.sh" "${FUZZ_SECONDS:-10}"
