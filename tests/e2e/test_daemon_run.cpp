@@ -1,0 +1,415 @@
+// End to end: benchsim live + sweepbenchd + `sweepbench run`, over the serial IMU.
+// - a short single-axis sweep reaches a pass verdict; report.json/bode.csv/report.html exist
+//   and parse; the magnitude matches benchsim's truth (bounds as in test_capture.cpp);
+// - limits it cannot meet give exit status 1;
+// - a config beyond the table's limits is refused before anything moves (exit 2, no run dir,
+//   the table never started);
+// - operator abort and SIGTERM mid-sweep stop the table, keep the run directory, and (abort)
+//   the daemon serves the next run;
+// - malformed, unknown and oversized requests get error replies and the daemon goes on;
+// - sd_notify: READY=1, STATUS= and WATCHDOG=1 arrive on an emulated NOTIFY_SOCKET.
+// Every wait is bounded (a few seconds beyond the sweep) and no test asserts a wall-clock time.
+#include <gtest/gtest.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "tests/sim/benchsim_process.h"
+#include "tests/support/modbus_test_client.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using Json = nlohmann::json;
+using sweepbench::sim::testing::LiveBenchsim;
+using sweepbench::sim::testing::ModbusClient;
+using sweepbench::sim::testing::ScratchDir;
+
+const std::string kBin = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/";
+
+Json scenario() {
+  return Json::parse(R"({
+    "name": "daemon-e2e", "seed": 7,
+    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
+              "preroll_s": 1.0, "postroll_s": 0.5},
+    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
+              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
+                         "f_max_hz": 100}},
+    "reference": {"quantity": "angle", "rate_hz": 2000,
+                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
+    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
+            "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
+    "transports": {"iio": {}}
+  })");
+}
+
+Json shipped_test() {
+  return Json::parse(std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-short-x.json"));
+}
+
+std::string slurp(const fs::path& p) {
+  std::stringstream s;
+  s << std::ifstream(p).rdbuf();
+  return s.str();
+}
+
+struct Cmd {
+  int code = -1;
+  std::string out;
+  std::string err;
+};
+
+// The datagram socket systemd would listen on. Read continuously, as systemd does: a unix
+// datagram queue holds only a few messages, and a full one blocks the sender's sd_notify.
+class NotifySocket {
+ public:
+  explicit NotifySocket(const fs::path& path) : path_(path) {
+    fd_ = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::strncpy(a.sun_path, path.c_str(), sizeof a.sun_path - 1);
+    if (bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0)
+      throw std::runtime_error("bind notify socket");
+    reader_ = std::thread([this] {
+      while (!stop_) {
+        pollfd p{fd_, POLLIN, 0};
+        if (poll(&p, 1, 50) <= 0) continue;
+        char buf[4096];
+        const ssize_t n = recv(fd_, buf, sizeof buf, 0);
+        if (n <= 0) continue;
+        std::lock_guard lock(mutex_);
+        seen_.append(buf, static_cast<std::size_t>(n)).append("\n");
+      }
+    });
+  }
+  ~NotifySocket() {
+    stop_ = true;
+    reader_.join();
+    close(fd_);
+  }
+  // Waits until a message containing `what` has arrived, at most timeout_ms.
+  bool wait_for(const std::string& what, int timeout_ms) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    do {
+      if (seen().find(what) != std::string::npos) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    } while (std::chrono::steady_clock::now() < end);
+    return false;
+  }
+  std::string seen() const {
+    std::lock_guard lock(mutex_);
+    return seen_;
+  }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+  int fd_ = -1;
+  std::atomic<bool> stop_{false};
+  mutable std::mutex mutex_;
+  std::string seen_;
+  std::thread reader_;
+};
+
+class DaemonTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    bench_ = std::make_unique<LiveBenchsim>(scenario().dump(), dir_);
+    const std::string src = SWEEPBENCH_SOURCE_DIR;
+    Json b = Json::parse(std::ifstream(src + "/config/benches/sim-serial.json"));
+    b["data_dir"] = (dir_.path() / "data").string();
+    b["from_endpoints"] = (dir_.path() / "endpoints.json").string();
+    b["imu"]["layout"] = src + "/config/imus/default-serial.json";
+    b["table"]["register_map"] = src + "/config/tables/generic.json";
+    dir_.write("bench.json", b.dump());
+    socket_ = (dir_.path() / "d.sock").string();
+    notify_ = std::make_unique<NotifySocket>(dir_.path() / "notify.sock");
+    start_daemon();
+  }
+  void TearDown() override {
+    stop_daemon(SIGTERM);
+    notify_.reset();
+  }
+
+  void start_daemon() {
+    const std::string log = (dir_.path() / "daemon.log").string();
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      dup2(fd, 1);
+      dup2(fd, 2);
+      setenv("NOTIFY_SOCKET", notify_->path().c_str(), 1);
+      setenv("WATCHDOG_USEC", "400000", 1);
+      setenv("WATCHDOG_PID", std::to_string(getpid()).c_str(), 1);
+      const std::string bench = (dir_.path() / "bench.json").string();
+      execl((kBin + "sweepbenchd").c_str(), "sweepbenchd", "--bench", bench.c_str(), "--socket",
+            socket_.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    ASSERT_TRUE(notify_->wait_for("READY=1", 15000)) << slurp(dir_.path() / "daemon.log");
+  }
+  // Returns the exit code.
+  int stop_daemon(int sig) {
+    if (pid_ <= 0) return exit_code_;
+    kill(pid_, sig);
+    int status = 0;
+    for (int i = 0; i < 200; ++i) {  // 20 s bound, then kill so the suite cannot hang
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        return exit_code_;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    ADD_FAILURE() << "sweepbenchd did not exit after signal " << sig << ":\n"
+                  << slurp(dir_.path() / "daemon.log");
+    kill(pid_, SIGKILL);
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return exit_code_ = -2;
+  }
+
+  Cmd cli(const std::string& args) {
+    const auto out = dir_.path() / "cli.out", err = dir_.path() / "cli.err";
+    const std::string cmd = "timeout 60 " + kBin + "sweepbench " + args + " --socket " + socket_ +
+                            " > " + out.string() + " 2> " + err.string();
+    const int rc = std::system(cmd.c_str());
+    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out), slurp(err)};
+  }
+  std::string write_test(const Json& t) { return dir_.write("test.json", t.dump()).string(); }
+
+  Json status() {
+    const Cmd c = cli("status --json");
+    return Json::parse(c.out)["status"];
+  }
+  // Polls status until pred or timeout; bounded.
+  template <typename P>
+  bool wait_status(P pred, int timeout_ms) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    while (std::chrono::steady_clock::now() < end) {
+      if (pred(status())) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return false;
+  }
+  fs::path runs() const { return dir_.path() / "data" / "runs"; }
+  double table(const char* point) {
+    ModbusClient m(bench_->endpoints());
+    return m.input(point);
+  }
+
+  ScratchDir dir_;
+  std::unique_ptr<LiveBenchsim> bench_;
+  std::unique_ptr<NotifySocket> notify_;
+  std::string socket_;
+  pid_t pid_ = -1;
+  int exit_code_ = -1;
+};
+
+double interpolate(const Json& points, double f, const char* key) {
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
+    if (f <= f1) {
+      const double w = (f - f0) / (f1 - f0);
+      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
+    }
+  }
+  return points.back()[key];
+}
+
+TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
+  struct stat st{};
+  ASSERT_EQ(stat(socket_.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777, 0660u);
+
+  const Cmd c = cli("run " + write_test(shipped_test()) + " --wait --json");
+  ASSERT_EQ(c.code, 0) << c.out << c.err << slurp(dir_.path() / "daemon.log");
+  const Json out = Json::parse(c.out);
+  EXPECT_EQ(out["verdict"], "pass");
+  const fs::path run = out["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  EXPECT_EQ(report["state"], "done");
+  EXPECT_EQ(report["verdict"], "pass");
+  EXPECT_EQ(report["config_hash"].get<std::string>().size(), 16u);
+  EXPECT_FALSE(report["software_version"].get<std::string>().empty());
+  ASSERT_EQ(report["steps"].size(), 1u);
+  const Json& step = report["steps"][0];
+  EXPECT_EQ(step["verdicts"].size(), 3u);
+  for (const auto& v : step["verdicts"]) EXPECT_TRUE(v["pass"].get<bool>()) << v.dump();
+  EXPECT_EQ(step["counters"]["imu"]["lost_samples"], 0);
+  EXPECT_GT(step["imu_samples"].get<int>(), 1500);
+
+  // Results against benchsim's truth (test_capture.cpp's bounds).
+  const Json truth = Json::parse(std::ifstream(bench_->endpoints()["truth"].get<std::string>()));
+  double max_mag = 0;
+  int checked = 0;
+  for (const auto& p : step["points"]) {
+    const double f = p["f_hz"];
+    if (f < 8 || f > 35) continue;
+    max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db")));
+    const double phase_err = p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+    EXPECT_LE(std::abs(phase_err), 360 * f * 0.3e-3 + 0.3) << f;
+    ++checked;
+  }
+  EXPECT_GT(checked, 50);
+  EXPECT_LT(max_mag, 0.05);
+
+  // bode.csv: the analyze header, one row per valid point.
+  std::ifstream csv(run / "bode.csv");
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header.rfind("f_hz,mag_db,phase_deg", 0), 0u) << header;
+  const std::string html = slurp(run / "report.html");
+  EXPECT_NE(html.find("<svg"), std::string::npos);
+  EXPECT_NE(html.find("pass"), std::string::npos);
+  EXPECT_NE(html.find("</html>"), std::string::npos);
+
+  // Every transition is in events.jsonl, in order.
+  std::ifstream ev(run / "events.jsonl");
+  std::string line, states;
+  while (std::getline(ev, line)) {
+    const Json e = Json::parse(line);
+    if (e["event"] == "state") states += e["to"].get<std::string>() + " ";
+  }
+  EXPECT_EQ(states, "arming sweeping settling analysing done ");
+
+  // The run is listed, and `report` prints its summary with the verdict's exit status.
+  const Cmd list = cli("list --json");
+  EXPECT_NE(list.out.find(report["run_id"].get<std::string>()), std::string::npos);
+  const Cmd rep = cli("report " + report["run_id"].get<std::string>());
+  EXPECT_EQ(rep.code, 0);
+  EXPECT_NE(rep.out.find("pass"), std::string::npos);
+
+  EXPECT_TRUE(notify_->wait_for("WATCHDOG=1", 3000)) << notify_->seen();
+  EXPECT_NE(notify_->seen().find("STATUS="), std::string::npos);
+  EXPECT_EQ(stop_daemon(SIGTERM), 0);
+}
+
+TEST_F(DaemonTest, UnmetLimitGivesFailVerdictAndExitOne) {
+  Json t = shipped_test();
+  // The paper IMU is -0.16 dB at 30 Hz: a 0.01 dB tolerance around 0 dB cannot be met.
+  t["limits"]["gains"][1]["tolerance_db"] = 0.01;
+  const Cmd c = cli("run " + write_test(t) + " --wait");
+  EXPECT_EQ(c.code, 1) << c.out << c.err;
+  EXPECT_NE(c.out.find("FAIL gains[1]"), std::string::npos) << c.out;
+}
+
+TEST_F(DaemonTest, ConfigBeyondTableLimitsIsRefusedBeforeMotion) {
+  Json t = shipped_test();
+  t["amplitude"]["value"] = 400;
+  Cmd c = cli("run " + write_test(t) + " --wait");
+  EXPECT_EQ(c.code, 2);
+  EXPECT_NE(c.err.find("amplitude.value"), std::string::npos) << c.err;
+  // 400 deg/s is 31.8 deg at 2 Hz: the angle limit is the first one it breaks.
+  EXPECT_NE(c.err.find("exceeds max_angle_deg"), std::string::npos) << c.err;
+  t = shipped_test();
+  t["sweep"]["f_end_hz"] = "40";
+  c = cli("run " + write_test(t));
+  EXPECT_EQ(c.code, 2);
+  EXPECT_NE(c.err.find("sweep.f_end_hz"), std::string::npos) << c.err;
+  // Nothing started: no run directory, the table idle with no sweep behind it.
+  EXPECT_TRUE(fs::is_empty(runs()));
+  EXPECT_EQ(table("state"), 0.0);
+  EXPECT_EQ(table("elapsed_s"), 0.0);
+  EXPECT_EQ(status()["state"], "idle");
+}
+
+TEST_F(DaemonTest, OperatorAbortStopsTableAndDaemonServesNextRun) {
+  const std::string test = write_test(shipped_test());
+  const Cmd started = cli("run " + test + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 10000));
+  // A second run while one is active is refused.
+  const Cmd second = cli("run " + test);
+  EXPECT_EQ(second.code, 2);
+  EXPECT_NE(second.err.find("a run is active"), std::string::npos) << second.err;
+
+  EXPECT_EQ(cli("abort").code, 0);
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 10000));
+  EXPECT_NE(table("state"), 1.0);  // not running
+  const Json report = Json::parse(std::ifstream(runs() / run_id / "report.json"));
+  EXPECT_EQ(report["state"], "aborted");
+  EXPECT_EQ(report["verdict"], "error");
+  EXPECT_EQ(report["reason"], "operator abort");
+  const std::string events = slurp(runs() / run_id / "events.jsonl");
+  EXPECT_NE(events.find("table_stopped"), std::string::npos);
+  EXPECT_TRUE(fs::file_size(runs() / run_id / "streams" / "imu.sbs") > 64);
+  EXPECT_EQ(cli("report " + run_id).code, 2);
+
+  const Cmd next = cli("run " + test + " --wait");
+  EXPECT_EQ(next.code, 0) << next.out << next.err;
+}
+
+TEST_F(DaemonTest, SigtermMidSweepStopsTableFinishesRecorderExitsZero) {
+  const Cmd started = cli("run " + write_test(shipped_test()) + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 10000));
+  EXPECT_EQ(stop_daemon(SIGTERM), 0);
+  EXPECT_NE(table("state"), 1.0);
+  const Json report = Json::parse(std::ifstream(runs() / run_id / "report.json"));
+  EXPECT_EQ(report["state"], "aborted");
+  EXPECT_EQ(report["reason"], "SIGTERM");
+  EXPECT_TRUE(notify_->wait_for("STOPPING=1", 2000)) << notify_->seen();
+}
+
+TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
+  const int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+  sockaddr_un a{};
+  a.sun_family = AF_UNIX;
+  std::strncpy(a.sun_path, socket_.c_str(), sizeof a.sun_path - 1);
+  ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  std::string buf;
+  auto request = [&](const std::string& line) {
+    std::size_t off = 0;
+    while (off < line.size()) {
+      const ssize_t n = send(fd, line.data() + off, line.size() - off, MSG_NOSIGNAL);
+      if (n <= 0) break;
+      off += static_cast<std::size_t>(n);
+    }
+    while (buf.find('\n') == std::string::npos) {
+      pollfd p{fd, POLLIN, 0};
+      if (poll(&p, 1, 5000) <= 0) return Json();
+      char tmp[4096];
+      const ssize_t n = read(fd, tmp, sizeof tmp);
+      if (n <= 0) return Json();
+      buf.append(tmp, static_cast<std::size_t>(n));
+    }
+    const auto pos = buf.find('\n');
+    const Json j = Json::parse(buf.substr(0, pos));
+    buf.erase(0, pos + 1);
+    return j;
+  };
+  for (const char* bad : {"not json\n", "[1,2]\n", "{\"cmd\": 5}\n", "{\"cmd\": \"fly\"}\n",
+                          "{\"cmd\": \"run\"}\n", "{\"cmd\": \"run\", \"test\": {\"name\": 1}}\n",
+                          "{\"cmd\": \"get\", \"run_id\": \"../../etc\"}\n"}) {
+    const Json r = request(bad);
+    ASSERT_TRUE(r.is_object()) << bad;
+    EXPECT_FALSE(r["ok"].get<bool>()) << bad;
+    EXPECT_FALSE(r["error"].get<std::string>().empty()) << bad;
+  }
+  EXPECT_TRUE(request("{\"cmd\": \"status\"}\n")["ok"].get<bool>());
+  // Oversized: an error, then the connection closes; a new one is served.
+  const Json big = request(std::string(2 << 20, 'x') + "\n");
+  ASSERT_TRUE(big.is_object());
+  EXPECT_NE(big["error"].get<std::string>().find("longer than"), std::string::npos);
+  close(fd);
+  EXPECT_EQ(status()["state"], "idle");
+}
+
+}  // namespace
