@@ -121,7 +121,9 @@ Json ControlSocket::list_runs() const {
         const Json rep = Json::parse(in);
         r["state"] = rep.value("state", "unknown");
         r["verdict"] = rep.value("verdict", "error");
-        r["serial_number"] = rep["unit"].value("serial_number", "");
+        r["reason"] = rep.value("reason", "");
+        if (rep.contains("unit") && rep["unit"].is_object())
+          r["serial_number"] = rep["unit"].value("serial_number", "");
       } catch (const std::exception&) {
         r["state"] = "unreadable";
         r["verdict"] = nullptr;

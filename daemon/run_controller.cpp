@@ -379,6 +379,8 @@ void RunController::self_check() {
   {
     drivers::TableDriver table(table_config(*bench_.table));
     check(table.configure());
+    // A daemon that died mid-sweep (kill -9, power) left the table moving: stop it first.
+    check(table.stop());
     capabilities_.table_limits = table.effective_limits();
   }
   auto imu = make_imu(bench_.imu);

@@ -28,6 +28,7 @@
 #include <sstream>
 #include <thread>
 
+#include "daemon/recorder.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
 
@@ -115,6 +116,10 @@ class NotifySocket {
     return seen_;
   }
   const fs::path& path() const { return path_; }
+  void clear() {
+    std::lock_guard lock(mutex_);
+    seen_.clear();
+  }
 
  private:
   fs::path path_;
@@ -147,6 +152,7 @@ class DaemonTest : public ::testing::Test {
 
   void start_daemon() {
     const std::string log = (dir_.path() / "daemon.log").string();
+    notify_->clear();  // READY=1 of a previous daemon must not count
     pid_ = fork();
     if (pid_ == 0) {
       const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
@@ -366,6 +372,43 @@ TEST_F(DaemonTest, SigtermMidSweepStopsTableFinishesRecorderExitsZero) {
   EXPECT_EQ(report["state"], "aborted");
   EXPECT_EQ(report["reason"], "SIGTERM");
   EXPECT_TRUE(notify_->wait_for("STOPPING=1", 2000)) << notify_->seen();
+}
+
+TEST_F(DaemonTest, KillNineMidSweepKeepsIntactDataAndRestartReportsInterrupted) {
+  const Cmd started = cli("run " + write_test(shipped_test()) + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) {
+    return s["state"] == "sweeping" && s.value("elapsed_s", 0.0) > 1.5;
+  }, 10000));
+  EXPECT_EQ(stop_daemon(SIGKILL), -1);  // killed, no exit status
+  // What was flushed reads back with every block's CRC intact.
+  const fs::path run = runs() / run_id;
+  const auto imu = sweepbench::daemon::read_rate_stream((run / "streams" / "imu.sbs").string());
+  const auto adc = sweepbench::daemon::read_angle_stream((run / "streams" / "adc.sbs").string());
+  EXPECT_GT(imu.report.records, 100u);
+  EXPECT_GT(adc.report.records, 500u);
+  EXPECT_FALSE(fs::exists(run / "report.json"));
+
+  // The restarted daemon stops the table (its self-check) and marks the run interrupted.
+  start_daemon();
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+  while (table("state") == 1.0 && std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_NE(table("state"), 1.0);
+  const Json list = Json::parse(cli("list --json").out);
+  bool found = false;
+  for (const auto& r : list["runs"])
+    if (r["run_id"] == run_id) {
+      found = true;
+      EXPECT_EQ(r["state"], "interrupted");
+    }
+  EXPECT_TRUE(found);
+  EXPECT_NE(slurp(run / "events.jsonl").find("interrupted"), std::string::npos);
+  EXPECT_EQ(cli("report " + run_id).code, 2);
+  // And it serves the next run.
+  const Cmd next = cli("run " + write_test(shipped_test()) + " --wait");
+  EXPECT_EQ(next.code, 0) << next.out << next.err;
 }
 
 TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
