@@ -666,15 +666,32 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         check(adc->activate());
         check(table->activate());
         // A source that nobody read since the last run (a pty, a FIFO) hands over its backlog
-        // in one burst on open, and its clock paused while the buffer was full: recorded, that
-        // would be a clock step at the start of the stream. Let the streams run live first.
-        const auto live_from = Clock::now() + std::chrono::milliseconds(300);
-        while (Clock::now() < live_from) {
-          std::this_thread::sleep_for(std::chrono::milliseconds(10));
-          while (imu->samples().pop_bulk(rate_buf.data(), rate_buf.size()) > 0) {}
-          while (adc->samples().pop_bulk(angle_buf.data(), angle_buf.size()) > 0) {}
+        // in a burst on open, and a simulated one may catch up on what it could not write:
+        // recorded, that is a clock step at the start of the stream. Discard until both
+        // streams arrive at their own rate (two quiet 50 ms windows), at least 300 ms, at
+        // most 3 s.
+        {
+          const double imu_hz = capabilities_.imu_rate_hz.value_or(0.0);
+          const double adc_hz = adc->sampling_frequency_hz();
+          const auto t_open = Clock::now();
+          int quiet_windows = 0;
+          while (Clock::now() - t_open < std::chrono::seconds(3)) {
+            std::size_t imu_n = 0, adc_n = 0, n;
+            const auto window_end = Clock::now() + std::chrono::milliseconds(50);
+            while (Clock::now() < window_end) {
+              std::this_thread::sleep_for(std::chrono::milliseconds(10));
+              while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) imu_n += n;
+              while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) adc_n += n;
+            }
+            const bool imu_paced = imu_hz <= 0 || imu_n <= 1.5 * imu_hz * 0.05 + 4;
+            const bool adc_paced = adc_hz <= 0 || adc_n <= 1.5 * adc_hz * 0.05 + 16;
+            quiet_windows = imu_paced && adc_paced ? quiet_windows + 1 : 0;
+            if (quiet_windows >= 2 && Clock::now() - t_open >= std::chrono::milliseconds(300)) break;
+          }
+          if (quiet_windows < 2)
+            spdlog::warn("run {}: the streams did not settle to their rates within 3 s", run_id);
         }
-        recorder->event("streams_live", {{"discarded_backlog_ms", 300}});
+        recorder->event("streams_live");
         if (aborted(reason)) throw std::runtime_error("");  // handled below as an abort
 
         // ---- sweeping
