@@ -411,6 +411,32 @@ TEST_F(DaemonTest, KillNineMidSweepKeepsIntactDataAndRestartReportsInterrupted) 
   EXPECT_EQ(next.code, 0) << next.out << next.err;
 }
 
+// The confirm flow of a multi-step plan. benchsim's IMU cannot be re-mounted, so both steps
+// measure x: the point is the waiting, the confirmation and the per-step recordings.
+TEST_F(DaemonTest, MultiStepPlanWaitsForConfirmBetweenSteps) {
+  Json t = shipped_test();
+  t["steps"] = Json::parse(R"([{"axis": "x", "sign": 1}, {"axis": "x", "sign": 1}])");
+  t["confirm_between_steps"] = true;
+  EXPECT_EQ(cli("confirm").code, 2);  // nothing waits yet
+  const Cmd started = cli("run " + write_test(t) + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["awaiting_confirm"].get<bool>(); }, 15000));
+  EXPECT_EQ(status()["state"], "arming");
+  EXPECT_EQ(cli("confirm").code, 0);
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 20000));
+  const fs::path run = runs() / run_id;
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  EXPECT_EQ(report["verdict"], "pass") << report["reason"];
+  ASSERT_EQ(report["steps"].size(), 2u);
+  for (const char* step : {"step1-x", "step2-x"}) {
+    EXPECT_TRUE(fs::exists(run / step / "streams" / "imu.sbs")) << step;
+    EXPECT_TRUE(fs::exists(run / step / "bode.csv")) << step;
+  }
+  EXPECT_TRUE(fs::exists(run / "bode.csv"));
+  EXPECT_TRUE(fs::exists(run / "report.html"));
+}
+
 TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
   const int fd = socket(AF_UNIX, SOCK_STREAM, 0);
   sockaddr_un a{};
