@@ -246,7 +246,10 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
     arr.push_back(s);
   }
   j["steps"] = arr;
-  j["verdict"] = facts.state != "done" ? "error" : all_pass ? "pass" : "fail";
+  // A run that did not finish, or a step without results, has no verdict to give.
+  bool all_analysed = !steps.empty();
+  for (const auto& st : steps) all_analysed = all_analysed && st.analysed;
+  j["verdict"] = facts.state != "done" || !all_analysed ? "error" : all_pass ? "pass" : "fail";
   Json summary = {{"verdict", j["verdict"]}, {"state", facts.state}, {"reason", facts.reason}};
   if (!arr.empty() && arr[0].value("analysed", false)) {
     summary["bandwidth_hz"] = arr[0]["bandwidth_hz"];
