@@ -98,8 +98,7 @@ std::string num(const Json& v, const char* format) {
 void print_summary(const Json& report) {
   std::printf("run %s: %s (%s)%s%s\n", report.value("run_id", "?").c_str(),
               report.value("verdict", "error").c_str(), report.value("state", "?").c_str(),
-              report.value("reason", "").empty() ? "" : ": ",
-              report.value("reason", "").c_str());
+              report.value("reason", "").empty() ? "" : ": ", report.value("reason", "").c_str());
   for (const auto& st : report.value("steps", Json::array())) {
     std::printf("  axis %s (sign %+d): ", st.value("axis", "?").c_str(), st.value("sign", 1));
     if (!st.value("analysed", false)) {
@@ -130,13 +129,15 @@ int do_run(ClientCommands& c) {
     throw std::runtime_error(c.test_file + ": invalid JSON: " + e.what());
   }
   Connection conn(c.socket_path);
-  const Json reply =
-      conn.request({{"cmd", "run"}, {"test", test}, {"source", c.test_file}, {"subscribe", c.wait}});
+  const Json reply = conn.request(
+      {{"cmd", "run"}, {"test", test}, {"source", c.test_file}, {"subscribe", c.wait}});
   if (!reply.value("ok", false)) throw std::runtime_error(reply.value("error", "run refused"));
   const std::string run_id = reply["run_id"];
   if (!c.wait) {
-    if (c.json) std::printf("%s\n", reply.dump().c_str());
-    else std::printf("run %s started (%s)\n", run_id.c_str(), reply.value("run_dir", "").c_str());
+    if (c.json)
+      std::printf("%s\n", reply.dump().c_str());
+    else
+      std::printf("run %s started (%s)\n", run_id.c_str(), reply.value("run_dir", "").c_str());
     return kExitPass;
   }
   const bool tty = ::isatty(2);
@@ -145,10 +146,11 @@ int do_run(ClientCommands& c) {
     if (e.value("run_id", "") != run_id) continue;
     const std::string kind = e.value("event", "");
     if (kind == "progress" && !c.json) {
-      std::fprintf(stderr, "%s[%s] %s/%s s  step %d  f %s Hz  imu %llu  adc %llu  drops %llu  bw~ %s Hz%s",
-                   tty ? "\r" : "", e.value("state", "?").c_str(), num(e["elapsed_s"], "%.1f").c_str(),
-                   num(e["total_s"], "%.1f").c_str(), e.value("step", 0) + 1,
-                   num(e["current_freq_hz"], "%.2f").c_str(),
+      std::fprintf(stderr,
+                   "%s[%s] %s/%s s  step %d  f %s Hz  imu %llu  adc %llu  drops %llu  bw~ %s Hz%s",
+                   tty ? "\r" : "", e.value("state", "?").c_str(),
+                   num(e["elapsed_s"], "%.1f").c_str(), num(e["total_s"], "%.1f").c_str(),
+                   e.value("step", 0) + 1, num(e["current_freq_hz"], "%.2f").c_str(),
                    static_cast<unsigned long long>(e.value("imu_samples", 0ull)),
                    static_cast<unsigned long long>(e.value("adc_samples", 0ull)),
                    static_cast<unsigned long long>(e.value("drops", 0ull)),
@@ -165,12 +167,19 @@ int do_run(ClientCommands& c) {
       const Json report = got.value("report", Json());
       const std::string verdict = e.value("verdict", "error");
       if (c.json) {
-        std::printf("%s\n", Json({{"run_id", run_id}, {"verdict", verdict},
-                                  {"state", e["state"]}, {"reason", e["reason"]},
-                                  {"run_dir", e["run_dir"]}, {"summary", e["summary"]}}).dump(1).c_str());
+        std::printf("%s\n", Json({{"run_id", run_id},
+                                  {"verdict", verdict},
+                                  {"state", e["state"]},
+                                  {"reason", e["reason"]},
+                                  {"run_dir", e["run_dir"]},
+                                  {"summary", e["summary"]}})
+                                .dump(1)
+                                .c_str());
       } else {
-        if (report.is_object()) print_summary(report);
-        else std::printf("run %s: %s\n", run_id.c_str(), verdict.c_str());
+        if (report.is_object())
+          print_summary(report);
+        else
+          std::printf("run %s: %s\n", run_id.c_str(), verdict.c_str());
         const std::string dir = e.value("run_dir", "");
         std::printf("reports: %s/report.json %s/report.html %s/bode.csv\n", dir.c_str(),
                     dir.c_str(), dir.c_str());
@@ -205,8 +214,10 @@ int simple(ClientCommands& c, const Json& request) {
       std::printf("%-40s %-12s %s\n", r.value("run_id", "").c_str(), r.value("state", "").c_str(),
                   r["verdict"].is_string() ? r["verdict"].get<std::string>().c_str() : "-");
   } else if (cmd == "get") {
-    if (reply["report"].is_object()) print_summary(reply["report"]);
-    else std::printf("run %s: no report (%s)\n", c.run_id.c_str(), reply.value("state", "").c_str());
+    if (reply["report"].is_object())
+      print_summary(reply["report"]);
+    else
+      std::printf("run %s: no report (%s)\n", c.run_id.c_str(), reply.value("state", "").c_str());
   } else {
     std::printf("ok\n");
   }
@@ -231,7 +242,8 @@ ClientCommands* add_client_commands(CLI::App& app) {
   };
   c->run = app.add_subcommand("run", "run an acceptance test on sweepbenchd");
   c->run->add_option("test", c->test_file, "test config JSON (config/tests/)")->required();
-  c->run->add_flag("--wait", c->wait, "follow the run to its verdict (exit 0 pass, 1 fail, 2 error)");
+  c->run->add_flag("--wait", c->wait,
+                   "follow the run to its verdict (exit 0 pass, 1 fail, 2 error)");
   add_common(c->run);
   c->status = app.add_subcommand("status", "the daemon's state and the active run");
   add_common(c->status);

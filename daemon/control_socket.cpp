@@ -25,7 +25,9 @@ namespace {
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
-Json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
+Json error_reply(const std::string& message) {
+  return {{"ok", false}, {"error", message}};
+}
 
 // Run ids are directory names under runs/: refuse anything that could leave it.
 bool safe_run_id(const std::string& id) {
@@ -38,21 +40,23 @@ bool safe_run_id(const std::string& id) {
 
 }  // namespace
 
-ControlSocket::ControlSocket(std::string path, const std::string& group_name, RunController& controller)
+ControlSocket::ControlSocket(std::string path, const std::string& group_name,
+                             RunController& controller)
     : path_(std::move(path)), controller_(controller) {
   sockaddr_un addr{};
   if (path_.size() >= sizeof(addr.sun_path))
     throw std::runtime_error("control socket " + path_ + ": path too long");
   std::error_code ec;
   fs::create_directories(fs::path(path_).parent_path(), ec);
-  struct stat st{};
+  struct stat st {};
   if (lstat(path_.c_str(), &st) == 0) {
     if (!S_ISSOCK(st.st_mode))
       throw std::runtime_error("control socket " + path_ + ": exists and is not a socket");
     ::unlink(path_.c_str());  // stale from a previous daemon
   }
   listen_fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
-  if (listen_fd_ < 0) throw std::runtime_error("control socket: socket(): " + std::string(std::strerror(errno)));
+  if (listen_fd_ < 0)
+    throw std::runtime_error("control socket: socket(): " + std::string(std::strerror(errno)));
   addr.sun_family = AF_UNIX;
   std::strncpy(addr.sun_path, path_.c_str(), sizeof(addr.sun_path) - 1);
   // Bind with a restrictive umask so the socket never exists with wider permissions.
@@ -67,7 +71,8 @@ ControlSocket::ControlSocket(std::string path, const std::string& group_name, Ru
   ::chmod(path_.c_str(), 0660);
   if (!group_name.empty()) {
     const struct group* g = ::getgrnam(group_name.c_str());
-    if (g == nullptr) throw std::runtime_error("control socket " + path_ + ": no group '" + group_name + "'");
+    if (g == nullptr)
+      throw std::runtime_error("control socket " + path_ + ": no group '" + group_name + "'");
     if (::chown(path_.c_str(), static_cast<uid_t>(-1), g->gr_gid) != 0)
       throw std::runtime_error("control socket " + path_ + ": chown to group '" + group_name +
                                "': " + std::strerror(errno));
@@ -82,7 +87,9 @@ ControlSocket::~ControlSocket() {
   ::unlink(path_.c_str());
 }
 
-void ControlSocket::start() { thread_ = std::thread(&ControlSocket::serve, this); }
+void ControlSocket::start() {
+  thread_ = std::thread(&ControlSocket::serve, this);
+}
 
 void ControlSocket::stop() {
   stopping_ = true;
@@ -104,7 +111,8 @@ Json ControlSocket::list_runs() const {
   Json runs = Json::array();
   std::error_code ec;
   const Json status = controller_.status();
-  const std::string active_id = status.value("active", false) ? status.value("run_id", std::string()) : "";
+  const std::string active_id =
+      status.value("active", false) ? status.value("run_id", std::string()) : "";
   std::vector<fs::path> dirs;
   for (const auto& e : fs::directory_iterator(controller_.runs_dir(), ec))
     if (e.is_directory()) dirs.push_back(e.path());
@@ -143,10 +151,15 @@ Json ControlSocket::get_run(const std::string& run_id) const {
   const fs::path dir = fs::path(controller_.runs_dir()) / run_id;
   if (!fs::is_directory(dir)) return error_reply("get: no run '" + run_id + "'");
   std::ifstream in(dir / "report.json");
-  if (!in) return {{"ok", true}, {"run_id", run_id}, {"run_dir", dir.string()},
-                   {"report", nullptr}, {"state", "interrupted"}};
+  if (!in)
+    return {{"ok", true},
+            {"run_id", run_id},
+            {"run_dir", dir.string()},
+            {"report", nullptr},
+            {"state", "interrupted"}};
   try {
-    return {{"ok", true}, {"run_id", run_id}, {"run_dir", dir.string()}, {"report", Json::parse(in)}};
+    return {
+        {"ok", true}, {"run_id", run_id}, {"run_dir", dir.string()}, {"report", Json::parse(in)}};
   } catch (const std::exception& e) {
     return error_reply("get: " + (dir / "report.json").string() + ": " + e.what());
   }
@@ -170,7 +183,8 @@ Json ControlSocket::handle(const std::string& line, bool* subscribe) {
       const std::string source = req.value("source", std::string("request"));
       const std::string id = controller_.start(req["test"], source);
       if (req.value("subscribe", false)) *subscribe = true;
-      return {{"ok", true}, {"run_id", id},
+      return {{"ok", true},
+              {"run_id", id},
               {"run_dir", (fs::path(controller_.runs_dir()) / id).string()}};
     }
     if (cmd == "abort") {
@@ -194,7 +208,8 @@ Json ControlSocket::handle(const std::string& line, bool* subscribe) {
   } catch (const std::exception& e) {
     return error_reply(cmd + ": " + e.what());
   }
-  return error_reply("unknown cmd '" + cmd + "' (run, status, abort, confirm, list, get, subscribe)");
+  return error_reply("unknown cmd '" + cmd +
+                     "' (run, status, abort, confirm, list, get, subscribe)");
 }
 
 void ControlSocket::serve() {
@@ -245,7 +260,9 @@ void ControlSocket::serve() {
           }
           if (c.in.size() > kMaxRequestBytes) {
             c.out += error_reply("request longer than " + std::to_string(kMaxRequestBytes) +
-                                 " bytes: closing the connection").dump() + "\n";
+                                 " bytes: closing the connection")
+                         .dump() +
+                     "\n";
             c.in.clear();
             c.close_after_write = true;
           }
@@ -255,8 +272,10 @@ void ControlSocket::serve() {
       }
       if (!dead && !c.out.empty()) {
         const ssize_t n = ::send(c.fd, c.out.data(), c.out.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
-        if (n > 0) c.out.erase(0, static_cast<std::size_t>(n));
-        else if (n < 0 && errno != EAGAIN && errno != EINTR) dead = true;
+        if (n > 0)
+          c.out.erase(0, static_cast<std::size_t>(n));
+        else if (n < 0 && errno != EAGAIN && errno != EINTR)
+          dead = true;
       }
       if (c.out.size() > kMaxPendingBytes) {
         spdlog::warn("control socket: dropping a client that does not read");

@@ -19,17 +19,24 @@ std::string fmt(const char* format, double x) {
   return buf;
 }
 
-Json opt(const std::optional<double>& v) { return v ? Json(*v) : Json(); }
-
 std::string escape_html(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -45,7 +52,8 @@ struct Mark {
 std::string svg_panel(const Json& report, const char* key, const char* y_label,
                       const std::vector<Mark>& marks) {
   constexpr double W = 760, H = 280, L = 60, R = 20, T = 20, B = 40;
-  double f_lo = report["test"]["analysis"]["f_min_hz"], f_hi = report["test"]["analysis"]["f_max_hz"];
+  double f_lo = report["test"]["analysis"]["f_min_hz"],
+         f_hi = report["test"]["analysis"]["f_max_hz"];
   double y_lo = std::numeric_limits<double>::infinity(), y_hi = -y_lo;
   for (const auto& st : report["steps"])
     for (const auto& p : st.value("points", Json::array())) {
@@ -64,7 +72,8 @@ std::string svg_panel(const Json& report, const char* key, const char* y_label,
   auto X = [&](double f) { return L + (W - L - R) * std::log(f / f_lo) / std::log(f_hi / f_lo); };
   auto Y = [&](double y) { return T + (H - T - B) * (y_hi - y) / (y_hi - y_lo); };
   std::string s = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"" + fmt("%.0f", W) +
-                  "\" height=\"" + fmt("%.0f", H) + "\" font-family=\"sans-serif\" font-size=\"11\">";
+                  "\" height=\"" + fmt("%.0f", H) +
+                  "\" font-family=\"sans-serif\" font-size=\"11\">";
   s += "<rect x=\"" + fmt("%.1f", L) + "\" y=\"" + fmt("%.1f", T) + "\" width=\"" +
        fmt("%.1f", W - L - R) + "\" height=\"" + fmt("%.1f", H - T - B) +
        "\" fill=\"none\" stroke=\"#888\"/>";
@@ -97,7 +106,8 @@ std::string svg_panel(const Json& report, const char* key, const char* y_label,
       d += (d.empty() ? "M" : " L") + fmt("%.2f", X(p["f_hz"])) + "," + fmt("%.2f", Y(p[key]));
     if (!d.empty())
       s += "<path d=\"" + d + "\" fill=\"none\" stroke=\"" + colours[c % 4] +
-           "\" stroke-width=\"1.5\"><title>axis " + st["axis"].get<std::string>() + "</title></path>";
+           "\" stroke-width=\"1.5\"><title>axis " + st["axis"].get<std::string>() +
+           "</title></path>";
     ++c;
   }
   for (const auto& m : marks) {
@@ -166,9 +176,11 @@ std::vector<LimitVerdict> judge(const AcceptanceLimits& limits, const OfflineRes
       v.margin = margin;
       v.pass = margin >= 0;
       v.text = "phase at bandwidth " + fmt("%.2f", v.measured) + " deg, range [" +
-               (limits.phase_at_bandwidth_min_deg ? fmt("%.2f", *limits.phase_at_bandwidth_min_deg) : "-inf") +
+               (limits.phase_at_bandwidth_min_deg ? fmt("%.2f", *limits.phase_at_bandwidth_min_deg)
+                                                  : "-inf") +
                ", " +
-               (limits.phase_at_bandwidth_max_deg ? fmt("%.2f", *limits.phase_at_bandwidth_max_deg) : "+inf") +
+               (limits.phase_at_bandwidth_max_deg ? fmt("%.2f", *limits.phase_at_bandwidth_max_deg)
+                                                  : "+inf") +
                "] deg";
     } else {
       v.text = "phase at bandwidth: -3 dB not reached in the analysed band, cannot be evaluated";
@@ -212,9 +224,10 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
   j["test"] = {{"name", test.name},
                {"sweep", test.source["sweep"]},
                {"amplitude", test.source["amplitude"]},
-               {"analysis", {{"f_min_hz", test.analysis.f_min_hz},
-                             {"f_max_hz", test.analysis.f_max_hz},
-                             {"points", test.analysis.points}}},
+               {"analysis",
+                {{"f_min_hz", test.analysis.f_min_hz},
+                 {"f_max_hz", test.analysis.f_max_hz},
+                 {"points", test.analysis.points}}},
                {"limits", test.source["limits"]}};
   bool all_pass = facts.state == "done" && !steps.empty();
   Json arr = Json::array();
@@ -235,8 +248,12 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
       s["notes"] = st.notes;
       Json v = Json::array();
       for (const auto& lv : st.verdicts) {
-        v.push_back({{"limit", lv.limit}, {"pass", lv.pass}, {"evaluated", lv.evaluated},
-                     {"measured", lv.measured}, {"margin", lv.margin}, {"text", lv.text}});
+        v.push_back({{"limit", lv.limit},
+                     {"pass", lv.pass},
+                     {"evaluated", lv.evaluated},
+                     {"measured", lv.measured},
+                     {"margin", lv.margin},
+                     {"text", lv.text}});
         all_pass = all_pass && lv.pass;
       }
       s["verdicts"] = v;
@@ -272,8 +289,9 @@ std::string report_html(const Json& r) {
     for (const char* k : {"min", "max"})
       if (p.contains(k)) {
         const double y = p[k];
-        phase_marks.push_back({Mark::horizontal, 0, y, y,
-                               std::string("phase at bandwidth ") + k + " " + fmt("%g", y) + " deg"});
+        phase_marks.push_back(
+            {Mark::horizontal, 0, y, y,
+             std::string("phase at bandwidth ") + k + " " + fmt("%g", y) + " deg"});
       }
   }
   for (const auto& g : lim.value("gains", Json::array())) {
@@ -284,10 +302,13 @@ std::string report_html(const Json& r) {
   }
   const std::string verdict = r["verdict"];
   const char* colour = verdict == "pass" ? "#2ca02c" : verdict == "fail" ? "#d62728" : "#ff7f0e";
-  std::string h = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>sweepbench " +
-                  escape_html(r["run_id"]) + "</title><style>body{font-family:sans-serif;margin:2em;max-width:60em}"
-                  "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
-                  ".verdict{font-size:2em;font-weight:bold;color:" + colour + "}</style></head><body>\n";
+  std::string h =
+      "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>sweepbench " +
+      escape_html(r["run_id"]) +
+      "</title><style>body{font-family:sans-serif;margin:2em;max-width:60em}"
+      "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
+      ".verdict{font-size:2em;font-weight:bold;color:" +
+      colour + "}</style></head><body>\n";
   h += "<h1>Acceptance test " + escape_html(r["test"]["name"]) + "</h1>\n";
   h += "<p class=\"verdict\">" + escape_html(verdict) + "</p>\n";
   if (!r["reason"].get<std::string>().empty())
@@ -308,18 +329,20 @@ std::string report_html(const Json& r) {
   row("config hash", r["config_hash"]);
   h += "</table>\n";
   for (const auto& st : r["steps"]) {
-    h += "<h2>Axis " + escape_html(st["axis"]) + " (sign " + std::to_string(st["sign"].get<int>()) + ")</h2>\n";
+    h += "<h2>Axis " + escape_html(st["axis"]) + " (sign " + std::to_string(st["sign"].get<int>()) +
+         ")</h2>\n";
     if (!st.value("analysed", false)) {
       h += "<p>Not analysed.</p>\n";
       continue;
     }
     h += "<table><tr><th>limit</th><th>result</th><th>margin</th><th></th></tr>";
     for (const auto& v : st["verdicts"])
-      h += "<tr><td>" + escape_html(v["limit"]) + "</td><td>" + (v["pass"].get<bool>() ? "pass" : "FAIL") +
-           "</td><td>" + (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
+      h += "<tr><td>" + escape_html(v["limit"]) + "</td><td>" +
+           (v["pass"].get<bool>() ? "pass" : "FAIL") + "</td><td>" +
+           (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
            escape_html(v["text"]) + "</td></tr>";
-    h += "</table>\n<p>Samples: IMU " + std::to_string(st["imu_samples"].get<std::uint64_t>()) + ", ADC " +
-         std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
+    h += "</table>\n<p>Samples: IMU " + std::to_string(st["imu_samples"].get<std::uint64_t>()) +
+         ", ADC " + std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
          escape_html(st["counters"].dump()) + "</p>\n";
   }
   h += "<h2>Bode magnitude</h2>\n" + svg_panel(r, "mag_db", "magnitude, dB", mag_marks) + "\n";

@@ -86,8 +86,11 @@ nlohmann::json counters_object(const std::vector<std::pair<std::string, std::uin
 }
 
 nlohmann::json point_json(const dsp::BodePoint& p) {
-  return {{"f_hz", p.f_hz}, {"mag_db", p.mag_db}, {"phase_deg", p.phase_deg},
-          {"snr_db", p.snr_db}, {"valid", p.valid}};
+  return {{"f_hz", p.f_hz},
+          {"mag_db", p.mag_db},
+          {"phase_deg", p.phase_deg},
+          {"snr_db", p.snr_db},
+          {"valid", p.valid}};
 }
 
 // Live Bode points while sweeping. The analyser needs each stream on a model grid from its
@@ -98,7 +101,10 @@ class LiveBode {
  public:
   LiveBode(const dsp::BodeOptions& options, int axis, int sign, double imu_latency_s,
            double adc_latency_s)
-      : options_(options), axis_(axis), sign_(sign), imu_latency_s_(imu_latency_s),
+      : options_(options),
+        axis_(axis),
+        sign_(sign),
+        imu_latency_s_(imu_latency_s),
         adc_latency_s_(adc_latency_s) {}
 
   void add(const RateSample* s, std::size_t n) {
@@ -143,8 +149,9 @@ class LiveBode {
     return static_cast<double>(ns - origin_ns_) * 1e-9 - latency_s;
   }
   static std::int64_t imu_time(const RateSample& s) {
-    return s.t_strobe_ns >= 0 ? s.t_strobe_ns : s.t_kernel_ns >= 0 ? s.t_kernel_ns
-                                                                   : s.t_host_before_ns;
+    return s.t_strobe_ns >= 0   ? s.t_strobe_ns
+           : s.t_kernel_ns >= 0 ? s.t_kernel_ns
+                                : s.t_host_before_ns;
   }
   static std::int64_t adc_time(const AngleSample& s) {
     return s.t_device_ns >= 0 ? s.t_device_ns : s.t_host_before_ns;
@@ -155,8 +162,9 @@ class LiveBode {
       if (imu_.size() < 64 || adc_.size() < 64) return;
       if (origin_ns_ == 0)
         origin_ns_ = std::min(imu_.front().t_host_before_ns, adc_.front().t_host_before_ns);
-      const double span_s = std::min(to_s(imu_time(imu_.back()), 0) - to_s(imu_time(imu_.front()), 0),
-                                     to_s(adc_time(adc_.back()), 0) - to_s(adc_time(adc_.front()), 0));
+      const double span_s =
+          std::min(to_s(imu_time(imu_.back()), 0) - to_s(imu_time(imu_.front()), 0),
+                   to_s(adc_time(adc_.back()), 0) - to_s(adc_time(adc_.front()), 0));
       if (span_s < 0.5) return;
       guarded([&] { start(); });
       if (failed_) return;
@@ -171,8 +179,8 @@ class LiveBode {
       t.push_back(to_s(imu_time(s), imu_latency_s_));
     }
     dsp::ClockFitOptions o;
-    o.delay_model = imu_.front().t_strobe_ns >= 0 ? dsp::DelayModel::symmetric
-                                                  : dsp::DelayModel::one_sided;
+    o.delay_model =
+        imu_.front().t_strobe_ns >= 0 ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided;
     const dsp::ClockFit imu_fit = dsp::fit_clock(index, t, o);
     index.clear();
     t.clear();
@@ -180,8 +188,8 @@ class LiveBode {
       index.push_back(static_cast<double>(s.index));
       t.push_back(to_s(adc_time(s), adc_latency_s_));
     }
-    o.delay_model = adc_.front().t_device_ns >= 0 ? dsp::DelayModel::symmetric
-                                                  : dsp::DelayModel::one_sided;
+    o.delay_model =
+        adc_.front().t_device_ns >= 0 ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided;
     const dsp::ClockFit adc_fit = dsp::fit_clock(index, t, o);
     imu_next_ = imu_.front().counter;
     adc_next_ = adc_.front().index;
@@ -348,14 +356,22 @@ struct StepEnd {
 
 const char* to_string(RunState state) {
   switch (state) {
-    case RunState::idle: return "idle";
-    case RunState::arming: return "arming";
-    case RunState::sweeping: return "sweeping";
-    case RunState::settling: return "settling";
-    case RunState::analysing: return "analysing";
-    case RunState::done: return "done";
-    case RunState::aborted: return "aborted";
-    case RunState::fault: return "fault";
+    case RunState::idle:
+      return "idle";
+    case RunState::arming:
+      return "arming";
+    case RunState::sweeping:
+      return "sweeping";
+    case RunState::settling:
+      return "settling";
+    case RunState::analysing:
+      return "analysing";
+    case RunState::done:
+      return "done";
+    case RunState::aborted:
+      return "aborted";
+    case RunState::fault:
+      return "fault";
   }
   return "unknown";
 }
@@ -370,7 +386,9 @@ RunController::~RunController() {
   if (thread_.joinable()) thread_.join();
 }
 
-std::string RunController::runs_dir() const { return (fs::path(bench_.data_dir) / "runs").string(); }
+std::string RunController::runs_dir() const {
+  return (fs::path(bench_.data_dir) / "runs").string();
+}
 
 void RunController::self_check() {
   if (!bench_.table) throw std::runtime_error("bench config: no table: the daemon needs one");
@@ -398,17 +416,19 @@ void RunController::self_check() {
   if (got.size() < 16)
     throw std::runtime_error("imu: self-check: only " + std::to_string(got.size()) +
                              " samples in 0.6 s (is the IMU streaming?)");
-  const double dt_s = static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
+  const double dt_s =
+      static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
   const double n = static_cast<double>(got.back().counter - got.front().counter);
   if (dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
   std::error_code ec;
   fs::create_directories(runs_dir(), ec);
   if (ec) throw std::runtime_error(runs_dir() + ": cannot create: " + ec.message());
-  spdlog::info("self-check: table limits angle {} deg, rate {} deg/s, accel {} deg/s^2, f_max {} Hz; "
-               "IMU {:.1f} Hz",
-               capabilities_.table_limits.max_angle_deg, capabilities_.table_limits.max_rate_dps,
-               capabilities_.table_limits.max_accel_dps2, capabilities_.table_limits.f_max_hz,
-               capabilities_.imu_rate_hz.value_or(0.0));
+  spdlog::info(
+      "self-check: table limits angle {} deg, rate {} deg/s, accel {} deg/s^2, f_max {} Hz; "
+      "IMU {:.1f} Hz",
+      capabilities_.table_limits.max_angle_deg, capabilities_.table_limits.max_rate_dps,
+      capabilities_.table_limits.max_accel_dps2, capabilities_.table_limits.f_max_hz,
+      capabilities_.imu_rate_hz.value_or(0.0));
 }
 
 std::string RunController::start(const nlohmann::json& test_json, const std::string& context) {
@@ -421,7 +441,8 @@ std::string RunController::start(const nlohmann::json& test_json, const std::str
     throw std::invalid_argument(m);
   }
   std::unique_lock lock(mutex_);
-  if (active_) throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
+  if (active_)
+    throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
   if (thread_.joinable()) thread_.join();
   std::string run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number;
   for (int k = 2; fs::exists(fs::path(runs_dir()) / run_id); ++k)
@@ -496,10 +517,12 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
   auto transition = [&](RunState to, const std::string& why) {
     spdlog::info("run {}: {} -> {}{}{}", run_id, to_string(state), to_string(to),
                  why.empty() ? "" : ": ", why);
-    nlohmann::json fields = {{"from", to_string(state)}, {"to", to_string(to)},
-                             {"step", step_index}, {"reason", why}};
-    if (recorder) recorder->event("state", fields);
-    else pending_events.push_back(fields);
+    nlohmann::json fields = {
+        {"from", to_string(state)}, {"to", to_string(to)}, {"step", step_index}, {"reason", why}};
+    if (recorder)
+      recorder->event("state", fields);
+    else
+      pending_events.push_back(fields);
     state = to;
     set_status({{"state", to_string(to)}, {"step", step_index}, {"reason", why}});
     nlohmann::json e = fields;
@@ -521,15 +544,16 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
   std::vector<StepReport> reports;
   StepEnd end;
   const double total_s = test.sweep.total_s() * static_cast<double>(test.steps.size());
-  set_status({{"total_s", total_s}, {"steps", test.steps.size()}, {"serial_number", test.serial_number}});
+  set_status(
+      {{"total_s", total_s}, {"steps", test.steps.size()}, {"serial_number", test.serial_number}});
 
   try {
     if (multi) fs::create_directories(run_dir);
     for (step_index = 0; step_index < test.steps.size(); ++step_index) {
       const AxisStep step = test.steps[step_index];
       const std::string step_dir =
-          multi ? (fs::path(run_dir) / ("step" + std::to_string(step_index + 1) + "-" +
-                                        axis_name(step.axis)))
+          multi ? (fs::path(run_dir) /
+                   ("step" + std::to_string(step_index + 1) + "-" + axis_name(step.axis)))
                       .string()
                 : run_dir;
       if (step_index > 0) {
@@ -539,8 +563,10 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
           awaiting_confirm_ = true;
           confirmed_ = false;
           lock.unlock();
-          emit({{"event", "awaiting_confirm"}, {"step", step_index},
-                {"axis", axis_name(step.axis)}, {"sign", step.sign}});
+          emit({{"event", "awaiting_confirm"},
+                {"step", step_index},
+                {"axis", axis_name(step.axis)},
+                {"sign", step.sign}});
           spdlog::info("run {}: waiting for confirmation: mount axis {} sign {:+d}", run_id,
                        axis_name(step.axis), step.sign);
           lock.lock();
@@ -571,13 +597,15 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         throw std::invalid_argument("test config: the table's limits changed: " + problems.front());
 
       std::vector<Recorder::StreamInfo> streams;
-      streams.push_back({"imu", RecordKind::rate,
+      streams.push_back({"imu",
+                         RecordKind::rate,
                          {{"device", "imu"},
                           {"quantity", "rate_dps"},
                           {"sensitive_axis", axis_name(step.axis)},
                           {"sign", step.sign},
                           {"latency_s", bench_.imu.latency_s}}});
-      streams.push_back({"adc", RecordKind::angle,
+      streams.push_back({"adc",
+                         RecordKind::angle,
                          {{"device", "adc"},
                           {"quantity", "angle_deg"},
                           {"sampling_frequency_hz", adc->sampling_frequency_hz()},
@@ -588,30 +616,34 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       nlohmann::json capture = {
           {"seconds", sw.total_s()},
           {"started_monotonic_ns", monotonic_ns()},
-          {"sweep", {{"kind", sw.law == drivers::SweepModeCode::linear ? "linear" : "log"},
-                     {"f_start_hz", sw.f_start_hz},
-                     {"f_end_hz", sw.f_end_hz},
-                     {"duration_s", sw.duration_s},
-                     {"amplitude", sw.amplitude},
-                     {"amplitude_unit",
-                      sw.amplitude_unit == drivers::AmplitudeUnitCode::deg ? "deg" : "deg/s"},
-                     {"preroll_s", sw.preroll_s},
-                     {"postroll_s", sw.postroll_s},
-                     {"commanded", true}}}};
+          {"sweep",
+           {{"kind", sw.law == drivers::SweepModeCode::linear ? "linear" : "log"},
+            {"f_start_hz", sw.f_start_hz},
+            {"f_end_hz", sw.f_end_hz},
+            {"duration_s", sw.duration_s},
+            {"amplitude", sw.amplitude},
+            {"amplitude_unit",
+             sw.amplitude_unit == drivers::AmplitudeUnitCode::deg ? "deg" : "deg/s"},
+            {"preroll_s", sw.preroll_s},
+            {"postroll_s", sw.postroll_s},
+            {"commanded", true}}}};
       recorder = std::make_unique<Recorder>(
           step_dir,
-          nlohmann::json{{"bench", to_json(bench_)},
-                         {"capture", capture},
-                         {"test", test.source},
-                         {"run_id", run_id},
-                         {"step", {{"index", step_index}, {"axis", axis_name(step.axis)}, {"sign", step.sign}}},
-                         {"config_hash", hash},
-                         {"software_version", SWEEPBENCH_VERSION}},
+          nlohmann::json{
+              {"bench", to_json(bench_)},
+              {"capture", capture},
+              {"test", test.source},
+              {"run_id", run_id},
+              {"step",
+               {{"index", step_index}, {"axis", axis_name(step.axis)}, {"sign", step.sign}}},
+              {"config_hash", hash},
+              {"software_version", SWEEPBENCH_VERSION}},
           streams);
       for (auto& e : pending_events) recorder->event("state", e);
       pending_events.clear();
       if (!multi || step_index == 0)
-        write_file_atomically((fs::path(run_dir) / "test.json").string(), test.source.dump(1) + "\n");
+        write_file_atomically((fs::path(run_dir) / "test.json").string(),
+                              test.source.dump(1) + "\n");
 
       std::mutex fault_mutex;
       std::string fault_reason;  // set from driver threads
@@ -623,8 +655,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       imu->set_on_stream_lost([&, table_ptr](drivers::IoStatus status, const std::string& message) {
         // DESIGN.md: the table stops when the IMU stream is lost; do it here, not a poll later.
         (void)table_ptr->stop();
-        recorder->event("stream_lost", {{"device", "imu"}, {"status", drivers::to_string(status)},
-                                        {"message", message}});
+        recorder->event(
+            "stream_lost",
+            {{"device", "imu"}, {"status", drivers::to_string(status)}, {"message", message}});
         raise_fault("IMU stream lost: " + message);
       });
       table->set_abort_callback([&](const std::string& why) {
@@ -680,13 +713,18 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
             const auto window_end = Clock::now() + std::chrono::milliseconds(50);
             while (Clock::now() < window_end) {
               std::this_thread::sleep_for(std::chrono::milliseconds(10));
-              while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) imu_n += n;
-              while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) adc_n += n;
+              while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0)
+                imu_n += n;
+              while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0)
+                adc_n += n;
             }
-            const bool imu_paced = imu_hz <= 0 || imu_n <= 1.5 * imu_hz * 0.05 + 4;
-            const bool adc_paced = adc_hz <= 0 || adc_n <= 1.5 * adc_hz * 0.05 + 16;
+            const bool imu_paced =
+                imu_hz <= 0 || static_cast<double>(imu_n) <= 1.5 * imu_hz * 0.05 + 4;
+            const bool adc_paced =
+                adc_hz <= 0 || static_cast<double>(adc_n) <= 1.5 * adc_hz * 0.05 + 16;
             quiet_windows = imu_paced && adc_paced ? quiet_windows + 1 : 0;
-            if (quiet_windows >= 2 && Clock::now() - t_open >= std::chrono::milliseconds(300)) break;
+            if (quiet_windows >= 2 && Clock::now() - t_open >= std::chrono::milliseconds(300))
+              break;
           }
           if (quiet_windows < 2)
             spdlog::warn("run {}: the streams did not settle to their rates within 3 s", run_id);
@@ -708,7 +746,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
           recorder->maybe_flush();
           if (aborted(reason)) {
             const auto s = table->stop();
-            recorder->event("table_stopped", {{"reason", reason}, {"ok", s.ok}, {"message", s.message}});
+            recorder->event("table_stopped",
+                            {{"reason", reason}, {"ok", s.ok}, {"message", s.message}});
             end = {RunState::aborted, reason};
             break;
           }
@@ -730,13 +769,13 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
             end = {RunState::fault, f};
             break;
           }
-          if (seen_running && (snap.state == drivers::TableState::done ||
-                               snap.state == drivers::TableState::idle))
+          if (seen_running &&
+              (snap.state == drivers::TableState::done || snap.state == drivers::TableState::idle))
             break;
           if (elapsed_s > timeout_s) {
             (void)table->stop();
-            end = {RunState::fault, "table did not finish the sweep within " +
-                                        std::to_string(timeout_s) + " s"};
+            end = {RunState::fault,
+                   "table did not finish the sweep within " + std::to_string(timeout_s) + " s"};
             break;
           }
           if (Clock::now() >= next_progress) {
@@ -762,8 +801,10 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         }
       } catch (const std::exception& e) {
         (void)table->stop();
-        if (aborted(reason)) end = {RunState::aborted, reason};
-        else end = {RunState::fault, e.what()};
+        if (aborted(reason))
+          end = {RunState::aborted, reason};
+        else
+          end = {RunState::fault, e.what()};
       }
 
       // ---- settling: the table is stopped whatever happened; the streams' tails recorded.
@@ -809,8 +850,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         for (double& v : streams.response.values) v *= r.step.sign;
         std::vector<double> at_hz;
         for (const auto& g : test.limits.gains) at_hz.push_back(g.f_hz);
-        r.result = analyze_gridded(streams.reference, streams.response,
-                                   bode_options(test.analysis), at_hz);
+        r.result = analyze_gridded(streams.reference, streams.response, bode_options(test.analysis),
+                                   at_hz);
         r.analysed = true;
         r.verdicts = judge(test.limits, r.result);
         r.time_source_reference = streams.time_source_reference;
@@ -822,8 +863,13 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       }
     }
   }
-  RunFacts facts{run_id, to_string(end.state), end.reason, started_utc,
-                 std::chrono::duration<double>(Clock::now() - wall0).count(), bench_.name, hash};
+  RunFacts facts{run_id,
+                 to_string(end.state),
+                 end.reason,
+                 started_utc,
+                 std::chrono::duration<double>(Clock::now() - wall0).count(),
+                 bench_.name,
+                 hash};
   nlohmann::json report;
   try {
     report = report_json(facts, test, reports);
@@ -855,18 +901,20 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       spdlog::error("run {}: {}", run_id, e.what());
     }
   }
-  nlohmann::json finished = {{"event", "finished"},
-                             {"state", to_string(end.state)},
-                             {"reason", end.reason},
-                             {"verdict", report.value("verdict", "error")},
-                             {"run_dir", run_dir},
-                             {"summary", report.value("summary", nlohmann::json::object())}};
+  nlohmann::json finished = {
+      {"event", "finished"},  {"state", to_string(end.state)},
+      {"reason", end.reason}, {"verdict", report.value("verdict", "error")},
+      {"run_dir", run_dir},   {"summary", report.value("summary", nlohmann::json::object())}};
   {
     std::lock_guard lock(mutex_);
-    status_ = {{"state", "idle"}, {"run_id", nullptr},
-               {"last_run", {{"run_id", run_id}, {"state", to_string(end.state)},
-                             {"reason", end.reason}, {"verdict", finished["verdict"]},
-                             {"run_dir", run_dir}}}};
+    status_ = {{"state", "idle"},
+               {"run_id", nullptr},
+               {"last_run",
+                {{"run_id", run_id},
+                 {"state", to_string(end.state)},
+                 {"reason", end.reason},
+                 {"verdict", finished["verdict"]},
+                 {"run_dir", run_dir}}}};
     active_ = false;
   }
   cv_.notify_all();

@@ -7,7 +7,9 @@ namespace sweepbench::daemon {
 namespace {
 
 // unset_environment = 0: the variables stay for later notifications from the same process.
-bool send(const std::string& text) { return sd_notify(0, text.c_str()) > 0; }
+bool send(const std::string& text) {
+  return sd_notify(0, text.c_str()) > 0;
+}
 
 std::string one_line(std::string s) {
   for (char& c : s)
@@ -17,9 +19,15 @@ std::string one_line(std::string s) {
 
 }  // namespace
 
-bool notify_ready(const std::string& status) { return send("READY=1\nSTATUS=" + one_line(status)); }
-bool notify_status(const std::string& status) { return send("STATUS=" + one_line(status)); }
-bool notify_watchdog() { return send("WATCHDOG=1"); }
+bool notify_ready(const std::string& status) {
+  return send("READY=1\nSTATUS=" + one_line(status));
+}
+bool notify_status(const std::string& status) {
+  return send("STATUS=" + one_line(status));
+}
+bool notify_watchdog() {
+  return send("WATCHDOG=1");
+}
 bool notify_stopping(const std::string& status) {
   return send("STOPPING=1\nSTATUS=" + one_line(status));
 }

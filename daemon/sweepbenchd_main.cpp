@@ -38,11 +38,14 @@ int mark_interrupted_runs(const std::string& runs_dir) {
   for (const auto& e : fs::directory_iterator(runs_dir, ec)) {
     if (!e.is_directory() || fs::exists(e.path() / "report.json")) continue;
     const std::string id = e.path().filename().string();
-    const std::string reason = "the daemon stopped during the run (found at start-up); the data "
-                               "up to its last flush is intact: re-analyse with "
-                               "`sweepbench analyze --run " + e.path().string() + "`";
+    const std::string reason =
+        "the daemon stopped during the run (found at start-up); the data "
+        "up to its last flush is intact: re-analyse with "
+        "`sweepbench analyze --run " +
+        e.path().string() + "`";
     std::ofstream(e.path() / "events.jsonl", std::ios::app)
-        << nlohmann::json({{"t_ns", 0}, {"event", "interrupted"}, {"reason", reason}}).dump() << "\n";
+        << nlohmann::json({{"t_ns", 0}, {"event", "interrupted"}, {"reason", reason}}).dump()
+        << "\n";
     daemon::write_file_atomically((e.path() / "report.json").string(),
                                   nlohmann::json({{"run_id", id},
                                                   {"state", "interrupted"},
@@ -50,7 +53,8 @@ int mark_interrupted_runs(const std::string& runs_dir) {
                                                   {"reason", reason},
                                                   {"software_version", SWEEPBENCH_VERSION},
                                                   {"steps", nlohmann::json::array()}})
-                                          .dump(1) + "\n");
+                                          .dump(1) +
+                                      "\n");
     spdlog::warn("run {}: interrupted (no report): marked", id);
     ++marked;
   }
@@ -75,7 +79,8 @@ int main(int argc, char** argv) {
   std::string bench_path, endpoints, socket_path, socket_group, log_level = "info";
   app.add_option("--bench", bench_path, "bench config JSON (config/benches/)")->required();
   app.add_option("--endpoints", endpoints, "benchsim endpoints file (overrides from_endpoints)");
-  app.add_option("--socket", socket_path, "control socket path (default <data_dir>/sweepbenchd.sock)");
+  app.add_option("--socket", socket_path,
+                 "control socket path (default <data_dir>/sweepbenchd.sock)");
   app.add_option("--socket-group", socket_group, "group owning the control socket (mode 0660)");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
   try {
@@ -124,7 +129,8 @@ int main(int argc, char** argv) {
     daemon::notify_status(std::string("start-up failed: ") + e.what());
     return 1;
   }
-  spdlog::info("sweepbenchd {} ready: bench {}, socket {}", SWEEPBENCH_VERSION, bench.name, socket_path);
+  spdlog::info("sweepbenchd {} ready: bench {}, socket {}", SWEEPBENCH_VERSION, bench.name,
+               socket_path);
   daemon::notify_ready("idle; bench " + bench.name);
 
   // Keep-alives at half the watchdog interval; STATUS follows the run state.

@@ -56,8 +56,9 @@ drivers::SweepCommand SweepPlan::command() const {
 
 TestConfig parse_test_config(const Json& j, const std::string& context) {
   const Reader r("test config: " + context);
-  r.expect_object(j, "", {"name", "unit", "steps", "confirm_between_steps", "sweep", "amplitude",
-                          "analysis", "limits"});
+  r.expect_object(j, "",
+                  {"name", "unit", "steps", "confirm_between_steps", "sweep", "amplitude",
+                   "analysis", "limits"});
   TestConfig t;
   t.source = j;
   t.name = r.string(r.required(j, "", "name"), "name");
@@ -70,8 +71,8 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
   // The serial number goes into run ids and file names.
   for (char c : t.serial_number)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
-      r.fail("unit.serial_number", "only letters, digits, '-', '_' and '.' (got '" +
-                                       t.serial_number + "')");
+      r.fail("unit.serial_number",
+             "only letters, digits, '-', '_' and '.' (got '" + t.serial_number + "')");
 
   const Json& steps = r.expect_array(r.required(j, "", "steps"), "steps");
   if (steps.empty()) r.fail("steps", "at least one step is needed");
@@ -80,10 +81,14 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
     r.expect_object(steps[i], p, {"axis", "sign"});
     AxisStep s;
     const std::string& axis = r.string(r.required(steps[i], p, "axis"), key_path(p, "axis"));
-    if (axis == "x") s.axis = 0;
-    else if (axis == "y") s.axis = 1;
-    else if (axis == "z") s.axis = 2;
-    else r.fail(key_path(p, "axis"), "must be \"x\", \"y\" or \"z\" (got \"" + axis + "\")");
+    if (axis == "x")
+      s.axis = 0;
+    else if (axis == "y")
+      s.axis = 1;
+    else if (axis == "z")
+      s.axis = 2;
+    else
+      r.fail(key_path(p, "axis"), "must be \"x\", \"y\" or \"z\" (got \"" + axis + "\")");
     if (const Json* sign = Reader::optional(steps[i], "sign")) {
       if (!sign->is_number_integer() || (sign->get<int>() != 1 && sign->get<int>() != -1))
         r.fail(key_path(p, "sign"), "must be 1 or -1 (got " + sign->dump() + ")");
@@ -99,18 +104,23 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
                   {"law", "f_start_hz", "f_end_hz", "duration_s", "preroll_s", "postroll_s"});
   SweepPlan& s = t.sweep;
   const std::string& law = r.string(r.required(sweep, "sweep", "law"), "sweep.law");
-  if (law == "log") s.law = drivers::SweepModeCode::logarithmic;
-  else if (law == "linear") s.law = drivers::SweepModeCode::linear;
-  else r.fail("sweep.law", "must be \"log\" or \"linear\" (got \"" + law + "\")");
+  if (law == "log")
+    s.law = drivers::SweepModeCode::logarithmic;
+  else if (law == "linear")
+    s.law = drivers::SweepModeCode::linear;
+  else
+    r.fail("sweep.law", "must be \"log\" or \"linear\" (got \"" + law + "\")");
   s.f_start_hz = positive(r, r.required(sweep, "sweep", "f_start_hz"), "sweep.f_start_hz");
   s.f_end_hz = positive(r, r.required(sweep, "sweep", "f_end_hz"), "sweep.f_end_hz");
   s.duration_s = positive(r, r.required(sweep, "sweep", "duration_s"), "sweep.duration_s");
   if (const Json* v = Reader::optional(sweep, "preroll_s"))
     s.preroll_s = non_negative(r, *v, "sweep.preroll_s");
-  else s.preroll_s = 1.0;
+  else
+    s.preroll_s = 1.0;
   if (const Json* v = Reader::optional(sweep, "postroll_s"))
     s.postroll_s = non_negative(r, *v, "sweep.postroll_s");
-  else s.postroll_s = 0.5;
+  else
+    s.postroll_s = 0.5;
   // Up-sweeps only: the analysis and the bandwidth definition read the curve from the low end.
   if (!(s.f_end_hz > s.f_start_hz))
     r.fail("sweep.f_end_hz", "must be above sweep.f_start_hz (" + fmt(s.f_start_hz) + " Hz)");
@@ -119,9 +129,12 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
   r.expect_object(amp, "amplitude", {"value", "unit"});
   s.amplitude = positive(r, r.required(amp, "amplitude", "value"), "amplitude.value");
   const std::string& unit_name = r.string(r.required(amp, "amplitude", "unit"), "amplitude.unit");
-  if (unit_name == "deg") s.amplitude_unit = drivers::AmplitudeUnitCode::deg;
-  else if (unit_name == "deg/s") s.amplitude_unit = drivers::AmplitudeUnitCode::dps;
-  else r.fail("amplitude.unit", "must be \"deg\" or \"deg/s\" (got \"" + unit_name + "\")");
+  if (unit_name == "deg")
+    s.amplitude_unit = drivers::AmplitudeUnitCode::deg;
+  else if (unit_name == "deg/s")
+    s.amplitude_unit = drivers::AmplitudeUnitCode::dps;
+  else
+    r.fail("amplitude.unit", "must be \"deg\" or \"deg/s\" (got \"" + unit_name + "\")");
 
   AnalysisPlan& a = t.analysis;
   a.f_min_hz = s.f_start_hz;
@@ -136,9 +149,12 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
       a.points = static_cast<int>(r.unsigned_integer(*v, "analysis.points", 100000));
     if (const Json* v = Reader::optional(*an, "method")) {
       const std::string& m = r.string(*v, "analysis.method");
-      if (m == "same_instant") a.method = dsp::BodeMethod::same_instant;
-      else if (m == "paper") a.method = dsp::BodeMethod::paper;
-      else r.fail("analysis.method", "must be \"same_instant\" or \"paper\" (got \"" + m + "\")");
+      if (m == "same_instant")
+        a.method = dsp::BodeMethod::same_instant;
+      else if (m == "paper")
+        a.method = dsp::BodeMethod::paper;
+      else
+        r.fail("analysis.method", "must be \"same_instant\" or \"paper\" (got \"" + m + "\")");
     }
   }
   if (a.points < 2) r.fail("analysis.points", "must be >= 2");
@@ -146,11 +162,11 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
     r.fail("analysis.f_max_hz", "must be above analysis.f_min_hz (" + fmt(a.f_min_hz) + " Hz)");
   // A point needs the sweep to pass its frequency with a window's worth of data around it.
   if (a.f_min_hz < s.f_start_hz)
-    r.fail("analysis.f_min_hz", fmt(a.f_min_hz) + " Hz is below the sweep's start " +
-                                    fmt(s.f_start_hz) + " Hz");
+    r.fail("analysis.f_min_hz",
+           fmt(a.f_min_hz) + " Hz is below the sweep's start " + fmt(s.f_start_hz) + " Hz");
   if (a.f_max_hz > s.f_end_hz)
-    r.fail("analysis.f_max_hz", fmt(a.f_max_hz) + " Hz is above the sweep's end " +
-                                    fmt(s.f_end_hz) + " Hz");
+    r.fail("analysis.f_max_hz",
+           fmt(a.f_max_hz) + " Hz is above the sweep's end " + fmt(s.f_end_hz) + " Hz");
 
   const Json& lim = r.required(j, "", "limits");
   r.expect_object(lim, "limits", {"min_bandwidth_hz", "phase_at_bandwidth_deg", "gains"});

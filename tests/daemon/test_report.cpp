@@ -60,7 +60,8 @@ TEST(Report, NotDoneIsErrorAndHtmlIsSelfContained) {
     "steps": [{"axis": "x"}],
     "sweep": {"law": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4},
     "amplitude": {"value": 20, "unit": "deg/s"},
-    "limits": {"min_bandwidth_hz": 10}})"), "t");
+    "limits": {"min_bandwidth_hz": 10}})"),
+                                   "t");
   RunFacts f;
   f.run_id = "r1";
   f.state = "aborted";
@@ -72,7 +73,7 @@ TEST(Report, NotDoneIsErrorAndHtmlIsSelfContained) {
   EXPECT_THAT(html, HasSubstr("t&lt;&amp;&gt;"));  // escaped
   EXPECT_THAT(html, HasSubstr("operator abort"));
   EXPECT_EQ(html.find("<script"), std::string::npos);
-  EXPECT_EQ(html.find("http://") , html.find("http://www.w3.org/2000/svg"));  // no external refs
+  EXPECT_EQ(html.find("http://"), html.find("http://www.w3.org/2000/svg"));  // no external refs
   f.state = "done";
   EXPECT_EQ(report_json(f, t, {})["verdict"], "error");  // done but nothing analysed
 }

@@ -20,11 +20,11 @@
 
 #include <atomic>
 #include <chrono>
-#include <mutex>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <sstream>
 #include <thread>
 
@@ -59,7 +59,8 @@ Json scenario() {
 }
 
 Json shipped_test() {
-  return Json::parse(std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-short-x.json"));
+  return Json::parse(
+      std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-short-x.json"));
 }
 
 std::string slurp(const fs::path& p) {
@@ -238,7 +239,7 @@ double interpolate(const Json& points, double f, const char* key) {
 }
 
 TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
-  struct stat st{};
+  struct stat st {};
   ASSERT_EQ(stat(socket_.c_str(), &st), 0);
   EXPECT_EQ(st.st_mode & 0777, 0660u);
 
@@ -266,8 +267,10 @@ TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
   for (const auto& p : step["points"]) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
-    max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db")));
-    const double phase_err = p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+    max_mag = std::max(
+        max_mag, std::abs(p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db")));
+    const double phase_err =
+        p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
     EXPECT_LE(std::abs(phase_err), 360 * f * 0.3e-3 + 0.3) << f;
     ++checked;
   }
@@ -378,9 +381,9 @@ TEST_F(DaemonTest, KillNineMidSweepKeepsIntactDataAndRestartReportsInterrupted) 
   const Cmd started = cli("run " + write_test(shipped_test()) + " --json");
   ASSERT_EQ(started.code, 0) << started.err;
   const std::string run_id = Json::parse(started.out)["run_id"];
-  ASSERT_TRUE(wait_status([](const Json& s) {
-    return s["state"] == "sweeping" && s.value("elapsed_s", 0.0) > 1.5;
-  }, 10000));
+  ASSERT_TRUE(wait_status(
+      [](const Json& s) { return s["state"] == "sweeping" && s.value("elapsed_s", 0.0) > 1.5; },
+      10000));
   EXPECT_EQ(stop_daemon(SIGKILL), -1);  // killed, no exit status
   // What was flushed reads back with every block's CRC intact.
   const fs::path run = runs() / run_id;
