@@ -133,13 +133,21 @@ class NotifySocket {
 
 class DaemonTest : public ::testing::Test {
  protected:
+  // The CAN variant overrides these two.
+  virtual const char* bench_file() const { return "sim-serial.json"; }
+  virtual Json transports() const { return Json::parse(R"({"iio": {}})"); }
+
   void SetUp() override {
-    bench_ = std::make_unique<LiveBenchsim>(scenario().dump(), dir_);
+    Json sc = scenario();
+    sc["transports"] = transports();
+    bench_ = std::make_unique<LiveBenchsim>(sc.dump(), dir_);
     const std::string src = SWEEPBENCH_SOURCE_DIR;
-    Json b = Json::parse(std::ifstream(src + "/config/benches/sim-serial.json"));
+    Json b = Json::parse(std::ifstream(src + "/config/benches/" + bench_file()));
     b["data_dir"] = (dir_.path() / "data").string();
     b["from_endpoints"] = (dir_.path() / "endpoints.json").string();
-    b["imu"]["layout"] = src + "/config/imus/default-serial.json";
+    b["imu"]["layout"] =
+        src + "/config/imus/" +
+        (b["imu"]["transport"] == "can" ? "default-can.json" : "default-serial.json");
     b["table"]["register_map"] = src + "/config/tables/generic.json";
     dir_.write("bench.json", b.dump());
     socket_ = (dir_.path() / "d.sock").string();
@@ -482,6 +490,23 @@ TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
   EXPECT_NE(big["error"].get<std::string>().find("longer than"), std::string::npos);
   close(fd);
   EXPECT_EQ(status()["state"], "idle");
+}
+
+// The same acceptance run with the IMU on CAN (benchsim's SOCK_SEQPACKET stand-in for SocketCAN).
+class DaemonCanTest : public DaemonTest {
+ protected:
+  const char* bench_file() const override { return "sim-can.json"; }
+  Json transports() const override { return Json::parse(R"({"iio": {}, "imu_can": {}})"); }
+};
+
+TEST_F(DaemonCanTest, ShortSweepOverCanReachesPassVerdict) {
+  const Cmd c = cli("run " + write_test(shipped_test()) + " --wait --json");
+  ASSERT_EQ(c.code, 0) << c.out << c.err << slurp(dir_.path() / "daemon.log");
+  const fs::path run = Json::parse(c.out)["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  EXPECT_EQ(report["verdict"], "pass");
+  EXPECT_EQ(report["steps"][0]["time_source"]["response"], "kernel");
+  EXPECT_EQ(report["steps"][0]["counters"]["imu"]["lost_samples"], 0);
 }
 
 }  // namespace
