@@ -34,6 +34,10 @@ GriddedStream grid(const std::string& path, const std::vector<double>& index,
     throw InputError(path + ": only " + std::to_string(index.size()) + " samples");
   dsp::ClockFitOptions o;
   o.delay_model = model;
+  // Indexed by the device's own counter (or slot from its timestamps), the device clock is
+  // continuous within a segment: a counter reset still splits it, but a run of late arrivals
+  // (a starved reader, a sender catching up in a burst) is one-sided delay, not a time jump.
+  o.detect_steps = false;
   dsp::ClockFit fit;
   try {
     fit = dsp::fit_clock(index, t_s, o);
