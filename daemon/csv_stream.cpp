@@ -1,11 +1,17 @@
 #include "daemon/csv_stream.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cstring>
 #include <cmath>
 #include <cstdio>
 #include <string_view>
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 namespace sweepbench::daemon {
 namespace {
@@ -43,22 +49,44 @@ double parse_number(std::string_view field, const std::string& path, std::size_t
 }  // namespace
 
 TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
-  std::string text;
-  {
-    std::FILE* f = std::fopen(path.c_str(), "rb");
-    if (!f) throw InputError(path + ": cannot open file: " + std::strerror(errno));
-    char chunk[1 << 16];
-    std::size_t n = 0;
-    while ((n = std::fread(chunk, 1, sizeof chunk, f)) > 0) text.append(chunk, n);
-    const bool failed = std::ferror(f);
-    std::fclose(f);
-    if (failed) throw InputError(path + ": read error");
+  // The file is mapped, not copied, and the vectors are sized from its line count: in a fresh
+  // process page faults and copies, not the parsing, would otherwise dominate (12 MB for the
+  // paper's reference).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw InputError(path + ": cannot open file: " + std::strerror(errno));
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) {
+    const int e = errno;
+    ::close(fd);
+    throw InputError(path + ": cannot stat file: " + std::strerror(e));
   }
+  const auto size = static_cast<std::size_t>(st.st_size);
+  const char* data = "";
+  void* map = nullptr;
+  if (size > 0) {
+    map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+    if (map == MAP_FAILED) {
+      const int e = errno;
+      ::close(fd);
+      throw InputError(path + ": cannot read file: " + std::strerror(e));
+    }
+    data = static_cast<const char*>(map);
+  }
+  ::close(fd);
+  struct Unmap {
+    void* p;
+    std::size_t n;
+    ~Unmap() {
+      if (p) ::munmap(p, n);
+    }
+  } unmap{map, size};
+  const std::string_view text(data, size);
 
   TimedStream out;
   out.path = path;
-  out.t_s.reserve(text.size() / 24);
-  out.value.reserve(text.size() / 24);
+  const auto lines = static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1;
+  out.t_s.reserve(lines);
+  out.value.reserve(lines);
   std::size_t pos = 0;
   std::size_t line_no = 0;
   bool header_seen = false;
