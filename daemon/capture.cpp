@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "daemon/bench_devices.h"
 #include "drivers/imu_can_driver.h"
 #include "drivers/table_driver.h"
 
@@ -27,20 +28,6 @@ std::int64_t monotonic_ns() {
   timespec ts{};
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-
-std::unique_ptr<drivers::ImuStreamDriver> make_imu(const ImuConfig& c) {
-  drivers::ImuStreamOptions o;
-  o.stall_timeout_ms = c.stall_timeout_ms;
-  if (c.transport == ImuConfig::Transport::serial) {
-    auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
-                                        : drivers::ImuFrameLayout::load(c.layout_file);
-    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
-  }
-  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
-                                      : drivers::CanImuLayout::load(c.layout_file);
-  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
-                                                 std::move(layout), o);
 }
 
 }  // namespace
@@ -64,16 +51,12 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   getrusage(RUSAGE_SELF, &usage0);
   const auto wall0 = std::chrono::steady_clock::now();
 
-  auto imu = make_imu(bench.imu);
+  auto imu = make_imu_driver(bench.imu);
   std::unique_ptr<drivers::IioAdcDriver> adc;
   if (bench.adc) adc = std::make_unique<drivers::IioAdcDriver>("adc", bench.adc->iio);
   std::unique_ptr<drivers::TableDriver> table;
   if (bench.table && options.sweep) {
-    drivers::TableDriverConfig tc;
-    tc.host = bench.table->host;
-    tc.port = bench.table->port;
-    tc.register_map_file = bench.table->register_map_file;
-    table = std::make_unique<drivers::TableDriver>(tc);
+    table = std::make_unique<drivers::TableDriver>(table_driver_config(*bench.table));
   } else if (options.sweep) {
     result.notes.push_back("--sweep given but the bench config has no table: streams only");
   } else if (bench.table) {

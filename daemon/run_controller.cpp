@@ -1,5 +1,7 @@
 #include "daemon/run_controller.h"
 
+#include "daemon/bench_devices.h"
+
 #include <spdlog/spdlog.h>
 #include <time.h>
 
@@ -42,29 +44,6 @@ std::string utc_now(const char* format) {
   char buf[64];
   std::strftime(buf, sizeof buf, format, &tm);
   return buf;
-}
-
-// Same construction as `sweepbench capture` (daemon/capture.cpp keeps its copy private).
-std::unique_ptr<drivers::ImuStreamDriver> make_imu(const ImuConfig& c) {
-  drivers::ImuStreamOptions o;
-  o.stall_timeout_ms = c.stall_timeout_ms;
-  if (c.transport == ImuConfig::Transport::serial) {
-    auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
-                                        : drivers::ImuFrameLayout::load(c.layout_file);
-    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
-  }
-  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
-                                      : drivers::CanImuLayout::load(c.layout_file);
-  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
-                                                 std::move(layout), o);
-}
-
-drivers::TableDriverConfig table_config(const TableConfig& t) {
-  drivers::TableDriverConfig tc;
-  tc.host = t.host;
-  tc.port = t.port;
-  tc.register_map_file = t.register_map_file;
-  return tc;
 }
 
 void check(const drivers::DeviceStatus& s) {
@@ -395,13 +374,13 @@ void RunController::self_check() {
   if (!bench_.adc)
     throw std::runtime_error("bench config: no adc: the analysis needs the table's angle feedback");
   {
-    drivers::TableDriver table(table_config(*bench_.table));
+    drivers::TableDriver table(table_driver_config(*bench_.table));
     check(table.configure());
     // A daemon that died mid-sweep (kill -9, power) left the table moving: stop it first.
     check(table.stop());
     capabilities_.table_limits = table.effective_limits();
   }
-  auto imu = make_imu(bench_.imu);
+  auto imu = make_imu_driver(bench_.imu);
   check(imu->configure());
   check(imu->activate());
   std::vector<RateSample> buf(8192);
@@ -584,9 +563,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       StepReport report;
       report.step = step;
       report.dir = step_dir;
-      auto imu = make_imu(bench_.imu);
+      auto imu = make_imu_driver(bench_.imu);
       auto adc = std::make_unique<drivers::IioAdcDriver>("adc", bench_.adc->iio);
-      auto table = std::make_unique<drivers::TableDriver>(table_config(*bench_.table));
+      auto table = std::make_unique<drivers::TableDriver>(table_driver_config(*bench_.table));
       check(imu->configure());
       check(adc->configure());
       check(table->configure());

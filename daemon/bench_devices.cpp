@@ -1,0 +1,31 @@
+#include "daemon/bench_devices.h"
+
+#include "drivers/can_transport.h"
+#include "drivers/imu_can_driver.h"
+#include "drivers/imu_serial_driver.h"
+
+namespace sweepbench::daemon {
+
+std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& c) {
+  drivers::ImuStreamOptions o;
+  o.stall_timeout_ms = c.stall_timeout_ms;
+  if (c.transport == ImuConfig::Transport::serial) {
+    auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
+                                        : drivers::ImuFrameLayout::load(c.layout_file);
+    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
+  }
+  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
+                                      : drivers::CanImuLayout::load(c.layout_file);
+  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
+                                                 std::move(layout), o);
+}
+
+drivers::TableDriverConfig table_driver_config(const TableConfig& t) {
+  drivers::TableDriverConfig tc;
+  tc.host = t.host;
+  tc.port = t.port;
+  tc.register_map_file = t.register_map_file;
+  return tc;
+}
+
+}  // namespace sweepbench::daemon
