@@ -42,6 +42,7 @@
 #include "sim/recording.h"
 #include "sim/scenario.h"
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/modbus_test_client.h"
 
 namespace sweepbench::sim::testing {
 namespace {
@@ -206,39 +207,7 @@ class IioReader {
   std::vector<std::pair<std::int64_t, double>> scans_;
 };
 
-class Table {
- public:
-  explicit Table(const nlohmann::json& ep) : map_(drivers::RegisterMap::generic()) {
-    ctx_ = modbus_new_tcp(ep.at("modbus_tcp").at("host").get<std::string>().c_str(),
-                          ep.at("modbus_tcp").at("port").get<int>());
-    modbus_set_slave(ctx_, 1);
-    modbus_set_response_timeout(ctx_, 2, 0);
-    if (modbus_connect(ctx_) != 0) throw std::runtime_error("modbus connect failed");
-  }
-  ~Table() {
-    modbus_close(ctx_);
-    modbus_free(ctx_);
-  }
-  double input(std::string_view name) {
-    const auto& p = map_.at(name);
-    std::uint16_t regs[2] = {0, 0};
-    if (modbus_read_input_registers(ctx_, p.address, static_cast<int>(p.words()), regs) < 0)
-      throw std::runtime_error(std::string("read ") + std::string(name) + ": " +
-                               modbus_strerror(errno));
-    return drivers::decode(p, regs);
-  }
-  void write(std::string_view name, double value) {
-    const auto& p = map_.at(name);
-    const auto regs = drivers::encode(p, value);
-    if (modbus_write_registers(ctx_, p.address, static_cast<int>(regs.size()), regs.data()) < 0)
-      throw std::runtime_error(std::string("write ") + std::string(name) + ": " +
-                               modbus_strerror(errno));
-  }
-
- private:
-  modbus_t* ctx_;
-  drivers::RegisterMap map_;
-};
+using Table = sweepbench::sim::testing::ModbusClient;  // an independent libmodbus client
 
 void write_csv(const std::filesystem::path& file, const std::vector<std::pair<double, double>>& v) {
   std::FILE* f = std::fopen(file.c_str(), "w");
