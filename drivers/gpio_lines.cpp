@@ -110,7 +110,7 @@ DeviceStatus SimGpio::configure() {
   return DeviceStatus::success();
 }
 
-DeviceStatus SimGpio::activate() {
+DeviceStatus GpioLines::activate() {
   if (lifecycle_.load() != LifecycleState::inactive)
     return DeviceStatus::failure(std::string("gpio: activate() in state ") +
                                  to_string(lifecycle_.load()));
@@ -285,16 +285,6 @@ DeviceStatus LibgpiodGpio::configure() {
     }
   }
   lifecycle_ = LifecycleState::inactive;
-  return DeviceStatus::success();
-}
-
-DeviceStatus LibgpiodGpio::activate() {
-  if (lifecycle_.load() != LifecycleState::inactive)
-    return DeviceStatus::failure(std::string("gpio: activate() in state ") +
-                                 to_string(lifecycle_.load()));
-  stopping_ = false;
-  thread_ = std::thread([this] { run(); });
-  lifecycle_ = LifecycleState::active;
   return DeviceStatus::success();
 }
 

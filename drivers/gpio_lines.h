@@ -83,10 +83,18 @@ class GpioLines : public Device {
   SpscRing<GpioEdge>& strobe_edges_ring() { return strobe_ring_; }
   // Drives the table-enable output. Needs configure() (libgpiod) or activate() (sim).
   virtual DeviceStatus set_table_enable(bool on) = 0;
+  // Starts the backend's event thread (run()) after configure(). Backends' deactivate() set
+  // stopping_ and join thread_; their destructors deactivate.
+  DeviceStatus activate() override;
 
  protected:
+  // The backend's event loop, on the "gpio-events" thread, until stopping_.
+  virtual void run() = 0;
   // From the backend's event thread.
   void deliver(const GpioEdge& edge);
+
+  std::thread thread_;
+  std::atomic<bool> stopping_{false};
 
   GpioConfig config_;
   std::atomic<LifecycleState> lifecycle_{LifecycleState::unconfigured};
@@ -102,19 +110,16 @@ class SimGpio final : public GpioLines {
   ~SimGpio() override;
   std::string_view name() const override { return "gpio-sim"; }
   DeviceStatus configure() override;  // connects, reads the hello, checks the lines exist
-  DeviceStatus activate() override;
   DeviceStatus deactivate() override;
   DeviceStatus set_table_enable(bool on) override;  // waits for the server's value reply
 
  private:
-  void run();
+  void run() override;
   void handle_line(const std::string& line);
   DeviceStatus send_line(const std::string& line);
 
   int fd_ = -1;
   int wake_fd_ = -1;  // eventfd: deactivate() wakes the thread out of poll()
-  std::thread thread_;
-  std::atomic<bool> stopping_{false};
   std::string pending_;  // bytes after the hello, before the thread runs
   std::mutex write_mutex_;
   std::mutex reply_mutex_;
@@ -133,19 +138,16 @@ class LibgpiodGpio final : public GpioLines {
   // "gpio: cannot open /dev/gpiochip0: No such file or directory" without a chip; a line that
   // cannot be requested names its offset and the chip.
   DeviceStatus configure() override;
-  DeviceStatus activate() override;
   DeviceStatus deactivate() override;
   DeviceStatus set_table_enable(bool on) override;
 
  private:
-  void run();
+  void run() override;
 
   gpiod::chip chip_;
   gpiod::line estop_line_;
   gpiod::line strobe_line_;
   gpiod::line enable_line_;
-  std::thread thread_;
-  std::atomic<bool> stopping_{false};
 };
 
 }  // namespace sweepbench::drivers
