@@ -99,21 +99,24 @@ double BodeAnalyzer::data_needed_until_s(double f_hz, double b_s) const {
 
 bool BodeAnalyzer::schedule_next() {
   if (next_to_schedule_ >= f_targets_hz_.size()) return false;
-  const double f = f_targets_hz_[next_to_schedule_];
+  double b = 0.0;
+  if (!passage_s(f_targets_hz_[next_to_schedule_], &b)) return false;
+  b_targets_s_[next_to_schedule_++] = b;
+  return true;
+}
+
+bool BodeAnalyzer::passage_s(double f, double* b_s) const {
   double margin = kPassageMargin;
   if (options_.method == BodeMethod::paper) {
     const double w0 = options_.w0 > 0.0 ? options_.w0 : kPaperW0;
     margin = 3.0 / w0 + kPassageMargin;
   }
-  double b = 0.0;
-  if (!tracker_.passage_time_s(f, margin, &b)) {
-    if (!finished_) return false;
-    // At the end of the data: the top of the sweep may never rise a margin above f.
-    if (tracker_.knots().empty() || tracker_.f_highest_hz() < f * (1.0 - kPassageMargin))
-      return false;
-    b = tracker_.time_at_frequency_s(f);
-  }
-  b_targets_s_[next_to_schedule_++] = b;
+  if (tracker_.passage_time_s(f, margin, b_s)) return true;
+  if (!finished_) return false;
+  // At the end of the data: the top of the sweep may never rise a margin above f.
+  if (tracker_.knots().empty() || tracker_.f_highest_hz() < f * (1.0 - kPassageMargin))
+    return false;
+  *b_s = tracker_.time_at_frequency_s(f);
   return true;
 }
 
@@ -122,6 +125,12 @@ void BodeAnalyzer::compute_ready(bool final) {
   }
   while (next_to_compute_ < next_to_schedule_) {
     const double f = f_targets_hz_[next_to_compute_];
+    // The tracker may since have dropped the knots that scheduled this point (noise before the
+    // motion started): take the passage again, and if it has not happened, schedule it again.
+    if (!passage_s(f, &b_targets_s_[next_to_compute_])) {
+      next_to_schedule_ = next_to_compute_;
+      break;
+    }
     const double b = b_targets_s_[next_to_compute_];
     const double available = std::min(reference_.t_end_s(), response_.t_end_s());
     if (!final && available < data_needed_until_s(f, b)) break;

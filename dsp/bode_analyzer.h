@@ -113,6 +113,8 @@ class BodeAnalyzer {
   double sigma_for(double f_hz, double rate_hz_per_s) const;
   double data_needed_until_s(double f_hz, double b_s) const;
   bool schedule_next();
+  // The instant the sweep passed f (false if it has not yet).
+  bool passage_s(double f_hz, double* b_s) const;
   void compute_ready(bool final);
   BodePoint compute_same_instant(double f_hz, double b_s) const;
   BodePoint compute_paper(double f_hz) const;

@@ -32,32 +32,52 @@ void SweepTracker::push(std::span<const double> values) {
     const double y = x - x_prev_ + pole_ * y_prev_;
     x_prev_ = x;
     peak_ = std::max(std::abs(y), peak_ * peak_decay_);
+    cycle_peak_ = std::max(cycle_peak_, std::abs(y));
     const double threshold = kThresholdShare * peak_;
     if (y < -threshold) below_ = true;
     if (below_ && y_prev_ < 0.0 && y >= 0.0 && peak_ > 0.0) {
       below_ = false;
       const double frac = -y_prev_ / (y - y_prev_);
       on_crossing(t - dt_s_ + frac * dt_s_);
+      cycle_peak_ = 0.0;
     }
     y_prev_ = y;
   }
 }
 
+namespace {
+double median_of_last(const std::vector<double>& v) {
+  std::array<double, kMedian> window;
+  std::copy(v.end() - kMedian, v.end(), window.begin());
+  std::nth_element(window.begin(), window.begin() + kMedian / 2, window.end());
+  return window[kMedian / 2];
+}
+}  // namespace
+
 void SweepTracker::on_crossing(double t_cross_s) {
   crossings_s_.push_back(t_cross_s);
+  cycle_amplitude_.push_back(cycle_peak_);
   const std::size_t n = crossings_s_.size();
   if (n < 3) return;
-  // Frequency over the last two cycles.
+  // Frequency and amplitude over the last two cycles.
   const double period = 0.5 * (crossings_s_[n - 1] - crossings_s_[n - 3]);
   if (!(period > 0.0)) return;
   peak_decay_ = std::exp(-dt_s_ / (2.0 * period));
   raw_f_hz_.push_back(1.0 / period);
   raw_t_s_.push_back(crossings_s_[n - 2]);
+  raw_amplitude_.push_back(std::min(cycle_amplitude_[n - 1], cycle_amplitude_[n - 2]));
   if (raw_f_hz_.size() < kMedian) return;
-  std::array<double, kMedian> window;
-  std::copy(raw_f_hz_.end() - kMedian, raw_f_hz_.end(), window.begin());
-  std::nth_element(window.begin(), window.begin() + kMedian / 2, window.end());
-  knots_.push_back({raw_t_s_[raw_t_s_.size() - 1 - kMedian / 2], window[kMedian / 2]});
+  // The knot's amplitude is its weakest cycle's: a median that mixes noise cycles from before
+  // the motion with its first swing must not pass for the sweep.
+  const FrequencyKnot knot{
+      raw_t_s_[raw_t_s_.size() - 1 - kMedian / 2], median_of_last(raw_f_hz_),
+      *std::min_element(raw_amplitude_.end() - kMedian, raw_amplitude_.end())};
+  if (knot.amplitude > max_amplitude_) {
+    max_amplitude_ = knot.amplitude;
+    const double gate = kSignalShare * max_amplitude_;
+    std::erase_if(knots_, [gate](const FrequencyKnot& k) { return k.amplitude < gate; });
+  }
+  if (knot.amplitude >= kSignalShare * max_amplitude_) knots_.push_back(knot);
 }
 
 bool SweepTracker::passage_time_s(double f_hz, double margin, double* t_s) const {

@@ -5,6 +5,12 @@
 // The signal first goes through a DC blocker (corner f_min/20) so that an angle feedback offset or
 // slow drift does not bias the crossings, then through a hysteresis comparator (threshold a share
 // of the last cycle's amplitude) so that noise near zero cannot add crossings.
+//
+// A record usually starts before the table moves: its first "cycles" are the feedback's noise
+// (ADC codes toggling by an LSB, hum), at arbitrary frequencies. Each knot carries its cycles'
+// amplitude, and only knots within kSignalShare of the largest amplitude seen so far are kept:
+// once the motion starts, the knots of the quiet start are dropped. (A constant-rate sweep's angle
+// falls as 1/f, 180x over the paper's 1-180 Hz; the share leaves room for that.)
 #pragma once
 
 #include <span>
@@ -13,8 +19,9 @@
 namespace sweepbench::dsp {
 
 struct FrequencyKnot {
-  double t_s = 0.0;   // mid-time of the cycles measured
-  double f_hz = 0.0;  // median-smoothed frequency there
+  double t_s = 0.0;        // mid-time of the cycles measured
+  double f_hz = 0.0;       // median-smoothed frequency there
+  double amplitude = 0.0;  // smallest peak |signal| of those cycles (after the DC blocker)
 };
 
 class SweepTracker {
@@ -25,7 +32,11 @@ class SweepTracker {
   // Consecutive samples of the stream (NaN = missing: the comparator holds its state).
   void push(std::span<const double> values);
 
-  // Smoothed knots in time order. Knots are appended as cycles complete.
+  // Knots below this share of the largest knot amplitude so far are not the sweep.
+  static constexpr double kSignalShare = 1e-3;
+
+  // Smoothed knots of the sweep in time order. Knots are appended as cycles complete; knots
+  // found to be noise before the motion (see above) are removed.
   const std::vector<FrequencyKnot>& knots() const { return knots_; }
   // Time of the newest sample seen.
   double t_now_s() const { return t0_s_ + dt_s_ * static_cast<double>(n_); }
@@ -57,9 +68,13 @@ class SweepTracker {
   bool below_ = false;          // has been below -threshold since the last upward crossing
   double peak_ = 0.0;           // decaying peak |y|
   double peak_decay_ = 0.0;     // per-sample decay factor
+  double cycle_peak_ = 0.0;     // largest |y| since the last upward crossing
+  double max_amplitude_ = 0.0;  // largest knot amplitude so far
   std::vector<double> crossings_s_;
+  std::vector<double> cycle_amplitude_;  // peak |y| of the cycle ending at each crossing
   std::vector<double> raw_f_hz_;
   std::vector<double> raw_t_s_;
+  std::vector<double> raw_amplitude_;
   std::vector<FrequencyKnot> knots_;
 };
 

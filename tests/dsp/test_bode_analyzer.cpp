@@ -8,6 +8,7 @@
 #include <complex>
 #include <functional>
 #include <numbers>
+#include <random>
 #include <vector>
 
 #include "dsp/bode_analyzer.h"
@@ -140,6 +141,36 @@ TEST(BodeAnalyzer, BlockSizeDoesNotChangeTheResult) {
   for (std::size_t i = 0; i < a.points.size(); ++i) {
     EXPECT_NEAR(a.points[i].mag_db, b.points[i].mag_db, 1e-9);
     EXPECT_NEAR(a.points[i].phase_deg, b.points[i].phase_deg, 1e-7);
+  }
+}
+
+TEST(BodeAnalyzer, QuietStartBeforeTheMotionLosesNoPoints) {
+  // A record starts before the table moves: half a second of feedback at rest, its code toggling
+  // by one LSB, and a still IMU. Streamed in small blocks, the analyser schedules points at the
+  // noise's "cycles" before the motion shows them for noise; it must take them again.
+  Case c;
+  c.law = SweepLaw::logarithmic(1.0, 180.0, 60.0, 8.0, 0.5);
+  const double quiet_s = 0.5;
+  const double lsb = 1e-4 * c.amplitude_dps;
+  std::mt19937 rng(11);
+  std::bernoulli_distribution toggle(0.08);
+  std::vector<double> ref(static_cast<std::size_t>(quiet_s * c.fs_ref_hz));
+  for (double& x : ref) x = toggle(rng) ? -lsb : 0.0;
+  ref[0] = 0.0;  // at rest on code 0 (a toggle here would only offset the DC blocker)
+  std::vector<double> resp(static_cast<std::size_t>(quiet_s * c.fs_resp_hz), 0.0);
+  const auto moving_ref = Reference(c);
+  const auto moving_resp = Response(c);
+  ref.insert(ref.end(), moving_ref.begin(), moving_ref.end());
+  resp.insert(resp.end(), moving_resp.begin(), moving_resp.end());
+  for (const std::size_t block : {std::size_t{100000000}, std::size_t{257}}) {
+    const auto s = summarise_bode(analyze_streams(BodeOptions{}, {-quiet_s, 1.0 / c.fs_ref_hz}, ref,
+                                                  {-quiet_s, 1.0 / c.fs_resp_hz}, resp, block));
+    ASSERT_FALSE(s.points.empty()) << "block " << block;
+    EXPECT_LT(s.points.front().f_hz, 1.05) << "block " << block << ": low points lost";
+    const Errors e = Compare(c, s, 1.05, 171.0);
+    EXPECT_GT(e.n, 380u) << "block " << block;
+    EXPECT_LT(e.mag_db, 2e-3) << "block " << block;
+    EXPECT_LT(e.phase_deg, 0.01) << "block " << block;
   }
 }
 

@@ -332,6 +332,13 @@ TEST(BenchsimPhysics, LiveOutputsAnalysedBySweepbenchReproduceTheTruth) {
     EXPECT_NEAR(published[i].at("phase_deg").get<double>(), truth.points()[i].phase_deg, 1e-9);
   }
 
+  // Why points in the checked range were rejected, for a failure to name its cause.
+  for (const auto& r : out.at("rejected_points")) {
+    const double fr = r.at("f_hz");
+    if (fr >= kFLo_hz && fr <= kFHi_hz)
+      std::printf("rejected %.3f Hz (t %.3f s): %s\n", fr, r.at("t_s").get<double>(),
+                  r.at("reason").get<std::string>().c_str());
+  }
   std::vector<double> f;
   for (const auto& p : out.at("points")) f.push_back(p.at("f_hz"));
   ASSERT_FALSE(f.empty());

@@ -29,6 +29,7 @@ class ScratchDir {
     path_ = tmpl;
   }
   ~ScratchDir() {
+    if (std::getenv("SWEEPBENCH_KEEP_SCRATCH") != nullptr) return;  // for a post-mortem
     std::error_code ec;
     std::filesystem::remove_all(path_, ec);
   }
