@@ -1,0 +1,163 @@
+#include "drivers/strobe_matcher.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace sweepbench::drivers {
+
+namespace {
+constexpr std::size_t kMaxEdgesUnlocked = 4096;  // edges kept while no sample has locked
+}  // namespace
+
+StrobeMatcher::StrobeMatcher(StrobeMatcherOptions options) : options_(options) {
+  options_.period_edges = std::max(options_.period_edges, 3);
+}
+
+std::int64_t StrobeMatcher::arrival_ns(const RateSample& s) {
+  return s.t_kernel_ns >= 0 ? s.t_kernel_ns : s.t_host_before_ns;
+}
+
+void StrobeMatcher::add_edge(std::int64_t t_ns) {
+  ++edges_seen_;
+  if (period_ns_ > 0.0) {
+    number_edge(t_ns);
+    return;
+  }
+  learning_.push_back(t_ns);
+  if (learning_.size() < static_cast<std::size_t>(options_.period_edges)) return;
+  std::vector<double> d;
+  for (std::size_t i = 1; i < learning_.size(); ++i)
+    d.push_back(static_cast<double>(learning_[i] - learning_[i - 1]));
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  period_ns_ = d[d.size() / 2];
+  if (!(period_ns_ > 0.0)) {  // not a strobe (all edges at one instant): start learning again
+    period_ns_ = 0.0;
+    learning_.clear();
+    return;
+  }
+  for (const std::int64_t t : learning_) number_edge(t);
+  learning_.clear();
+}
+
+void StrobeMatcher::number_edge(std::int64_t t_ns) {
+  if (edges_.empty()) {
+    edges_.push_back({0, t_ns});
+    return;
+  }
+  const Edge& last = edges_.back();
+  if (t_ns <= last.t_ns) return;  // out of order or repeated: not a new sample instant
+  const double periods = static_cast<double>(t_ns - last.t_ns) / period_ns_;
+  const auto step = std::max<std::int64_t>(1, std::llround(periods));
+  edges_.push_back({last.index + step, t_ns});
+  if (!locked_ && edges_.size() > kMaxEdgesUnlocked) edges_.pop_front();
+}
+
+void StrobeMatcher::add_sample(const RateSample& sample) {
+  pending_.push_back(sample);
+  newest_arrival_ns_ = std::max(newest_arrival_ns_, arrival_ns(sample));
+}
+
+const StrobeMatcher::Edge* StrobeMatcher::find(std::int64_t index) const {
+  auto it = std::lower_bound(edges_.begin(), edges_.end(), index,
+                             [](const Edge& e, std::int64_t i) { return e.index < i; });
+  return it != edges_.end() && it->index == index ? &*it : nullptr;
+}
+
+void StrobeMatcher::emit_front(std::int64_t t_strobe_ns) {
+  RateSample s = pending_.front();
+  pending_.pop_front();
+  s.t_strobe_ns = t_strobe_ns;
+  if (t_strobe_ns >= 0)
+    ++matched_;
+  else
+    ++unmatched_;
+  ready_.push_back(s);
+}
+
+bool StrobeMatcher::decide_front(bool final) {
+  const RateSample& s = pending_.front();
+  const std::int64_t a = arrival_ns(s);
+  const bool expired =
+      final || static_cast<double>(newest_arrival_ns_ - a) > options_.hold_s * 1e9;
+  if (edges_.empty()) {
+    if (!expired) return false;
+    emit_front(-1);
+    return true;
+  }
+  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
+  const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    if (!locked_) {
+      const std::int64_t target = a - hint_ns;
+      // Every edge up to the target has been seen once a later one has (edges come in order).
+      if (edges_.back().t_ns <= target && !expired) return false;
+      auto it = std::upper_bound(edges_.begin(), edges_.end(), target,
+                                 [](std::int64_t t, const Edge& e) { return t < e.t_ns; });
+      if (it == edges_.begin()) {  // the sample predates every edge seen
+        emit_front(-1);
+        return true;
+      }
+      --it;
+      if (a - it->t_ns > max_ns) {  // no edge near this sample (strobe not running then)
+        emit_front(-1);
+        return true;
+      }
+      lock_ = it->index - static_cast<std::int64_t>(s.counter);
+      locked_ = true;
+    }
+    const std::int64_t want = static_cast<std::int64_t>(s.counter) + lock_;
+    last_want_ = want;
+    if (edges_.back().index < want) {
+      if (!expired) return false;
+      emit_front(-1);  // its edge never came
+      return true;
+    }
+    const Edge* e = find(want);
+    if (e != nullptr) {
+      const std::int64_t delay = a - e->t_ns;
+      if (delay >= 0 && delay <= max_ns) {
+        emit_front(e->t_ns);
+        return true;
+      }
+    } else if (want > edges_.front().index) {
+      // No edge of that number: missed (strobe ring full, a glitch) if the number's instant,
+      // from the edge before it, fits the sample's arrival; otherwise the lock is wrong.
+      auto next = std::lower_bound(edges_.begin(), edges_.end(), want,
+                                   [](const Edge& x, std::int64_t i) { return x.index < i; });
+      const Edge& before = *(next - 1);
+      const double expected_ns = static_cast<double>(before.t_ns) +
+                                 static_cast<double>(want - before.index) * period_ns_;
+      const double delay = static_cast<double>(a) - expected_ns;
+      if (delay >= -0.5 * period_ns_ && delay <= static_cast<double>(max_ns)) {
+        emit_front(-1);
+        return true;
+      }
+    }
+    // The edge would follow the sample's arrival, or lie too long before it: wrong lock.
+    locked_ = false;
+    ++relocks_;
+  }
+  emit_front(-1);
+  return true;
+}
+
+void StrobeMatcher::take(std::vector<RateSample>& out) {
+  while (!pending_.empty() && decide_front(false)) {
+  }
+  // Edges older than the oldest sample still undecided can no longer be anyone's.
+  if (locked_) {
+    const std::int64_t keep_from =
+        pending_.empty() ? last_want_ + 1
+                         : std::min(last_want_ + 1,
+                                    static_cast<std::int64_t>(pending_.front().counter) + lock_);
+    while (edges_.size() > 1 && edges_.front().index < keep_from - 2) edges_.pop_front();
+  }
+  out.insert(out.end(), ready_.begin(), ready_.end());
+  ready_.clear();
+}
+
+void StrobeMatcher::finish() {
+  while (!pending_.empty()) decide_front(true);
+}  // take() hands them out
+
+}  // namespace sweepbench::drivers

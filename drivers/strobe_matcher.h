@@ -1,0 +1,85 @@
+// Gives each IMU sample the kernel timestamp of its sample-strobe GPIO edge (RateSample::
+// t_strobe_ns): the instant the IMU took the sample, free of the transport's latency and jitter.
+//
+// A strobe edge carries no sample number, so the match is by order: edges are numbered by their
+// spacing (the strobe period, learnt from the first edges; a gap of two periods is a missed edge),
+// samples by their unwrapped counter, and the two numberings differ by a constant `lock` once
+// found. The lock is taken at a sample's arrival A (kernel time if there is one, else the host
+// read time): its edge is the latest one at or before A - latency_hint_s. That is right when
+// the least transport latency lies within one strobe period above the hint (the bench config's
+// known latency; calibrated, docs/timing.md). A sample whose edge would come after its arrival,
+// or lie more than max_delay_s before it, shows the lock is wrong (a counter reset, edges lost
+// in a burst): the matcher locks again and counts it.
+//
+// One thread: the consumer that pops both the IMU ring and the GPIO strobe ring. Samples come
+// out in the order they went in, after their edge has been seen or after hold_s of newer
+// arrivals have shown it is not coming (then t_strobe_ns stays -1 and the sample counts as
+// unmatched). Memory is bounded: edges older than the samples still pending are dropped.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <vector>
+
+#include "drivers/samples.h"
+
+namespace sweepbench::drivers {
+
+struct StrobeMatcherOptions {
+  double latency_hint_s = 0.0;  // a sample arrives at least this long after its strobe edge
+  double max_delay_s = 0.1;     // ... and at most this long
+  double hold_s = 0.25;         // how long a sample waits for its edge
+  int period_edges = 16;        // edges that teach the strobe period
+};
+
+class StrobeMatcher {
+ public:
+  explicit StrobeMatcher(StrobeMatcherOptions options = {});
+
+  // An asserting strobe edge (CLOCK_MONOTONIC ns), in time order.
+  void add_edge(std::int64_t t_ns);
+  // The next IMU sample of the stream.
+  void add_sample(const RateSample& sample);
+  // Appends the samples that are decided, oldest first.
+  void take(std::vector<RateSample>& out);
+  // End of the stream: decides every pending sample (edges still missing are not coming);
+  // take() then hands them out.
+  void finish();
+
+  std::uint64_t matched() const { return matched_; }
+  std::uint64_t unmatched() const { return unmatched_; }
+  std::uint64_t relocks() const { return relocks_; }
+  std::uint64_t edges() const { return edges_seen_; }
+  // The learnt strobe period, ns (0 until period_edges edges have come).
+  double period_ns() const { return period_ns_; }
+  std::size_t pending() const { return pending_.size(); }
+
+ private:
+  struct Edge {
+    std::int64_t index;
+    std::int64_t t_ns;
+  };
+  static std::int64_t arrival_ns(const RateSample& s);
+  void number_edge(std::int64_t t_ns);
+  // Decides the front sample if it can be; false if it must wait.
+  bool decide_front(bool final);
+  void emit_front(std::int64_t t_strobe_ns);
+  const Edge* find(std::int64_t index) const;
+
+  StrobeMatcherOptions options_;
+  std::vector<std::int64_t> learning_;  // the first edges, until the period is known
+  double period_ns_ = 0.0;
+  std::deque<Edge> edges_;
+  std::deque<RateSample> pending_;
+  std::vector<RateSample> ready_;
+  std::int64_t newest_arrival_ns_ = -1;
+  bool locked_ = false;
+  std::int64_t lock_ = 0;  // edge index - sample counter
+  std::int64_t last_want_ = 0;  // edge index of the newest sample decided while locked
+  std::uint64_t matched_ = 0;
+  std::uint64_t unmatched_ = 0;
+  std::uint64_t relocks_ = 0;
+  std::uint64_t edges_seen_ = 0;
+};
+
+}  // namespace sweepbench::drivers

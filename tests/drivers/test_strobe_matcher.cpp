@@ -1,0 +1,209 @@
+// StrobeMatcher: each IMU sample gets the time of its own strobe edge, by order alone, through
+// transport latency and jitter, lost samples, missed edges, a counter reset and edges that
+// reach the consumer after the sample they belong to.
+#include "drivers/strobe_matcher.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <set>
+#include <vector>
+
+namespace sweepbench::drivers {
+namespace {
+
+struct Stream {
+  double period_ns = 2.5e6;          // 400 Hz
+  double drift_ppm = 100.0;          // IMU oscillator
+  double latency_ns = 1.0e6;         // least transport latency
+  double jitter_ns = 0.4e6;          // one-sided, uniform on [0, jitter]
+  double edge_delivery_ns = 0.0;     // how late the consumer sees an edge (GPIO thread)
+  std::uint32_t counter0 = 65530;    // first sample's unwrapped counter
+  std::int64_t t0_ns = 5'000'000'000;
+  int samples = 4000;
+  std::set<int> lost_samples;        // never arrive
+  std::set<int> missed_edges;        // never seen on the GPIO
+  int reset_at = -1;                 // counter reset: time jumps 40 periods, counter goes +1
+  unsigned seed = 1;
+};
+
+struct Truth {
+  std::vector<std::int64_t> sample_instant_ns;  // by sample number
+};
+
+// Runs a stream through the matcher in the consumer's order (by the time each item is seen),
+// in small batches; returns the samples out, and the truth of each sample's instant.
+std::vector<RateSample> run(const Stream& st, StrobeMatcher& m, Truth& truth) {
+  std::mt19937 rng(st.seed);
+  std::uniform_real_distribution<double> jitter(0.0, st.jitter_ns);
+  struct Item {
+    std::int64_t seen_ns;
+    bool edge;
+    std::int64_t t_ns;
+    RateSample s;
+  };
+  std::vector<Item> items;
+  std::uint32_t counter = st.counter0;
+  double slot = 0.0;
+  for (int k = 0; k < st.samples; ++k) {
+    if (k == st.reset_at) slot += 40.0;
+    const auto instant =
+        st.t0_ns + static_cast<std::int64_t>(slot * st.period_ns * (1.0 + st.drift_ppm * 1e-6));
+    truth.sample_instant_ns.push_back(instant);
+    if (!st.missed_edges.count(k))
+      items.push_back({instant + static_cast<std::int64_t>(st.edge_delivery_ns), true, instant, {}});
+    if (!st.lost_samples.count(k)) {
+      RateSample s;
+      s.counter = counter;
+      s.t_host_before_ns = instant + static_cast<std::int64_t>(st.latency_ns + jitter(rng));
+      s.t_host_after_ns = s.t_host_before_ns + 20'000;
+      s.rate_dps[0] = k;  // the sample number, to look the truth up
+      items.push_back({s.t_host_before_ns, false, 0, s});
+    }
+    ++counter;
+    slot += 1.0;
+  }
+  std::stable_sort(items.begin(), items.end(),
+                   [](const Item& a, const Item& b) { return a.seen_ns < b.seen_ns; });
+  std::vector<RateSample> out;
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    if (items[i].edge) {
+      m.add_edge(items[i].t_ns);
+    } else {
+      m.add_sample(items[i].s);
+    }
+    if (i % 7 == 6) m.take(out);
+  }
+  m.finish();
+  m.take(out);
+  return out;
+}
+
+std::int64_t instant_of(const Truth& t, const RateSample& s) {
+  return t.sample_instant_ns[static_cast<std::size_t>(s.rate_dps[0])];
+}
+
+TEST(StrobeMatcher, EverySampleGetsItsOwnEdgeThroughLatencyJitterAndDrift) {
+  for (const double drift : {-100.0, 100.0}) {
+    Stream st;
+    st.drift_ppm = drift;
+    StrobeMatcher m;
+    Truth truth;
+    const auto out = run(st, m, truth);
+    ASSERT_EQ(out.size(), static_cast<std::size_t>(st.samples));
+    for (std::size_t i = 0; i < out.size(); ++i) {
+      ASSERT_EQ(out[i].t_strobe_ns, instant_of(truth, out[i])) << "sample " << i;
+      if (i > 0) {
+        ASSERT_EQ(out[i].counter, out[i - 1].counter + 1) << "order kept";
+      }
+    }
+    EXPECT_EQ(m.matched(), static_cast<std::uint64_t>(st.samples));
+    EXPECT_EQ(m.unmatched(), 0u);
+    EXPECT_EQ(m.relocks(), 0u);
+    EXPECT_NEAR(m.period_ns(), st.period_ns * (1.0 + drift * 1e-6), 1.0);
+    EXPECT_LT(m.pending(), 1u);
+  }
+}
+
+TEST(StrobeMatcher, LatencyLongerThanAPeriodNeedsTheHint) {
+  Stream st;
+  st.latency_ns = 3.3e6;  // more than one 2.5 ms period
+  st.jitter_ns = 0.8e6;
+  {
+    StrobeMatcher m({.latency_hint_s = 3.0e-3});
+    Truth truth;
+    const auto out = run(st, m, truth);
+    for (const auto& s : out) ASSERT_EQ(s.t_strobe_ns, instant_of(truth, s));
+    EXPECT_EQ(m.unmatched(), 0u);
+  }
+  {
+    // Without the hint every sample is matched one edge late: that is what the calibration
+    // run is for (docs/timing.md), and why the latency is part of the bench config.
+    StrobeMatcher m;
+    Truth truth;
+    const auto out = run(st, m, truth);
+    const auto late = std::count_if(out.begin(), out.end(), [&](const RateSample& s) {
+      return s.t_strobe_ns > instant_of(truth, s);
+    });
+    EXPECT_GT(late, st.samples / 2);
+  }
+}
+
+TEST(StrobeMatcher, LostSamplesAndMissedEdgesLeaveTheRestMatched) {
+  Stream st;
+  for (int k = 100; k < 3900; k += 97) st.lost_samples.insert(k);
+  for (int k = 150; k < 3900; k += 89) st.missed_edges.insert(k);
+  st.missed_edges.insert(2000);
+  st.missed_edges.insert(2001);  // two in a row
+  StrobeMatcher m;
+  Truth truth;
+  const auto out = run(st, m, truth);
+  ASSERT_EQ(out.size(), st.samples - st.lost_samples.size());
+  std::size_t unmatched = 0;
+  for (const auto& s : out) {
+    const int k = static_cast<int>(s.rate_dps[0]);
+    if (st.missed_edges.count(k)) {
+      EXPECT_EQ(s.t_strobe_ns, -1) << "sample " << k << " has no edge";
+      ++unmatched;
+    } else {
+      ASSERT_EQ(s.t_strobe_ns, instant_of(truth, s)) << "sample " << k;
+    }
+  }
+  EXPECT_EQ(m.unmatched(), unmatched);
+  EXPECT_EQ(m.relocks(), 0u);
+}
+
+TEST(StrobeMatcher, CounterResetRelocks) {
+  Stream st;
+  st.reset_at = 2000;  // the device restarted: 40 periods of silence, counter +1 only
+  StrobeMatcher m;
+  Truth truth;
+  const auto out = run(st, m, truth);
+  ASSERT_EQ(out.size(), static_cast<std::size_t>(st.samples));
+  EXPECT_GE(m.relocks(), 1u);
+  for (const auto& s : out) {
+    const int k = static_cast<int>(s.rate_dps[0]);
+    if (k < 1990 || k > 2010) {
+      ASSERT_EQ(s.t_strobe_ns, instant_of(truth, s)) << "sample " << k;
+    }
+    if (s.t_strobe_ns >= 0) {
+      ASSERT_EQ(s.t_strobe_ns, instant_of(truth, s)) << "never a wrong edge";
+    }
+  }
+}
+
+TEST(StrobeMatcher, EdgesSeenAfterTheirSampleAreWaitedFor) {
+  Stream st;
+  st.edge_delivery_ns = 3.0e6;  // the GPIO thread hands edges over after the frame has come
+  StrobeMatcher m;
+  Truth truth;
+  const auto out = run(st, m, truth);
+  ASSERT_EQ(out.size(), static_cast<std::size_t>(st.samples));
+  for (const auto& s : out) ASSERT_EQ(s.t_strobe_ns, instant_of(truth, s));
+}
+
+TEST(StrobeMatcher, WithoutEdgesSamplesComeOutUnmatched) {
+  StrobeMatcher m({.hold_s = 0.05});
+  std::vector<RateSample> out;
+  for (std::uint32_t k = 0; k < 100; ++k) {
+    RateSample s;
+    s.counter = k;
+    s.t_host_before_ns = 1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000;
+    m.add_sample(s);
+    m.take(out);
+  }
+  // Held for hold_s of newer arrivals (20 samples), then let go without a strobe.
+  EXPECT_GT(out.size(), 70u);
+  EXPECT_LT(out.size(), 90u);
+  m.finish();
+  m.take(out);
+  ASSERT_EQ(out.size(), 100u);
+  for (const auto& s : out) EXPECT_EQ(s.t_strobe_ns, -1);
+  EXPECT_EQ(m.unmatched(), 100u);
+}
+
+}  // namespace
+}  // namespace sweepbench::drivers
