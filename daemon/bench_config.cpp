@@ -1,5 +1,6 @@
 #include "daemon/bench_config.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -170,12 +171,59 @@ TableConfig parse_table(const Reader& r, const Json& j, const std::string& base,
   return c;
 }
 
+GpioBenchConfig parse_gpio(const Reader& r, const Json& j, const Json& ep) {
+  r.expect_object(j, "gpio",
+                  {"backend", "chip", "lines", "socket_path", "estop", "estop_active_low",
+                   "imu_strobe", "strobe_offset_s"});
+  GpioBenchConfig c;
+  const std::string& backend = r.string(r.required(j, "gpio", "backend"), "gpio.backend");
+  if (backend == "libgpiod") {
+    c.backend = GpioBenchConfig::Backend::libgpiod;
+  } else if (backend == "sim") {
+    c.backend = GpioBenchConfig::Backend::sim;
+  } else {
+    r.fail("gpio.backend", "'" + backend + "' is not libgpiod or sim");
+  }
+  if (const Json* v = Reader::optional(j, "estop")) c.estop = r.boolean(*v, "gpio.estop");
+  if (const Json* v = Reader::optional(j, "imu_strobe"))
+    c.imu_strobe = r.boolean(*v, "gpio.imu_strobe");
+  if (const Json* v = Reader::optional(j, "estop_active_low"))
+    c.lines.estop_active_low = r.boolean(*v, "gpio.estop_active_low");
+  if (const Json* v = Reader::optional(j, "strobe_offset_s")) {
+    c.strobe_offset_s = r.number(*v, "gpio.strobe_offset_s");
+    if (std::abs(c.strobe_offset_s) > 0.1) r.fail("gpio.strobe_offset_s", "must be in [-0.1, 0.1] s");
+  }
+  if (c.backend == GpioBenchConfig::Backend::sim) {
+    for (const char* k : {"chip", "lines"})
+      if (Reader::optional(j, k)) r.fail(key_path("gpio", k), "not used by the sim backend");
+    c.lines.sim_socket_path = string_or_endpoint(r, j, "gpio", "socket_path", ep, "gpio_socket");
+    return c;
+  }
+  if (Reader::optional(j, "socket_path"))
+    r.fail("gpio.socket_path", "only for the sim backend");
+  if (const Json* v = Reader::optional(j, "chip")) c.lines.chip_path = r.string(*v, "gpio.chip");
+  const Json& lines = r.required(j, "gpio", "lines");
+  r.expect_object(lines, "gpio.lines", {"estop", "imu_strobe", "table_enable"});
+  auto offset = [&](const char* k, bool needed) {
+    const Json* v = Reader::optional(lines, k);
+    if (!v) {
+      if (needed) r.fail(key_path("gpio.lines", k), "missing (the bench uses this input)");
+      return -1;
+    }
+    return static_cast<int>(r.unsigned_integer(*v, key_path("gpio.lines", k), 1023));
+  };
+  c.lines.estop_offset = offset("estop", c.estop);
+  c.lines.imu_strobe_offset = offset("imu_strobe", c.imu_strobe);
+  c.lines.table_enable_offset = offset("table_enable", false);
+  return c;
+}
+
 }  // namespace
 
 BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
                                const std::string& context, const std::string& endpoints_file) {
   const Reader r(context);
-  r.expect_object(j, "", {"name", "data_dir", "from_endpoints", "imu", "adc", "table"});
+  r.expect_object(j, "", {"name", "data_dir", "from_endpoints", "imu", "adc", "table", "gpio"});
   BenchConfig c;
   c.name = r.string(r.required(j, "", "name"), "name");
   c.data_dir = Reader::optional(j, "data_dir")
@@ -193,6 +241,7 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   if (const Json* v = Reader::optional(j, "adc")) c.adc = parse_adc(r, *v, endpoints);
   if (const Json* v = Reader::optional(j, "table"))
     c.table = parse_table(r, *v, base_dir, endpoints);
+  if (const Json* v = Reader::optional(j, "gpio")) c.gpio = parse_gpio(r, *v, endpoints);
   return c;
 }
 
@@ -238,6 +287,26 @@ Json to_json(const BenchConfig& c) {
   if (c.table) {
     j["table"] = {{"modbus_tcp", {{"host", c.table->host}, {"port", c.table->port}}},
                   {"register_map", c.table->register_map_file}};
+  }
+  if (c.gpio) {
+    const auto& g = *c.gpio;
+    Json gj = {{"estop", g.estop},
+               {"estop_active_low", g.lines.estop_active_low},
+               {"imu_strobe", g.imu_strobe},
+               {"strobe_offset_s", g.strobe_offset_s}};
+    if (g.backend == GpioBenchConfig::Backend::sim) {
+      gj["backend"] = "sim";
+      gj["socket_path"] = g.lines.sim_socket_path;
+    } else {
+      gj["backend"] = "libgpiod";
+      gj["chip"] = g.lines.chip_path;
+      Json lines = Json::object();
+      if (g.lines.estop_offset >= 0) lines["estop"] = g.lines.estop_offset;
+      if (g.lines.imu_strobe_offset >= 0) lines["imu_strobe"] = g.lines.imu_strobe_offset;
+      if (g.lines.table_enable_offset >= 0) lines["table_enable"] = g.lines.table_enable_offset;
+      gj["lines"] = lines;
+    }
+    j["gpio"] = gj;
   }
   return j;
 }

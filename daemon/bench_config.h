@@ -27,11 +27,24 @@
 //     "table": {                                   // optional: the table over Modbus TCP
 //       "modbus_tcp": {"host": "127.0.0.1", "port": 502},
 //       "register_map": "config/tables/generic.json"
-//     }
+//     },
+//     "gpio": {                                    // optional: e-stop and IMU strobe inputs
+//       "backend": "libgpiod" | "sim",
+//       "chip": "/dev/gpiochip0",                  // libgpiod
+//       "lines": {"estop": 17, "imu_strobe": 27, "table_enable": 22},  // libgpiod offsets
+//       "socket_path": "/tmp/bench/gpio.sock",     // sim: benchsim's GPIO socket
+//       "estop": true,                             // the e-stop input stops the table
+//       "estop_active_low": true,
+//       "imu_strobe": true,                        // IMU samples timed by their strobe edge
+//       "strobe_offset_s": 0.0                     // strobe edge minus sample instant (the IMU's
+//     }                                            //   declared convention), subtracted
 //   }
 // Relative file names resolve against the config file's folder, then the source tree.
-// Only the serial path, the CAN socket path, the ADC paths and the Modbus address may come from
-// the endpoints file; anything given in the config wins over it.
+// Only the serial path, the CAN socket path, the ADC paths, the Modbus address and the sim GPIO
+// socket may come from the endpoints file; anything given in the config wins over it.
+// With a strobe, imu.latency_s is not subtracted from the IMU's times (the edge marks the
+// sample instant); it tells the strobe matcher the least delay from edge to frame
+// (drivers/strobe_matcher.h).
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -39,6 +52,7 @@
 #include <string>
 
 #include "drivers/can_transport.h"
+#include "drivers/gpio_lines.h"
 #include "drivers/iio_adc_driver.h"
 #include "drivers/imu_serial_driver.h"
 
@@ -66,6 +80,15 @@ struct TableConfig {
   std::string register_map_file;  // resolved
 };
 
+struct GpioBenchConfig {
+  enum class Backend { libgpiod, sim };
+  Backend backend = Backend::libgpiod;
+  drivers::GpioConfig lines;  // chip and offsets (libgpiod) or socket (sim)
+  bool estop = true;
+  bool imu_strobe = true;
+  double strobe_offset_s = 0.0;
+};
+
 struct BenchConfig {
   std::string name;
   std::string file;  // where it was read from ("" when parsed from memory)
@@ -73,6 +96,7 @@ struct BenchConfig {
   ImuConfig imu;
   std::optional<AdcConfig> adc;
   std::optional<TableConfig> table;
+  std::optional<GpioBenchConfig> gpio;
 };
 
 // endpoints_file, if not empty, replaces the config's "from_endpoints".

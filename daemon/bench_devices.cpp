@@ -28,4 +28,10 @@ drivers::TableDriverConfig table_driver_config(const TableConfig& t) {
   return tc;
 }
 
+std::unique_ptr<drivers::GpioLines> make_gpio(const GpioBenchConfig& config) {
+  if (config.backend == GpioBenchConfig::Backend::sim)
+    return std::make_unique<drivers::SimGpio>(config.lines);
+  return std::make_unique<drivers::LibgpiodGpio>(config.lines);
+}
+
 }  // namespace sweepbench::daemon

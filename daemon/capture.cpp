@@ -6,10 +6,13 @@
 #include <atomic>
 #include <chrono>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <thread>
 
 #include "daemon/bench_devices.h"
+#include "daemon/imu_timing.h"
+#include "drivers/gpio_estop_guard.h"
 #include "drivers/imu_can_driver.h"
 #include "drivers/table_driver.h"
 
@@ -62,6 +65,8 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   } else if (bench.table) {
     result.notes.push_back("no --sweep: the table is not commanded (streams only)");
   }
+  std::unique_ptr<drivers::GpioLines> gpio;
+  if (bench.gpio) gpio = make_gpio(*bench.gpio);
   for (const auto& n : result.notes) log(n);
 
   // Configure everything before anything moves: a bad path fails here, table untouched.
@@ -71,6 +76,11 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   check(imu->configure());
   if (adc) check(adc->configure());
   if (table) check(table->configure());
+  if (gpio) check(gpio->configure());
+  // The e-stop input stops the table straight from the GPIO event thread.
+  std::optional<drivers::EstopGuard> estop;
+  if (gpio && table && bench.gpio->estop) estop.emplace(*gpio, *table);
+  const bool strobed = gpio && bench.gpio->imu_strobe;
 
   std::vector<Recorder::StreamInfo> streams;
   streams.push_back({"imu",
@@ -78,7 +88,9 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
                      {{"device", "imu"},
                       {"quantity", "rate_dps"},
                       {"sensitive_axis", std::string(1, "xyz"[bench.imu.sensitive_axis])},
-                      {"latency_s", bench.imu.latency_s}}});
+                      {"latency_s", bench.imu.latency_s},
+                      {"time_basis", strobed ? "strobe" : "arrival"},
+                      {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0}}});
   if (adc)
     streams.push_back({"adc",
                        RecordKind::angle,
@@ -107,6 +119,7 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
       streams, options.recorder);
   recorder.event("capture_start", {{"seconds", options.seconds}});
 
+  ImuSampleSource imu_source(*imu, gpio.get(), strobed, bench.imu.latency_s);
   std::atomic<bool> stream_lost{false};
   imu->set_on_stream_lost([&](drivers::IoStatus status, const std::string& message) {
     stream_lost = true;
@@ -124,6 +137,7 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
 
   // From here on, every exit path stops the table (the drivers' destructors do too).
   try {
+    if (gpio) check(gpio->activate());  // first, so the first samples find their edges
     check(imu->activate());
     if (adc) check(adc->activate());
     if (table) {
@@ -142,14 +156,16 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
       recorder.event("sweep_started", capture["sweep"]);
     }
 
-    std::vector<RateSample> rate_buf(4096);
+    std::vector<RateSample> rate_buf;
     std::vector<AngleSample> angle_buf(8192);
-    auto drain = [&]() {
+    auto drain = [&](bool final = false) {
+      if (final)
+        imu_source.finish(rate_buf);
+      else
+        imu_source.pop(rate_buf);
+      recorder.stream("imu").append(rate_buf.data(), rate_buf.size());
+      result.imu_samples += rate_buf.size();
       std::size_t n;
-      while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) {
-        recorder.stream("imu").append(rate_buf.data(), n);
-        result.imu_samples += n;
-      }
       if (adc) {
         while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) {
           recorder.stream("adc").append(angle_buf.data(), n);
@@ -164,6 +180,16 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
     while (std::chrono::steady_clock::now() < end) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
       drain();
+      if (estop && estop->trips() > 0) {
+        // The guard has already stopped the table from the GPIO thread; the capture ends.
+        result.estop = true;
+        recorder.event("estop", {{"edge_to_callback_ns", estop->last_delivery_ns()},
+                                 {"edge_to_table_ack_ns", estop->last_ack_ns()},
+                                 {"failures", estop->failures()},
+                                 {"error", estop->last_error()}});
+        log("e-stop: table stopped, capture ended");
+        break;
+      }
       if (stream_lost && table && !table_stopped_for_loss) {
         // DESIGN.md: the table stops when the IMU stream is lost.
         table_stopped_for_loss = true;
@@ -181,11 +207,13 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
     }
     imu->deactivate();
     if (adc) adc->deactivate();
-    drain();
+    drain(true);
+    if (gpio) gpio->deactivate();
   } catch (...) {
     if (table) (void)table->stop();
     imu->deactivate();
     if (adc) adc->deactivate();
+    if (gpio) gpio->deactivate();
     recorder.event("capture_failed");
     recorder.flush();
     throw;
@@ -196,6 +224,13 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   result.counters.push_back({"imu", imu->counters()});
   if (adc) result.counters.push_back({"adc", adc->counters()});
   if (table) result.counters.push_back({"table", table->counters()});
+  if (gpio) result.counters.push_back({"gpio", gpio->counters()});
+  if (imu_source.strobed()) {
+    std::vector<std::pair<std::string, std::uint64_t>> c;
+    for (const char* k : {"matched", "unmatched", "relocks", "edges"})
+      c.emplace_back(k, imu_source.counters()[k].get<std::uint64_t>());
+    result.counters.push_back({"strobe", c});
+  }
   rusage usage1{};
   getrusage(RUSAGE_SELF, &usage1);
   result.cpu_user_s = cpu_seconds(usage1.ru_utime) - cpu_seconds(usage0.ru_utime);

@@ -48,6 +48,7 @@ struct CaptureResult {
   std::vector<DeviceCounters> counters;
   bool table_used = false;
   bool stream_lost = false;  // the IMU stream was lost at least once (table stopped then)
+  bool estop = false;        // the e-stop input tripped: table stopped, capture ended early
   std::vector<std::string> notes;
   double cpu_user_s = 0.0;  // of this process over the capture (getrusage)
   double cpu_system_s = 0.0;

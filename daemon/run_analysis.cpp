@@ -25,13 +25,14 @@ nlohmann::json read_config(const std::string& run_dir) {
   }
 }
 
-// Lays (index, t, value) on the fitted clock's grid. index must be non-decreasing within the
-// used range (the caller passes one clock segment).
+// Lays (index, value) on the clock fitted to (fit_index, fit_t): the samples whose time is
+// known (all of them, or those with a strobe edge). index is increasing.
 GriddedStream grid(const std::string& path, const std::vector<double>& index,
-                   const std::vector<double>& t_s, const std::vector<double>& value,
-                   dsp::DelayModel model, std::vector<std::string>& notes) {
-  if (index.size() < 16)
-    throw InputError(path + ": only " + std::to_string(index.size()) + " samples");
+                   const std::vector<double>& value, const std::vector<double>& fit_index,
+                   const std::vector<double>& t_s, dsp::DelayModel model,
+                   std::vector<std::string>& notes) {
+  if (fit_index.size() < 16)
+    throw InputError(path + ": only " + std::to_string(fit_index.size()) + " timed samples");
   dsp::ClockFitOptions o;
   o.delay_model = model;
   // Indexed by the device's own counter (or slot from its timestamps), the device clock is
@@ -40,34 +41,39 @@ GriddedStream grid(const std::string& path, const std::vector<double>& index,
   o.detect_steps = false;
   dsp::ClockFit fit;
   try {
-    fit = dsp::fit_clock(index, t_s, o);
+    fit = dsp::fit_clock(fit_index, t_s, o);
   } catch (const std::invalid_argument& e) {
     throw InputError(path + ": clock fit: " + e.what());
   }
   // After a counter reset the index restarts: keep the primary (longest) segment only.
-  std::size_t first = 0, count = index.size();
+  std::size_t first = 0, count = fit_index.size();
   if (fit.segments.size() > 1) {
     const auto& seg = fit.segments[fit.primary_segment];
     first = seg.first;
     count = seg.count;
     notes.push_back(path + ": " + std::to_string(fit.segments.size()) +
                     " clock segments (counter reset or time jump); using the longest, " +
-                    std::to_string(count) + " of " + std::to_string(index.size()) + " samples");
+                    std::to_string(count) + " of " + std::to_string(fit_index.size()) +
+                    " samples");
   }
-  const double i0 = index[first];
-  const double i1 = index[first + count - 1];
+  const double i0 = fit_index[first];
+  const double i1 = fit_index[first + count - 1];
   GriddedStream out;
   const dsp::ClockLine& line = fit.segments.size() > 1 ? fit.segments[fit.primary_segment].line
                                                        : static_cast<const dsp::ClockLine&>(fit);
   out.grid = {line.time_s(i0), line.period_s};
   out.values.assign(static_cast<std::size_t>(i1 - i0) + 1,
                     std::numeric_limits<double>::quiet_NaN());
-  for (std::size_t k = first; k < first + count; ++k)
+  std::size_t placed = 0;
+  for (std::size_t k = 0; k < index.size(); ++k) {
+    if (index[k] < i0 || index[k] > i1) continue;
     out.values[static_cast<std::size_t>(index[k] - i0)] = value[k];
+    ++placed;
+  }
   StreamSummary& s = out.summary;
   s.path = path;
-  s.samples = count;
-  s.lost = out.values.size() - count;
+  s.samples = placed;
+  s.lost = out.values.size() - placed;
   s.period_s = line.period_s;
   s.rate_hz = 1.0 / line.period_s;
   s.jitter_s = line.jitter_s;
@@ -135,24 +141,37 @@ RunStreams load_run_streams(const std::string& run_dir) {
       return static_cast<double>(ns - origin_ns) * 1e-9 - latency_s;
     };
 
-    const bool all_strobe = std::all_of(imu.samples.begin(), imu.samples.end(),
-                                        [](const auto& s) { return s.t_strobe_ns >= 0; });
+    // The time basis, best first: strobe edges (the sample instants themselves; the few
+    // samples whose edge was missed are placed by the clock the others give), kernel receive
+    // times, host read times. Arrival times carry the transport latency (imu.latency_s).
+    const auto strobed = static_cast<std::size_t>(std::count_if(
+        imu.samples.begin(), imu.samples.end(), [](const auto& s) { return s.t_strobe_ns >= 0; }));
+    const bool use_strobe = strobed >= 16 && strobed * 100 >= imu.samples.size() * 99;
     const bool all_kernel = std::all_of(imu.samples.begin(), imu.samples.end(),
                                         [](const auto& s) { return s.t_kernel_ns >= 0; });
-    out.time_source_response = all_strobe ? "strobe" : all_kernel ? "kernel" : "host_arrival";
-    std::vector<double> index, t, v;
+    out.time_source_response = use_strobe ? "strobe" : all_kernel ? "kernel" : "host_arrival";
+    if (strobed > 0 && !use_strobe)
+      out.notes.push_back(imu_path + ": only " + std::to_string(strobed) + " of " +
+                          std::to_string(imu.samples.size()) +
+                          " samples have a strobe edge; timed by their arrival instead");
+    const double strobe_offset_s = imu_desc.value("strobe_offset_s", 0.0);
+    std::vector<double> index, v, fit_index, t;
     index.reserve(imu.samples.size());
     for (const auto& s : imu.samples) {
-      const std::int64_t ns = all_strobe   ? s.t_strobe_ns
-                              : all_kernel ? s.t_kernel_ns
-                                           : s.t_host_before_ns;
       index.push_back(static_cast<double>(s.counter));
-      t.push_back(to_s(ns, imu_latency_s));
       v.push_back(s.rate_dps[axis]);
+      if (use_strobe) {
+        if (s.t_strobe_ns < 0) continue;
+        fit_index.push_back(index.back());
+        t.push_back(to_s(s.t_strobe_ns, strobe_offset_s));
+      } else {
+        fit_index.push_back(index.back());
+        t.push_back(to_s(all_kernel ? s.t_kernel_ns : s.t_host_before_ns, imu_latency_s));
+      }
     }
     out.response =
-        grid(imu_path, index, t, v,
-             all_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
+        grid(imu_path, index, v, fit_index, t,
+             use_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
 
     const bool adc_ts = std::all_of(adc.samples.begin(), adc.samples.end(),
                                     [](const auto& s) { return s.t_device_ns >= 0; });
@@ -166,7 +185,7 @@ RunStreams load_run_streams(const std::string& run_dir) {
       v.push_back(s.angle_deg);
     }
     out.reference =
-        grid(adc_path, index, t, v,
+        grid(adc_path, index, v, index, t,
              adc_ts ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
   } catch (const nlohmann::json::exception& e) {
     throw InputError(run_dir + "/config.json: " + e.what());

@@ -2,11 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 namespace sweepbench::drivers {
 
 namespace {
 constexpr std::size_t kMaxEdgesUnlocked = 4096;  // edges kept while no sample has locked
+constexpr std::size_t kLockWindow = 8;           // samples that bound a new lock
 }  // namespace
 
 StrobeMatcher::StrobeMatcher(StrobeMatcherOptions options) : options_(options) {
@@ -14,7 +16,10 @@ StrobeMatcher::StrobeMatcher(StrobeMatcherOptions options) : options_(options) {
 }
 
 std::int64_t StrobeMatcher::arrival_ns(const RateSample& s) {
-  return s.t_kernel_ns >= 0 ? s.t_kernel_ns : s.t_host_before_ns;
+  // A time surely after the sample was taken: the kernel's receive stamp, else the end of the
+  // read() that delivered it.
+  if (s.t_kernel_ns >= 0) return s.t_kernel_ns;
+  return s.t_host_after_ns >= 0 ? s.t_host_after_ns : s.t_host_before_ns;
 }
 
 void StrobeMatcher::add_edge(std::int64_t t_ns) {
@@ -74,6 +79,38 @@ void StrobeMatcher::emit_front(std::int64_t t_strobe_ns) {
   ready_.push_back(s);
 }
 
+bool StrobeMatcher::try_lock(bool expired) {
+  // Each sample j bounds the lock from above: its own edge lies at or before A_j - hint, so it
+  // is no later than the latest edge there. The least bound over a few samples is the lock as
+  // soon as one of them came within a period of the least latency (a frame that sat in a
+  // buffer, or whose own edge came before we listened, only gives a looser bound).
+  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
+  const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
+  const std::size_t window = std::min<std::size_t>(kLockWindow, pending_.size());
+  std::optional<std::int64_t> lock;
+  for (std::size_t j = 0; j < window; ++j) {
+    const RateSample& s = pending_[j];
+    const std::int64_t target = arrival_ns(s) - hint_ns;
+    // Every edge up to the target has been seen once a later one has (edges come in order).
+    if (edges_.back().t_ns <= target) {
+      if (!expired) return false;
+      continue;
+    }
+    auto it = std::upper_bound(edges_.begin(), edges_.end(), target,
+                               [](std::int64_t t, const Edge& e) { return t < e.t_ns; });
+    if (it == edges_.begin()) continue;  // the sample predates every edge seen
+    --it;
+    if (arrival_ns(s) - it->t_ns > max_ns) continue;  // no edge near it (strobe not running)
+    const std::int64_t bound = it->index - static_cast<std::int64_t>(s.counter);
+    lock = lock ? std::min(*lock, bound) : bound;
+  }
+  if (window < kLockWindow && !expired) return false;  // wait for a few more samples
+  if (!lock) return false;
+  lock_ = *lock;
+  locked_ = true;
+  return true;
+}
+
 bool StrobeMatcher::decide_front(bool final) {
   const RateSample& s = pending_.front();
   const std::int64_t a = arrival_ns(s);
@@ -84,49 +121,35 @@ bool StrobeMatcher::decide_front(bool final) {
     emit_front(-1);
     return true;
   }
-  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
   const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
   for (int attempt = 0; attempt < 2; ++attempt) {
-    if (!locked_) {
-      const std::int64_t target = a - hint_ns;
-      // Every edge up to the target has been seen once a later one has (edges come in order).
-      if (edges_.back().t_ns <= target && !expired) return false;
-      auto it = std::upper_bound(edges_.begin(), edges_.end(), target,
-                                 [](std::int64_t t, const Edge& e) { return t < e.t_ns; });
-      if (it == edges_.begin()) {  // the sample predates every edge seen
-        emit_front(-1);
-        return true;
-      }
-      --it;
-      if (a - it->t_ns > max_ns) {  // no edge near this sample (strobe not running then)
-        emit_front(-1);
-        return true;
-      }
-      lock_ = it->index - static_cast<std::int64_t>(s.counter);
-      locked_ = true;
+    if (!locked_ && !try_lock(expired)) {
+      if (!expired) return false;
+      emit_front(-1);  // no edge fits it
+      return true;
     }
     const std::int64_t want = static_cast<std::int64_t>(s.counter) + lock_;
-    last_want_ = want;
     if (edges_.back().index < want) {
       if (!expired) return false;
       emit_front(-1);  // its edge never came
       return true;
     }
-    const Edge* e = find(want);
-    if (e != nullptr) {
+    last_want_ = want;
+    if (const Edge* e = find(want)) {
       const std::int64_t delay = a - e->t_ns;
       if (delay >= 0 && delay <= max_ns) {
         emit_front(e->t_ns);
         return true;
       }
-    } else if (want > edges_.front().index) {
-      // No edge of that number: missed (strobe ring full, a glitch) if the number's instant,
-      // from the edge before it, fits the sample's arrival; otherwise the lock is wrong.
+    } else {
+      // No edge of that number: missed (strobe ring full, a glitch, or before we listened) if
+      // the number's instant, from the nearest edge, fits the sample's arrival; otherwise the
+      // lock is wrong.
       auto next = std::lower_bound(edges_.begin(), edges_.end(), want,
                                    [](const Edge& x, std::int64_t i) { return x.index < i; });
-      const Edge& before = *(next - 1);
-      const double expected_ns = static_cast<double>(before.t_ns) +
-                                 static_cast<double>(want - before.index) * period_ns_;
+      const Edge& near = next == edges_.begin() ? *next : *(next - 1);
+      const double expected_ns = static_cast<double>(near.t_ns) +
+                                 static_cast<double>(want - near.index) * period_ns_;
       const double delay = static_cast<double>(a) - expected_ns;
       if (delay >= -0.5 * period_ns_ && delay <= static_cast<double>(max_ns)) {
         emit_front(-1);

@@ -4,9 +4,10 @@
 // A strobe edge carries no sample number, so the match is by order: edges are numbered by their
 // spacing (the strobe period, learnt from the first edges; a gap of two periods is a missed edge),
 // samples by their unwrapped counter, and the two numberings differ by a constant `lock` once
-// found. The lock is taken at a sample's arrival A (kernel time if there is one, else the host
-// read time): its edge is the latest one at or before A - latency_hint_s. That is right when
-// the least transport latency lies within one strobe period above the hint (the bench config's
+// found. The lock is taken from the arrivals A (kernel time if there is one, else the end of
+// the host read) of a few samples: each one's edge is at or before A - latency_hint_s, and the
+// tightest of those bounds is the lock. That is right when the least transport latency lies
+// within one strobe period above the hint (the bench config's
 // known latency; calibrated, docs/timing.md). A sample whose edge would come after its arrival,
 // or lie more than max_delay_s before it, shows the lock is wrong (a counter reset, edges lost
 // in a burst): the matcher locks again and counts it.
@@ -63,6 +64,7 @@ class StrobeMatcher {
   void number_edge(std::int64_t t_ns);
   // Decides the front sample if it can be; false if it must wait.
   bool decide_front(bool final);
+  bool try_lock(bool expired);
   void emit_front(std::int64_t t_strobe_ns);
   const Edge* find(std::int64_t index) const;
 

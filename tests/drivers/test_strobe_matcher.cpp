@@ -175,6 +175,50 @@ TEST(StrobeMatcher, CounterResetRelocks) {
   }
 }
 
+TEST(StrobeMatcher, AStartBeforeWeListenedCostsOnlyThoseSamples) {
+  // The GPIO connects after the IMU: the first samples' edges were never seen, and they sat in
+  // the socket buffer, arriving several periods late, together.
+  Stream st;
+  st.missed_edges = {0, 1, 2};
+  st.lost_samples = {};
+  StrobeMatcher m;
+  Truth truth;
+  const auto out = run(st, m, truth);
+  // And again with the first four samples buffered: all arrive at once, 11 ms after the first
+  // sample instant, and the edges of the first three were missed.
+  StrobeMatcher m2;
+  Truth truth2;
+  std::vector<RateSample> out2;
+  {
+    std::vector<RateSample> samples;
+    for (int k = 0; k < 400; ++k) {
+      RateSample s;
+      s.counter = 100 + static_cast<std::uint32_t>(k);
+      const std::int64_t instant = 1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000;
+      truth2.sample_instant_ns.push_back(instant);
+      s.t_host_before_ns = k < 4 ? 1'000'000'000 + 11'000'000 : instant + 1'000'000 + k % 3 * 100'000;
+      s.t_host_after_ns = s.t_host_before_ns + 10'000;
+      s.rate_dps[0] = k;
+      samples.push_back(s);
+    }
+    for (int k = 3; k < 420; ++k) m2.add_edge(1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000);
+    for (const auto& s : samples) m2.add_sample(s);
+    m2.finish();
+    m2.take(out2);
+  }
+  for (const auto& s : out) {
+    const int k = static_cast<int>(s.rate_dps[0]);
+    ASSERT_EQ(s.t_strobe_ns, k < 3 ? -1 : instant_of(truth, s)) << "sample " << k;
+  }
+  ASSERT_EQ(out2.size(), 400u);
+  for (const auto& s : out2) {
+    const int k = static_cast<int>(s.rate_dps[0]);
+    ASSERT_EQ(s.t_strobe_ns, k < 3 ? -1 : instant_of(truth2, s)) << "buffered start, sample " << k;
+  }
+  EXPECT_EQ(m.relocks() + m2.relocks(), 0u);
+  EXPECT_EQ(m2.unmatched(), 3u);
+}
+
 TEST(StrobeMatcher, EdgesSeenAfterTheirSampleAreWaitedFor) {
   Stream st;
   st.edge_delivery_ns = 3.0e6;  // the GPIO thread hands edges over after the frame has come

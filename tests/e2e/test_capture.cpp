@@ -6,7 +6,12 @@
 // Phase: the IMU clock is fitted to arrival times with the one-sided (lower envelope) model,
 // so model time = sample time + the *minimum* transport latency, while truth carries the mean
 // (latency_s = 1 ms, jitter +-0.2 ms uniform): a lead of up to jitter_s = 0.2 ms is expected,
-// i.e. 360 * f * 0.2e-3 deg (2.5 deg at 35 Hz). We allow 360 * f * 0.3e-3 + 0.3 deg.
+// i.e. 360 * f * 0.2e-3 deg (2.5 deg at 35 Hz); on a loaded machine benchsim's sender runs
+// late too, which shows as a lag (measured down to -0.31 ms). We allow 360 * f * 0.6e-3 +
+// 0.3 deg: this checks the arrival path is sane, not accurate; the strobe is for accuracy.
+// With the strobe (benchsim's GPIO, bench configs *-strobe.json) each sample is timed by its
+// own edge: the phase is the IMU's alone (truth.json "imu_points", no transport latency) and
+// must meet the accuracy suite's 0.1 deg.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -21,8 +26,8 @@ namespace {
 using sweepbench::sim::testing::LiveBenchsim;
 using sweepbench::sim::testing::ScratchDir;
 
-nlohmann::json scenario() {
-  return nlohmann::json::parse(R"({
+nlohmann::json scenario(bool strobe) {
+  auto j = nlohmann::json::parse(R"({
     "name": "capture-e2e", "seed": 7,
     "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
               "preroll_s": 1.0, "postroll_s": 0.5},
@@ -35,6 +40,11 @@ nlohmann::json scenario() {
             "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
     "transports": {"imu_can": {}, "iio": {}}
   })");
+  if (strobe) {
+    j["transports"]["gpio"] = nlohmann::json::object();
+    j["gpio"] = {{"imu_strobe", true}};
+  }
+  return j;
 }
 
 double interpolate(const nlohmann::json& points, double f, const char* key) {
@@ -55,8 +65,9 @@ int run(const std::string& command) {
 class CaptureEndToEnd : public ::testing::TestWithParam<const char*> {};
 
 TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
+  const bool strobe = std::string(GetParam()).find("strobe") != std::string::npos;
   ScratchDir dir;
-  LiveBenchsim bench(scenario().dump(), dir);
+  LiveBenchsim bench(scenario(strobe).dump(), dir);
   const std::string sweepbench = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
   const std::string config = std::string(SWEEPBENCH_SOURCE_DIR) + "/config/benches/" + GetParam();
   const std::string run_dir = (dir.path() / "run").string();
@@ -71,22 +82,31 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   EXPECT_EQ(cap["counters"]["imu"]["overruns"], 0);
   EXPECT_EQ(cap["counters"]["adc"]["overruns"], 0);
   EXPECT_GT(cap["imu_samples"].get<int>(), 2000);
+  if (strobe) {
+    // Only the first samples may lack an edge: their edges can precede the GPIO connection.
+    const auto& c = cap["counters"]["strobe"];
+    EXPECT_LE(c["unmatched"].get<int>(), 3) << cap["counters"].dump();
+    EXPECT_EQ(c["relocks"], 0);
+    EXPECT_EQ(c["matched"].get<int>() + c["unmatched"].get<int>(), cap["imu_samples"].get<int>());
+  }
 
   ASSERT_EQ(run(sweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
   const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
   EXPECT_TRUE(std::filesystem::exists(run_dir + "/bode.csv"));
   const auto truth =
       nlohmann::json::parse(std::ifstream(bench.endpoints()["truth"].get<std::string>()));
+  const auto& truth_points = truth[strobe ? "imu_points" : "points"];
   double max_mag = 0, max_phase_excess = 0, phase_err_at_30 = 0;
   int checked = 0;
   for (const auto& p : report["points"]) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
-    const double mag_err = p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db");
+    const double mag_err = p["mag_db"].get<double>() - interpolate(truth_points, f, "mag_db");
     const double phase_err =
-        p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+        p["phase_deg"].get<double>() - interpolate(truth_points, f, "phase_deg");
     max_mag = std::max(max_mag, std::abs(mag_err));
-    max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - (360 * f * 0.3e-3 + 0.3));
+    const double phase_bound_deg = strobe ? 0.1 : 360 * f * 0.6e-3 + 0.3;
+    max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - phase_bound_deg);
     if (std::abs(f - 30) < 0.5) phase_err_at_30 = phase_err;
     ++checked;
   }
@@ -98,14 +118,19 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   EXPECT_GT(checked, 50);
   EXPECT_LT(max_mag, 0.05);
   EXPECT_LE(max_phase_excess, 0.0);
+  const bool can = std::string(GetParam()).find("can") != std::string::npos;
+  EXPECT_EQ(report["run"]["time_source"]["response"],
+            strobe ? "strobe" : can ? "kernel" : "host_arrival");
 }
 
 INSTANTIATE_TEST_SUITE_P(Transports, CaptureEndToEnd,
-                         ::testing::Values("sim-serial.json", "sim-can.json"),
+                         ::testing::Values("sim-serial.json", "sim-can.json",
+                                           "sim-serial-strobe.json", "sim-can-strobe.json"),
                          [](const auto& info) {
-                           return std::string(info.param).find("can") != std::string::npos
-                                      ? "Can"
-                                      : "Serial";
+                           const std::string p = info.param;
+                           return std::string(p.find("can") != std::string::npos ? "Can"
+                                                                                 : "Serial") +
+                                  (p.find("strobe") != std::string::npos ? "Strobe" : "");
                          });
 
 }  // namespace
