@@ -10,12 +10,15 @@
 #include <filesystem>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <utility>
 
+#include "daemon/imu_timing.h"
 #include "daemon/recorder.h"
 #include "daemon/report.h"
 #include "daemon/run_analysis.h"
+#include "drivers/gpio_estop_guard.h"
 #include "drivers/imu_can_driver.h"
 #include "drivers/imu_serial_driver.h"
 #include "drivers/table_driver.h"
@@ -380,6 +383,11 @@ void RunController::self_check() {
     check(table.stop());
     capabilities_.table_limits = table.effective_limits();
   }
+  if (bench_.gpio) {
+    // A missing chip or line is a clear error now, not at the first run.
+    auto gpio = make_gpio(*bench_.gpio);
+    check(gpio->configure());
+  }
   auto imu = make_imu_driver(bench_.imu);
   check(imu->configure());
   check(imu->activate());
@@ -569,6 +577,15 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       check(imu->configure());
       check(adc->configure());
       check(table->configure());
+      std::unique_ptr<drivers::GpioLines> gpio;
+      if (bench_.gpio) {
+        gpio = make_gpio(*bench_.gpio);
+        check(gpio->configure());
+      }
+      // The e-stop input stops the table straight from the GPIO event thread.
+      std::optional<drivers::EstopGuard> estop;
+      if (gpio && bench_.gpio->estop) estop.emplace(*gpio, *table);
+      const bool strobed = gpio && bench_.gpio->imu_strobe;
       BenchCapabilities caps = capabilities_;
       caps.table_limits = table->effective_limits();
       const auto problems = check_against_bench(test, caps);
@@ -582,7 +599,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
                           {"quantity", "rate_dps"},
                           {"sensitive_axis", axis_name(step.axis)},
                           {"sign", step.sign},
-                          {"latency_s", bench_.imu.latency_s}}});
+                          {"latency_s", bench_.imu.latency_s},
+                          {"time_basis", strobed ? "strobe" : "arrival"},
+                          {"strobe_offset_s", strobed ? bench_.gpio->strobe_offset_s : 0.0}}});
       streams.push_back({"adc",
                          RecordKind::angle,
                          {{"device", "adc"},
@@ -648,17 +667,24 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         return fault_reason;
       };
 
-      LiveWorker live(bode_options(test.analysis), step.axis, step.sign, bench_.imu.latency_s,
+      // Strobe times are the sample instants: only the IMU's declared strobe offset applies.
+      LiveWorker live(bode_options(test.analysis), step.axis, step.sign,
+                      strobed ? bench_.gpio->strobe_offset_s : bench_.imu.latency_s,
                       bench_.adc->latency_s);
-      std::vector<RateSample> rate_buf(4096);
+      ImuSampleSource imu_source(*imu, gpio.get(), strobed, bench_.imu.latency_s);
+      std::vector<RateSample> rate_buf;
       std::vector<AngleSample> angle_buf(8192);
-      auto drain = [&] {
-        std::size_t n;
-        while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0) {
-          recorder->stream("imu").append(rate_buf.data(), n);
-          live.add(rate_buf.data(), n);
-          report.imu_samples += n;
+      auto drain = [&](bool final = false) {
+        if (final)
+          imu_source.finish(rate_buf);
+        else
+          imu_source.pop(rate_buf);
+        if (!rate_buf.empty()) {
+          recorder->stream("imu").append(rate_buf.data(), rate_buf.size());
+          live.add(rate_buf.data(), rate_buf.size());
+          report.imu_samples += rate_buf.size();
         }
+        std::size_t n;
         while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) {
           recorder->stream("adc").append(angle_buf.data(), n);
           live.add(angle_buf.data(), n);
@@ -674,6 +700,7 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       };
 
       try {
+        if (gpio) check(gpio->activate());  // first, so the first samples find their edges
         check(imu->activate());
         check(adc->activate());
         check(table->activate());
@@ -692,8 +719,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
             const auto window_end = Clock::now() + std::chrono::milliseconds(50);
             while (Clock::now() < window_end) {
               std::this_thread::sleep_for(std::chrono::milliseconds(10));
-              while ((n = imu->samples().pop_bulk(rate_buf.data(), rate_buf.size())) > 0)
-                imu_n += n;
+              imu_source.pop(rate_buf);
+              imu_n += rate_buf.size();
               while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0)
                 adc_n += n;
             }
@@ -728,6 +755,18 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
             recorder->event("table_stopped",
                             {{"reason", reason}, {"ok", s.ok}, {"message", s.message}});
             end = {RunState::aborted, reason};
+            break;
+          }
+          if (estop && estop->trips() > 0) {
+            // The guard has already sent the table's e-stop from the GPIO thread.
+            const auto s = table->stop();
+            recorder->event("estop", {{"edge_to_callback_ns", estop->last_delivery_ns()},
+                                      {"edge_to_table_ack_ns", estop->last_ack_ns()},
+                                      {"failures", estop->failures()},
+                                      {"error", estop->last_error()}});
+            recorder->event("table_stopped",
+                            {{"reason", "e-stop"}, {"ok", s.ok}, {"message", s.message}});
+            end = {RunState::aborted, "e-stop pressed"};
             break;
           }
           if (const std::string f = current_fault(); !f.empty()) {
@@ -796,7 +835,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       }
       imu->deactivate();
       adc->deactivate();
-      drain();
+      drain(true);
+      if (gpio) gpio->deactivate();
       table->deactivate();
       live.finish();
       publish_live();
@@ -804,6 +844,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       report.counters = {{"imu", counters_object(imu->counters())},
                          {"adc", counters_object(adc->counters())},
                          {"table", counters_object(table->counters())}};
+      if (gpio) report.counters["gpio"] = counters_object(gpio->counters());
+      if (imu_source.strobed()) report.counters["strobe"] = imu_source.counters();
+      if (estop) report.counters["estop"] = {{"trips", estop->trips()}, {"failures", estop->failures()}};
       recorder->event("step_end", {{"step", step_index},
                                    {"imu_samples", report.imu_samples},
                                    {"adc_samples", report.adc_samples},

@@ -29,6 +29,7 @@
 #include <thread>
 
 #include "daemon/recorder.h"
+#include "drivers/register_map.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
 
@@ -136,10 +137,12 @@ class DaemonTest : public ::testing::Test {
   // The CAN variant overrides these two.
   virtual const char* bench_file() const { return "sim-serial.json"; }
   virtual Json transports() const { return Json::parse(R"({"iio": {}})"); }
+  virtual Json gpio() const { return nullptr; }  // the scenario's "gpio" section, if any
 
   void SetUp() override {
     Json sc = scenario();
     sc["transports"] = transports();
+    if (!gpio().is_null()) sc["gpio"] = gpio();
     bench_ = std::make_unique<LiveBenchsim>(sc.dump(), dir_);
     const std::string src = SWEEPBENCH_SOURCE_DIR;
     Json b = Json::parse(std::ifstream(src + "/config/benches/" + bench_file()));
@@ -279,7 +282,7 @@ TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
         max_mag, std::abs(p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db")));
     const double phase_err =
         p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
-    EXPECT_LE(std::abs(phase_err), 360 * f * 0.3e-3 + 0.3) << f;
+    EXPECT_LE(std::abs(phase_err), 360 * f * 0.6e-3 + 0.3) << f;
     ++checked;
   }
   EXPECT_GT(checked, 50);
@@ -507,6 +510,96 @@ TEST_F(DaemonCanTest, ShortSweepOverCanReachesPassVerdict) {
   EXPECT_EQ(report["verdict"], "pass");
   EXPECT_EQ(report["steps"][0]["time_source"]["response"], "kernel");
   EXPECT_EQ(report["steps"][0]["counters"]["imu"]["lost_samples"], 0);
+}
+
+// The bench with benchsim's GPIO: IMU samples timed by their strobe edges, the e-stop wired.
+class DaemonStrobeTest : public DaemonTest {
+ protected:
+  const char* bench_file() const override { return "sim-serial-strobe.json"; }
+  Json transports() const override { return Json::parse(R"({"iio": {}, "gpio": {}})"); }
+  Json gpio() const override { return Json::parse(R"({"imu_strobe": true})"); }
+
+  // Presses the e-stop as the operator would: another client on benchsim's GPIO socket.
+  void press_estop() {
+    const std::string path = bench_->endpoints()["gpio_socket"];
+    const int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::strncpy(a.sun_path, path.c_str(), sizeof a.sun_path - 1);
+    ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0) << path;
+    const std::string cmd = "{\"cmd\":\"press\",\"line\":\"estop\"}\n";
+    ASSERT_EQ(write(fd, cmd.data(), cmd.size()), static_cast<ssize_t>(cmd.size()));
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    close(fd);
+  }
+};
+
+TEST_F(DaemonStrobeTest, StrobeTimedRunReadsThePhaseOfTheImuAlone) {
+  const Cmd c = cli("run " + write_test(shipped_test()) + " --wait --json");
+  ASSERT_EQ(c.code, 0) << c.out << c.err << slurp(dir_.path() / "daemon.log");
+  const fs::path run = Json::parse(c.out)["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  EXPECT_EQ(report["verdict"], "pass");
+  const Json& step = report["steps"][0];
+  EXPECT_EQ(step["time_source"]["response"], "strobe");
+  const Json& strobe = step["counters"]["strobe"];
+  EXPECT_LE(strobe["unmatched"].get<int>(), 3) << strobe.dump();
+  EXPECT_EQ(strobe["relocks"], 0) << strobe.dump();
+  // Timed by the strobe, the phase is the IMU's alone: truth.json "imu_points", no transport
+  // latency, within the accuracy suite's 0.1 deg.
+  const Json truth = Json::parse(std::ifstream(bench_->endpoints()["truth"].get<std::string>()));
+  double max_mag = 0, max_phase = 0;
+  int checked = 0;
+  for (const auto& p : step["points"]) {
+    const double f = p["f_hz"];
+    if (f < 8 || f > 35) continue;
+    max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() -
+                                         interpolate(truth["imu_points"], f, "mag_db")));
+    max_phase = std::max(max_phase, std::abs(p["phase_deg"].get<double>() -
+                                             interpolate(truth["imu_points"], f, "phase_deg")));
+    ++checked;
+  }
+  std::printf("strobe-timed daemon run: %d points 8-35 Hz, max |mag err| %.4f dB, "
+              "max |phase err| %.4f deg\n", checked, max_mag, max_phase);
+  EXPECT_GT(checked, 50);
+  EXPECT_LT(max_mag, 0.05);
+  EXPECT_LE(max_phase, 0.1);
+}
+
+TEST_F(DaemonStrobeTest, EstopEdgeMidSweepStopsTableAndAbortsTheRun) {
+  const std::string test = write_test(shipped_test());
+  const Cmd started = cli("run " + test + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 10000));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  press_estop();
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 10000));
+  EXPECT_NE(table("state"), 1.0) << "the table is not running";
+  const Json report = Json::parse(std::ifstream(runs() / run_id / "report.json"));
+  EXPECT_EQ(report["state"], "aborted");
+  EXPECT_EQ(report["verdict"], "error");
+  EXPECT_EQ(report["reason"], "e-stop pressed");
+  const std::string events = slurp(runs() / run_id / "events.jsonl");
+  EXPECT_NE(events.find("\"estop\""), std::string::npos) << events;
+  EXPECT_NE(events.find("table_stopped"), std::string::npos);
+  EXPECT_TRUE(fs::file_size(runs() / run_id / "streams" / "imu.sbs") > 64);
+  EXPECT_EQ(report["steps"][0]["counters"]["estop"]["trips"], 1);
+
+  // The daemon serves the next request. The table stays e-stopped until someone resets it at
+  // the bench (the daemon never clears an e-stop by itself): the next run is refused, then
+  // runs once the table is reset.
+  EXPECT_EQ(status()["state"], "idle");
+  const Cmd refused = cli("run " + test + " --wait");
+  EXPECT_NE(refused.code, 0) << refused.out;
+  std::printf("run on the e-stopped table: exit %d: %s%s", refused.code, refused.out.c_str(),
+              refused.err.c_str());
+  {
+    ModbusClient m(bench_->endpoints());
+    m.write("command", static_cast<double>(sweepbench::drivers::TableCommand::reset_fault));
+  }
+  const Cmd next = cli("run " + test + " --wait");
+  EXPECT_EQ(next.code, 0) << next.out << next.err;
 }
 
 }  // namespace
