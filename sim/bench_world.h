@@ -60,6 +60,11 @@ class BenchWorld {
   void press_estop() { estop_presses_.fetch_add(1); }
   std::uint64_t estop_presses() const { return estop_presses_.load(); }
 
+  // An IMU that stops talking (cable pulled, firmware hang) until world time until_s: it keeps
+  // sampling (and strobing) but sends nothing. Any thread; the IMU device polls it.
+  void stall_imu_output(double until_s) { imu_stalled_until_s_.store(until_s); }
+  bool imu_output_stalled(double now_s) const { return now_s < imu_stalled_until_s_.load(); }
+
  private:
   struct Episode {
     double t_start_s;
@@ -74,6 +79,7 @@ class BenchWorld {
   mutable std::mutex mutex_;
   std::shared_ptr<const Episodes> episodes_ = std::make_shared<Episodes>();
   std::atomic<std::uint64_t> estop_presses_{0};
+  std::atomic<double> imu_stalled_until_s_{-1.0};
 };
 
 // Steady periodic wake-ups on CLOCK_MONOTONIC (clock_nanosleep, absolute deadlines), so a

@@ -177,6 +177,9 @@ int run_live(const sweepbench::sim::Scenario& scenario, const std::string& scena
   if (iio) std::fprintf(stderr, "benchsim: lateness %s\n", lateness_json("iio", iio->lateness()).c_str());
   if (table)
     std::fprintf(stderr, "benchsim: lateness %s\n", lateness_json("table", table->lateness()).c_str());
+  if (imu.stalled_frames() > 0)
+    std::fprintf(stderr, "benchsim: imu output stalled (magic register): %llu frames not sent\n",
+                 static_cast<unsigned long long>(imu.stalled_frames()));
   if (serial) {
     const auto& s = serial->stats();
     std::fprintf(stderr,

@@ -43,9 +43,14 @@ void SimImuDevice::run() {
       ++samples_;
     });
     if (can_ != nullptr) can_->poll_clients();
+    const bool stalled = world_.imu_output_stalled(now);
     while (!queue_.empty() && queue_.front().send_s <= now) {
-      if (serial_ != nullptr) serial_->send(queue_.front().sample, now);
-      if (can_ != nullptr) can_->send(queue_.front().sample, now);
+      if (stalled) {
+        ++stalled_frames_;
+      } else {
+        if (serial_ != nullptr) serial_->send(queue_.front().sample, now);
+        if (can_ != nullptr) can_->send(queue_.front().sample, now);
+      }
       queue_.pop_front();
     }
     lateness_ = ticker.lateness();

@@ -30,6 +30,8 @@ class SimImuDevice {
   const ImuSimulator& simulator() const { return imu_; }
   const SteadyTicker::Lateness& lateness() const { return lateness_; }
   std::uint64_t samples() const { return samples_.load(); }
+  // Frames not sent while the world's IMU output was stalled (magic register, BenchWorld).
+  std::uint64_t stalled_frames() const { return stalled_frames_.load(); }
 
  private:
   struct Queued {
@@ -49,6 +51,7 @@ class SimImuDevice {
   std::thread thread_;
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> samples_{0};
+  std::atomic<std::uint64_t> stalled_frames_{0};
   SteadyTicker::Lateness lateness_;
 };
 

@@ -49,7 +49,7 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
   drivers::require_vibration_table_points(map_);
   const int holding_n =
       std::max(registers_needed(map_, drivers::RegisterTable::holding),
-               kMagicHeartbeatFreezeMsRegister + 1);
+               kMagicImuStallMsRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
   if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
@@ -72,6 +72,7 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
   mapping_->tab_registers[kMagicExceptionCodeRegister] = 4;
   mapping_->tab_registers[kMagicStallMsRegister] = 1000;
   mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] = 2000;
+  mapping_->tab_registers[kMagicImuStallMsRegister] = 2000;
   refresh_inputs(world_.now_s());
 }
 
@@ -289,6 +290,8 @@ void SimTableServer::run() {
       } else if (inject == 5) {
         heartbeat_frozen_until_s_ =
             t_s + mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] * 1e-3;
+      } else if (inject == 6) {
+        world_.stall_imu_output(t_s + mapping_->tab_registers[kMagicImuStallMsRegister] * 1e-3);
       } else if (inject <= 3) {
         pending = static_cast<Pending>(inject);
       }

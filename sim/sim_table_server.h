@@ -24,6 +24,8 @@
 //          4 servo fault now (fault_code 7, the table drops out within 50 ms),
 //          5 freeze the heartbeat now for register 103 ms (default 2000; the other inputs go
 //            on), as when the table's controller hangs while its Modbus interface answers;
+//          6 the IMU sends nothing for register 104 ms (default 2000; it keeps sampling and
+//            strobing), as when its cable is pulled (BenchWorld::stall_imu_output);
 //      on RTU, "close the connection" sends no reply (a serial line cannot be closed);
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
 #pragma once
@@ -47,6 +49,7 @@ inline constexpr int kMagicInjectRegister = 100;
 inline constexpr int kMagicExceptionCodeRegister = 101;
 inline constexpr int kMagicStallMsRegister = 102;
 inline constexpr int kMagicHeartbeatFreezeMsRegister = 103;
+inline constexpr int kMagicImuStallMsRegister = 104;  // inject 6: the IMU sends nothing for N ms
 
 class SimTableServer {
  public:

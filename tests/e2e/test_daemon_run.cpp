@@ -495,6 +495,64 @@ TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
   EXPECT_EQ(status()["state"], "idle");
 }
 
+// benchsim's magic holding registers (sim/sim_table_server.h): inject `what` now.
+void inject(const Json& endpoints, int what, int ms_register, int ms) {
+  ModbusClient m(endpoints);
+  ASSERT_EQ(modbus_write_register(m.ctx(), ms_register, ms), 1);
+  ASSERT_EQ(modbus_write_register(m.ctx(), 100, what), 1);
+  (void)m.input("state");  // the injection acts after the next request
+}
+
+// The abort paths a bench meets without anyone pressing anything: the table's controller hangs
+// (its heartbeat freezes while Modbus still answers), and the IMU stops talking. Each ends the
+// run as a fault with the table stopped and the data kept, and the daemon runs the next test.
+TEST_F(DaemonTest, LostTableHeartbeatStopsTheRunAsAFault) {
+  const std::string test = write_test(shipped_test());
+  const Cmd started = cli("run " + test + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 10000));
+  inject(bench_->endpoints(), 5, 103, 3000);  // heartbeat frozen for 3 s
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 15000));
+  const Json report = Json::parse(std::ifstream(runs() / run_id / "report.json"));
+  EXPECT_EQ(report["state"], "fault");
+  EXPECT_NE(report["reason"].get<std::string>().find("heartbeat"), std::string::npos)
+      << report["reason"];
+  EXPECT_NE(table("state"), 1.0) << "the table is not running";
+  const std::string events = slurp(runs() / run_id / "events.jsonl");
+  EXPECT_NE(events.find("table_abort"), std::string::npos) << events;
+  EXPECT_NE(events.find("table_stopped"), std::string::npos);
+  EXPECT_TRUE(fs::file_size(runs() / run_id / "streams" / "imu.sbs") > 64);
+  std::this_thread::sleep_for(std::chrono::milliseconds(3000));  // the freeze is over
+  const Cmd next = cli("run " + test + " --wait");
+  EXPECT_EQ(next.code, 0) << next.out << next.err << slurp(dir_.path() / "daemon.log");
+}
+
+TEST_F(DaemonTest, LostImuStreamStopsTheTableAndTheRunAsAFault) {
+  const std::string test = write_test(shipped_test());
+  const Cmd started = cli("run " + test + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 10000));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1000));  // a second of data recorded
+  inject(bench_->endpoints(), 6, 104, 2000);                     // the IMU sends nothing for 2 s
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 15000));
+  const Json report = Json::parse(std::ifstream(runs() / run_id / "report.json"));
+  EXPECT_EQ(report["state"], "fault");
+  EXPECT_NE(report["reason"].get<std::string>().find("IMU stream lost"), std::string::npos)
+      << report["reason"];
+  EXPECT_NE(table("state"), 1.0) << "the table is not running";
+  const std::string events = slurp(runs() / run_id / "events.jsonl");
+  EXPECT_NE(events.find("stream_lost"), std::string::npos) << events;
+  EXPECT_NE(events.find("table_stopped"), std::string::npos);
+  const auto imu = sweepbench::daemon::read_rate_stream((runs() / run_id / "streams" / "imu.sbs").string());
+  EXPECT_TRUE(imu.report.complete) << imu.report.problem;
+  EXPECT_GT(imu.samples.size(), 200u) << "what came before the loss is kept";
+  std::this_thread::sleep_for(std::chrono::milliseconds(2000));  // the IMU talks again
+  const Cmd next = cli("run " + test + " --wait");
+  EXPECT_EQ(next.code, 0) << next.out << next.err << slurp(dir_.path() / "daemon.log");
+}
+
 // The same acceptance run with the IMU on CAN (benchsim's SOCK_SEQPACKET stand-in for SocketCAN).
 class DaemonCanTest : public DaemonTest {
  protected:
