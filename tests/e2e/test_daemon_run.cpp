@@ -30,6 +30,9 @@
 
 #include "daemon/recorder.h"
 #include "drivers/register_map.h"
+#include "dsp/bode_metrics.h"
+#include "sim/imu_model.h"
+#include "sim/scenario.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
 
@@ -138,9 +141,11 @@ class DaemonTest : public ::testing::Test {
   virtual const char* bench_file() const { return "sim-serial.json"; }
   virtual Json transports() const { return Json::parse(R"({"iio": {}})"); }
   virtual Json gpio() const { return nullptr; }  // the scenario's "gpio" section, if any
+  virtual Json base_scenario() const { return scenario(); }
+  virtual void adjust_bench(Json& /*bench*/) const {}
 
   void SetUp() override {
-    Json sc = scenario();
+    Json sc = base_scenario();
     sc["transports"] = transports();
     if (!gpio().is_null()) sc["gpio"] = gpio();
     bench_ = std::make_unique<LiveBenchsim>(sc.dump(), dir_);
@@ -152,6 +157,7 @@ class DaemonTest : public ::testing::Test {
         src + "/config/imus/" +
         (b["imu"]["transport"] == "can" ? "default-can.json" : "default-serial.json");
     b["table"]["register_map"] = src + "/config/tables/generic.json";
+    adjust_bench(b);
     dir_.write("bench.json", b.dump());
     socket_ = (dir_.path() / "d.sock").string();
     notify_ = std::make_unique<NotifySocket>(dir_.path() / "notify.sock");
@@ -552,6 +558,102 @@ TEST_F(DaemonTest, LostImuStreamStopsTheTableAndTheRunAsAFault) {
   const Cmd next = cli("run " + test + " --wait");
   EXPECT_EQ(next.code, 0) << next.out << next.err << slurp(dir_.path() / "daemon.log");
 }
+
+// Issue 6: the phase is the IMU's, not the bench's. Through the daemon with the strobe, against
+// the exact truth: an IMU clock off by +-100 ppm and by 150 s (so its 16-bit counter wraps
+// mid-sweep), transport latency 3 or 5 ms with 1 or 0.1 ms of one-sided jitter, an ADC clock
+// 50 ppm off. The sweep reaches the IMU's -3 dB bandwidth; bounds: bandwidth within 0.05 %,
+// phase there within 0.1 deg.
+struct TimingCase {
+  const char* name;
+  const char* bench;
+  double imu_drift_ppm;
+  double imu_latency_s;
+  double imu_jitter_s;      // +-: the spread is twice this
+  // The bench config's imu.latency_s: the strobe matcher needs the least latency within one
+  // strobe period (2.5 ms) above it (drivers/strobe_matcher.h); calibration finds it.
+  double latency_hint_s;
+};
+void PrintTo(const TimingCase& c, std::ostream* os) { *os << c.name; }
+
+class DaemonTimingTest : public DaemonTest, public ::testing::WithParamInterface<TimingCase> {
+ protected:
+  const char* bench_file() const override { return GetParam().bench; }
+  Json transports() const override {
+    Json t = Json::parse(R"({"iio": {}, "gpio": {}})");
+    if (std::string(GetParam().bench).find("can") != std::string::npos) t["imu_can"] = Json::object();
+    return t;
+  }
+  Json gpio() const override { return Json::parse(R"({"imu_strobe": true})"); }
+  Json base_scenario() const override {
+    Json sc = Json::parse(std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) +
+                                        "/sim/scenarios/physics-short.json"));
+    sc["name"] = std::string("timing-") + GetParam().name;
+    sc["table"]["limits"] = {{"max_angle_deg", 5}, {"max_rate_dps", 300},
+                             {"max_accel_dps2", 100000}, {"f_max_hz", 200}};
+    sc["imu"]["clock"] = {{"offset_s", -150.0}, {"drift_ppm", GetParam().imu_drift_ppm}};
+    sc["imu"]["latency_s"] = GetParam().imu_latency_s;
+    sc["imu"]["jitter_s"] = GetParam().imu_jitter_s;
+    sc["reference"]["clock"] = {{"offset_s", 0.0}, {"drift_ppm", 50.0}};
+    return sc;
+  }
+  void adjust_bench(Json& b) const override { b["imu"]["latency_s"] = GetParam().latency_hint_s; }
+
+  Json sweep_test() const {
+    Json t = shipped_test();
+    t["name"] = "timing-2-150";
+    t["sweep"] = {{"law", "log"}, {"f_start_hz", 2}, {"f_end_hz", 150}, {"duration_s", 12},
+                  {"preroll_s", 1.5}, {"postroll_s", 0.5}};
+    t["amplitude"] = {{"value", 20}, {"unit", "deg/s"}};
+    t["analysis"] = {{"f_min_hz", 4}, {"f_max_hz", 140}, {"points", 300},
+                     {"method", "same_instant"}};
+    t["limits"] = {{"min_bandwidth_hz", 100}};
+    return t;
+  }
+};
+
+TEST_P(DaemonTimingTest, StrobeKeepsBandwidthAndPhaseExactThroughDriftLatencyAndWrap) {
+  const Cmd c = cli("run " + write_test(sweep_test()) + " --wait --json");
+  ASSERT_EQ(c.code, 0) << c.out << c.err << slurp(dir_.path() / "daemon.log");
+  const fs::path run = Json::parse(c.out)["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  const Json& step = report["steps"][0];
+  EXPECT_EQ(step["time_source"]["response"], "strobe");
+  EXPECT_LE(step["counters"]["strobe"]["unmatched"].get<int>(), 3) << step["counters"].dump();
+  EXPECT_EQ(step["counters"]["strobe"]["relocks"], 0) << step["counters"].dump();
+  EXPECT_EQ(step["counters"]["imu"]["lost_samples"], 0);
+
+  // The exact truth of the IMU alone, by the same definitions (dsp/bode_metrics.h).
+  const auto sc = sweepbench::sim::load_scenario((dir_.path() / "scenario.json").string());
+  const sweepbench::sim::ImuSimulator imu(sc.imu, sc.table_motion().rate_signal(), 0, 0.0);
+  const sweepbench::dsp::FrequencyResponse h = [&imu](double f) { return imu.chain().response(f); };
+  ASSERT_FALSE(step["bandwidth_hz"].is_null()) << step.dump().substr(0, 2000);
+  const double true_lf_db = sweepbench::dsp::exact_low_frequency_gain_db(
+      h, step["low_frequency_hz"].get<std::vector<double>>());
+  const auto true_bw = sweepbench::dsp::exact_bandwidth_hz(h, true_lf_db, 2.0, 150.0);
+  ASSERT_TRUE(true_bw.has_value());
+  const double f0 = step["points"][0]["f_hz"];
+  const double true_phase_bw =
+      sweepbench::dsp::exact_unwrapped_phase_deg(h, f0, std::vector<double>{*true_bw})[0];
+  const double bw = step["bandwidth_hz"];
+  const double phase_bw = step["phase_at_bandwidth_deg"];
+  const double bw_err_pct = 100.0 * (bw / *true_bw - 1.0);
+  std::printf("timing case %s: bandwidth %.4f Hz vs true %.4f Hz (%+.4f %%), phase there "
+              "%.4f vs %.4f deg (%+.4f deg); IMU clock fitted at %.6f Hz\n",
+              GetParam().name, bw, *true_bw, bw_err_pct, phase_bw, true_phase_bw,
+              phase_bw - true_phase_bw, step["streams"]["response"]["rate_hz"].get<double>());
+  EXPECT_LE(std::abs(bw_err_pct), 0.05);
+  EXPECT_LE(std::abs(phase_bw - true_phase_bw), 0.1);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Cases, DaemonTimingTest,
+    ::testing::Values(
+        TimingCase{"serial_plus100ppm_3ms_1ms", "sim-serial-strobe.json", 100.0, 0.003, 0.0005,
+                   0.002},
+        TimingCase{"can_minus100ppm_5ms_0p1ms", "sim-can-strobe.json", -100.0, 0.005, 0.00005,
+                   0.004}),
+    [](const auto& info) { return std::string(info.param.name); });
 
 // The same acceptance run with the IMU on CAN (benchsim's SOCK_SEQPACKET stand-in for SocketCAN).
 class DaemonCanTest : public DaemonTest {
