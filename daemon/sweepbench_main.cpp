@@ -2,6 +2,7 @@
 //   analyze   offline Bode analysis of two recordings (DESIGN.md "Offline analysis")
 //   simulate  write a simulated recording (runs benchsim's offline mode)
 //   capture   record a bench's streams to a run directory (no daemon needed)
+//   calibrate the bench's residual delay from a run with a reference IMU (docs/timing.md)
 //   analyze --run DIR  the same analysis on a run directory
 // Exit status: 0 success, 2 bad input or error (for `run`: 0 pass, 1 fail, 2 error).
 #include <CLI/CLI.hpp>
@@ -15,6 +16,7 @@
 #include <vector>
 
 #include "daemon/bench_config.h"
+#include "daemon/calibration.h"
 #include "daemon/capture.h"
 #include "daemon/cli_client.h"
 #include "daemon/offline_analysis.h"
@@ -141,6 +143,46 @@ int run_simulate(const std::string& scenario, const std::string& out_dir) {
   return kExitError;
 }
 
+int run_calibrate(const std::string& run_dir, const std::string& known, double f_min, double f_max,
+                  bool f_given, int points, const std::string& json_path,
+                  const std::string& update_bench) {
+  try {
+    const daemon::KnownResponse k =
+        known == "ideal" ? daemon::ideal_response() : daemon::load_known_response(known);
+    if (!f_given) {
+      const auto range = daemon::run_sweep_range(run_dir);
+      if (!range) throw daemon::InputError(run_dir + ": no sweep recorded: give --f-min and --f-max");
+      // Inside the sweep: the ends have no full window.
+      if (f_min <= 0.0) f_min = range->first * 1.5;
+      if (f_max <= 0.0) f_max = range->second * 0.95;
+    }
+    dsp::BodeOptions options;
+    options.f_min_hz = f_min;
+    options.f_max_hz = f_max;
+    options.n_points = points;
+    options.reference = dsp::ReferenceQuantity::angle;
+    const daemon::CalibrationResult r = daemon::calibrate_run(run_dir, k, options);
+    std::printf(
+        "residual delay %+.4f ms +- %.4f ms over %zu points %.3g-%.3g Hz (phase rms %.4f deg "
+        "after the fit, mean gain error %+.4f dB, %s time basis); %s %.6f -> %.6f s\n",
+        r.residual_delay_s * 1e3, r.uncertainty_s * 1e3, r.points, r.f_lo_hz, r.f_hi_hz,
+        r.phase_rms_deg, r.mag_mean_db, r.time_basis.c_str(), r.setting.c_str(),
+        r.setting_before_s, r.setting_after_s);
+    if (!json_path.empty())
+      daemon::write_file_atomically(json_path, daemon::to_json(r).dump(1) + "\n");
+    if (!update_bench.empty()) {
+      daemon::apply_calibration(update_bench, r);
+      std::printf("%s: %s = %.6f s\n", update_bench.c_str(), r.setting.c_str(), r.setting_after_s);
+    }
+    return 0;
+  } catch (const daemon::InputError& e) {
+    std::fprintf(stderr, "sweepbench calibrate: %s\n", e.what());
+  } catch (const std::invalid_argument& e) {
+    std::fprintf(stderr, "sweepbench calibrate: %s\n", e.what());
+  }
+  return kExitError;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -190,6 +232,21 @@ int main(int argc, char** argv) {
   capture->add_option("--postroll-s", postroll_s, "sweep post-roll, s")->check(CLI::NonNegativeNumber);
   capture->add_option("--endpoints", endpoints_path, "benchsim endpoints file (overrides from_endpoints)");
 
+  auto* calibrate = app.add_subcommand(
+      "calibrate", "measure the bench's residual delay from a run with a reference IMU of known response");
+  std::string cal_run, cal_known = "ideal", cal_json, cal_update;
+  double cal_f_min = 0.0, cal_f_max = 0.0;
+  int cal_points = 200;
+  calibrate->add_option("--run", cal_run, "a run directory recorded with the reference IMU")->required();
+  calibrate->add_option("--known", cal_known,
+                        "the reference IMU's response: ideal (H = 1) or a JSON table (truth.json)");
+  auto* cal_fmin = calibrate->add_option("--f-min", cal_f_min, "lowest frequency, Hz")->check(CLI::PositiveNumber);
+  auto* cal_fmax = calibrate->add_option("--f-max", cal_f_max, "highest frequency, Hz")->check(CLI::PositiveNumber);
+  calibrate->add_option("--points", cal_points, "analysis frequencies")->check(CLI::Range(20, 100000));
+  calibrate->add_option("--json", cal_json, "write the result as JSON");
+  calibrate->add_option("--update-bench", cal_update,
+                        "rewrite this bench config with the calibrated latency (or strobe offset)");
+
   // The daemon client: run, status, abort, confirm, list, report (daemon/cli_client.h).
   daemon::ClientCommands* client = daemon::add_client_commands(app);
 
@@ -227,6 +284,10 @@ int main(int argc, char** argv) {
     return run_capture_command(bench_path, endpoints_path, seconds, capture_out, sweep_text,
                                amplitude_dps, preroll_s, postroll_s);
   if (*simulate) return run_simulate(scenario, out_dir);
+  if (*calibrate)
+    return run_calibrate(cal_run, cal_known, cal_f_min, cal_f_max,
+                         cal_fmin->count() > 0 && cal_fmax->count() > 0, cal_points, cal_json,
+                         cal_update);
   if (const int code = daemon::run_client_command(client); code >= 0) return code;
   return kExitError;
 }

@@ -1,0 +1,137 @@
+// The bench calibration procedure (docs/timing.md) end to end: benchsim with an ideal reference
+// IMU (H = 1, no averaging) behind 2 ms +-0.1 ms of serial transport latency, `sweepbench
+// capture` with the uncalibrated bench (imu.latency_s = 0), `sweepbench calibrate --update-bench`;
+// then the same bench with the paper IMU, captured with the calibrated config: its phase must be
+// the IMU's alone (truth.json imu_points) within what the arrival-time jitter leaves.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "tests/sim/benchsim_process.h"
+
+namespace {
+
+using sweepbench::sim::testing::LiveBenchsim;
+using sweepbench::sim::testing::ScratchDir;
+namespace fs = std::filesystem;
+
+constexpr double kLatency_s = 0.002;
+constexpr double kJitter_s = 0.0001;
+
+nlohmann::json scenario(const char* model, int average) {
+  auto j = nlohmann::json::parse(R"({
+    "name": "calibration-e2e", "seed": 11,
+    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
+              "preroll_s": 1.0, "postroll_s": 0.5},
+    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
+              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
+                         "f_max_hz": 100}},
+    "reference": {"quantity": "angle", "rate_hz": 2000,
+                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
+    "imu": {"internal_rate_hz": 2000, "decimation": 5},
+    "transports": {"iio": {}}
+  })");
+  j["imu"]["model"] = model;
+  j["imu"]["average"] = average;
+  j["imu"]["latency_s"] = kLatency_s;
+  j["imu"]["jitter_s"] = kJitter_s;
+  return j;
+}
+
+int run(const std::string& command) { return std::system(command.c_str()); }
+
+const std::string kSweepbench = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
+
+void capture(const ScratchDir& dir, const std::string& bench, const std::string& out) {
+  ASSERT_EQ(run(kSweepbench + " capture --config " + bench + " --endpoints " +
+                (dir.path() / "endpoints.json").string() +
+                " --seconds 6.5 --sweep 2,40,4 --amplitude-dps 20 --out " + out + " > " + out +
+                ".json"),
+            0);
+}
+
+double interpolate(const nlohmann::json& points, double f, const char* key) {
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
+    if (f <= f1) {
+      const double w = (f - f0) / (f1 - f0);
+      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
+    }
+  }
+  return points.back()[key];
+}
+
+TEST(Calibration, IdealImuRunCalibratesTheLatencyAndTheNextRunReadsTheImuAlone) {
+  ScratchDir dir;
+  const std::string bench = (dir.path() / "bench.json").string();
+  fs::copy_file(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/benches/sim-serial.json", bench);
+  {
+    LiveBenchsim sim(scenario("ideal", 1).dump(), dir);
+    capture(dir, bench, (dir.path() / "cal").string());
+  }
+  const std::string cal_json = (dir.path() / "cal-result.json").string();
+  ASSERT_EQ(run(kSweepbench + " calibrate --run " + (dir.path() / "cal").string() + " --json " +
+                cal_json + " --update-bench " + bench),
+            0);
+  const auto cal = nlohmann::json::parse(std::ifstream(cal_json));
+  const double tau = cal["residual_delay_s"];
+  std::printf("calibrated residual delay %.4f ms +- %.4f ms (benchsim: %.1f +- %.1f ms)\n",
+              tau * 1e3, cal["uncertainty_s"].get<double>() * 1e3, kLatency_s * 1e3,
+              kJitter_s * 1e3);
+  EXPECT_EQ(cal["setting"], "imu.latency_s");
+  EXPECT_EQ(cal["time_basis"], "host_arrival");
+  // The one-sided clock fit finds the least delay (latency - jitter) plus the reader's own
+  // wake-up delay (up to a few tenths of a ms on this VM).
+  EXPECT_GE(tau, kLatency_s - kJitter_s - 50e-6);
+  EXPECT_LE(tau, kLatency_s + 1e-3);
+  EXPECT_LT(std::abs(cal["mag_mean_db"].get<double>()), 0.01) << "the ideal IMU has unit gain";
+  const auto updated = nlohmann::json::parse(std::ifstream(bench));
+  EXPECT_DOUBLE_EQ(updated["imu"]["latency_s"].get<double>(), tau);
+
+  // The unit under test on the calibrated bench.
+  ScratchDir dir2;
+  LiveBenchsim sim(scenario("paper", 5).dump(), dir2);
+  const std::string run_dir = (dir2.path() / "run").string();
+  capture(dir2, bench, run_dir);
+  ASSERT_EQ(run(kSweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
+  const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
+  const auto truth =
+      nlohmann::json::parse(std::ifstream(sim.endpoints()["truth"].get<std::string>()));
+  double max_phase = 0.0;
+  int n = 0;
+  for (const auto& p : report["points"]) {
+    const double f = p["f_hz"];
+    if (f < 8 || f > 35) continue;
+    max_phase = std::max(max_phase, std::abs(p["phase_deg"].get<double>() -
+                                             interpolate(truth["imu_points"], f, "phase_deg")));
+    ++n;
+  }
+  std::printf("calibrated bench, paper IMU: max |phase err| %.3f deg over 8-35 Hz (%d points)\n",
+              max_phase, n);
+  EXPECT_GT(n, 50);
+  // What is left is run-to-run variation of the least delay (reader wake-ups, load): bounded
+  // here by 0.5 ms at 35 Hz; docs/timing.md has the measured table.
+  EXPECT_LE(max_phase, 360 * 35 * 0.5e-3);
+}
+
+TEST(Calibration, BadInputsAreClearErrors) {
+  ScratchDir dir;
+  const std::string out = (dir.path() / "err.txt").string();
+  EXPECT_EQ(WEXITSTATUS(run(kSweepbench + " calibrate --run " + (dir.path() / "nope").string() +
+                            " 2> " + out)),
+            2);
+  std::stringstream s;
+  s << std::ifstream(out).rdbuf();
+  EXPECT_NE(s.str().find("nope"), std::string::npos) << s.str();
+  EXPECT_EQ(WEXITSTATUS(run(kSweepbench + " calibrate --run " + dir.path().string() +
+                            " --known " + (dir.path() / "missing.json").string() + " 2> " + out)),
+            2);
+  std::stringstream s2;
+  s2 << std::ifstream(out).rdbuf();
+  EXPECT_NE(s2.str().find("missing.json"), std::string::npos) << s2.str();
+}
+
+}  // namespace
