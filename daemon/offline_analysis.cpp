@@ -1,7 +1,9 @@
 #include "daemon/offline_analysis.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -127,6 +129,10 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
     }
     result.at.push_back(g);
   }
+  dsp::ScalogramOptions picture;
+  picture.f_min_hz = options.f_min_hz;
+  picture.f_max_hz = options.f_max_hz;
+  result.scalogram = dsp::compute_scalogram(resp.grid, resp.values, picture);
   return result;
 }
 
@@ -147,7 +153,48 @@ nlohmann::json stream_json(const StreamSummary& s) {
 nlohmann::json optional_json(const std::optional<double>& v) {
   return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
 }
+
+// x to the nearest 1 / per_unit (dividing, so that -23.4 prints as -23.4).
+double rounded(double x, double per_unit) {
+  return std::round(x * per_unit) / per_unit;
+}
+
+double significant(double x, int digits) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, x);
+  return std::strtod(buf, nullptr);
+}
+
+constexpr double kScalogramFloorBelowPeakDb = 120.0;
 }  // namespace
+
+nlohmann::json scalogram_json(const dsp::Scalogram& s) {
+  if (s.t_s.empty() || s.f_hz.empty()) return nullptr;
+  double peak = 0.0;
+  for (double m : s.magnitude) peak = std::max(peak, m);
+  // An all-zero picture (no data at all) sits at the floor below 1 deg/s.
+  const double floor_db =
+      std::round((peak > 0.0 ? 20.0 * std::log10(peak) : 0.0) - kScalogramFloorBelowPeakDb);
+  nlohmann::json t = nlohmann::json::array(), f = nlohmann::json::array(),
+                 mag = nlohmann::json::array();
+  for (double x : s.t_s) t.push_back(rounded(x, 1000.0));
+  for (double x : s.f_hz) f.push_back(significant(x, 5));
+  for (std::size_t i = 0; i < s.f_hz.size(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (std::size_t j = 0; j < s.t_s.size(); ++j) {
+      const double m = s.at(i, j);
+      row.push_back(m > 0.0 ? std::max(rounded(20.0 * std::log10(m), 10.0), floor_db) : floor_db);
+    }
+    mag.push_back(std::move(row));
+  }
+  return {{"quantity", "response rate"},
+          {"unit", "dB re 1 deg/s"},
+          {"w0", s.w0},
+          {"t_s", t},
+          {"f_hz", f},
+          {"mag_db", mag},
+          {"floor_db", floor_db}};
+}
 
 nlohmann::json result_to_json(const OfflineResult& r) {
   nlohmann::json points = nlohmann::json::array();
@@ -184,6 +231,7 @@ nlohmann::json result_to_json(const OfflineResult& r) {
           {"f_min_hz", r.options.f_min_hz},
           {"f_max_hz", r.options.f_max_hz},
           {"streams", {{"reference", stream_json(r.reference)}, {"response", stream_json(r.response)}}},
+          {"scalogram", scalogram_json(r.scalogram)},
           {"software_version", SWEEPBENCH_VERSION}};
 }
 

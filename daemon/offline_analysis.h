@@ -14,6 +14,7 @@
 #include "dsp/bode_analyzer.h"
 #include "dsp/bode_metrics.h"
 #include "dsp/clock_model.h"
+#include "dsp/scalogram.h"
 
 namespace sweepbench::daemon {
 
@@ -43,6 +44,9 @@ struct OfflineResult {
   StreamSummary reference;
   StreamSummary response;
   std::vector<GainAt> at;
+  // The picture of the sweep for the reports: |W| of the response (deg/s) over its whole span x
+  // [f_min, f_max] (dsp/scalogram.h defaults: 200 x 60, w0 = 8). Empty when not computed.
+  dsp::Scalogram scalogram;
 };
 
 // A stream on its model grid: values[i] at grid.t0_s + i * grid.dt_s, NaN where lost.
@@ -56,8 +60,9 @@ struct GriddedStream {
 // stream's path when its timestamps are not a uniform stream.
 GriddedStream grid_stream(const TimedStream& stream);
 
-// Runs the analysis. Throws InputError (naming the file) when the reference's sweep does not
-// cover [f_min, f_max] or the response does not span the instants that range was swept.
+// Runs the analysis and the response's scalogram. Throws InputError (naming the file) when the
+// reference's sweep does not cover [f_min, f_max] or the response does not span the instants
+// that range was swept.
 OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
                                  const dsp::BodeOptions& options,
                                  const std::vector<double>& at_hz = {});
@@ -70,7 +75,15 @@ OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStrea
                               const dsp::BodeOptions& options,
                               const std::vector<double>& at_hz = {});
 
+// The fields of `sweepbench analyze`'s JSON (DESIGN.md), plus "scalogram" (null when empty):
+//   {"quantity": "response rate", "unit": "dB re 1 deg/s", "w0", "t_s": [columns],
+//    "f_hz": [rows], "mag_db": [[row of f_hz[0] over t_s], ...], "floor_db"}
+// mag_db is 20 log10 |W| rounded to 0.1 dB, or floor_db (120 dB below the largest cell) where
+// that is lower; t_s are the columns' instants on the streams' common clock, to the ms; f_hz
+// to 5 digits.
 nlohmann::json result_to_json(const OfflineResult& result);
+// The scalogram part alone (null for an empty scalogram).
+nlohmann::json scalogram_json(const dsp::Scalogram& scalogram);
 // bode.csv: f_hz,mag_db,phase_deg,snr_db,mag_sigma_db,phase_sigma_deg,t_s,w0
 std::string bode_csv(const dsp::BodeSummary& summary);
 

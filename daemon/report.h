@@ -1,8 +1,9 @@
 // The run's reports (DESIGN.md "Run directory"): report.json (every result, the verdict per
-// limit with its margin, counters, software version, config hash), bode.csv and report.html, a
-// self-contained page (inline SVG Bode magnitude and phase with the limits drawn, the verdict,
-// the run's facts). report.html is rendered from report.json alone, so a report can be redrawn
-// from its JSON.
+// limit with its margin, counters, software version, config hash, each step's scalogram),
+// bode.csv and report.html, a self-contained page (inline SVG Bode magnitude and phase with the
+// limits drawn, the verdict, the run's facts, and per step the scalogram of the response as a PNG
+// in a data: URI with its axes and colour bar; no script, no external resource). report.html is
+// rendered from report.json alone, so a report can be redrawn from its JSON.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -56,6 +57,9 @@ struct RunFacts {
 nlohmann::json report_json(const RunFacts& facts, const TestConfig& test,
                            const std::vector<StepReport>& steps);
 std::string report_html(const nlohmann::json& report);
+// report.json's text: dump(1)'s layout with arrays of plain values (the scalogram's rows, the
+// valid band) on one line.
+std::string report_json_text(const nlohmann::json& report);
 
 // Writes report.json, report.html and bode.csv (of the first analysed step; every step's
 // bode.csv also in its own directory when there are several) into run_dir, atomically.
