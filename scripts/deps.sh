@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Installs what sweepbench needs to build and test, from Debian 12's archive (only what is
 # missing, so a prepared machine pays nothing). Used by scripts/demo.sh, scripts/test.sh, .ci/run.
+# chromium (and a font for it): the test that looks at report.html in a real browser
+# (scripts/check_report_html.sh); without it that test is skipped.
 set -euo pipefail
 
 packages=(
   build-essential cmake pkg-config clang libclang-rt-14-dev
   libeigen3-dev libfftw3-dev libmodbus-dev libgpiod-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev libsystemd-dev
+  chromium fonts-dejavu-core
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -36,6 +36,19 @@ sweepbench_add_test_dir(daemon "sweepbench_daemon;sweepbench_sim" unit)
 sweepbench_add_test_dir(accuracy "sweepbench_test_support" accuracy)
 sweepbench_add_test_dir(e2e "sweepbench_daemon;sweepbench_sim" e2e)
 
+# report.html looked at in a real browser: the report files of a short simulated run
+# (tests/daemon/test_report.cpp, ReportFiles.ShortSimulatedRun*, kept in report-html/) rendered by
+# headless Chromium (scripts/check_report_html.sh; the screenshot stays beside them). Skipped
+# (exit 77) where chromium is not installed; scripts/deps.sh installs it, so CI runs it.
+set(report_html_dir ${CMAKE_CURRENT_BINARY_DIR}/report-html)
+add_test(NAME report_html_renders_in_chromium
+  COMMAND bash -c "\"$1\" --gtest_brief=1 --gtest_filter='ReportFiles.ShortSimulatedRun*' && \"$2\" \"$3/report.html\" \"$3/screenshot.png\""
+          bash $<TARGET_FILE:test_daemon> ${PROJECT_SOURCE_DIR}/scripts/check_report_html.sh
+          ${report_html_dir})
+set_tests_properties(report_html_renders_in_chromium PROPERTIES
+  LABELS e2e RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 300
+  ENVIRONMENT SWEEPBENCH_REPORT_DIR=${report_html_dir})
+
 if(SWEEPBENCH_BENCHMARKS AND NOT SWEEPBENCH_SANITIZE)
   find_package(benchmark REQUIRED)
   file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
