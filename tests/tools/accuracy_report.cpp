@@ -2,6 +2,9 @@
 // truth of the scenario they were simulated from, printed like PAPER.md's Table 1.
 //   accuracy_report --scenario sim/scenarios/paper.json --result analysis.json
 //                   [--paper-result analysis-paper.json] [--f-lo 1.2 --f-hi 171]
+//                   [--imu-only] [--json errors.json]
+// --imu-only compares with the IMU channel alone (no transport latency, no reference delay):
+// what a strobe-timed or calibrated bench should report. --json writes the errors.
 // Exit 0 when the default method meets the accuracy suite's bounds, 1 otherwise, 2 on bad input.
 #include <CLI/CLI.hpp>
 #include <cstdio>
@@ -22,10 +25,18 @@ int main(int argc, char** argv) {
   app.add_option("--paper-result", paper_path, "the same with --method paper");
   app.add_option("--f-lo", f_lo);
   app.add_option("--f-hi", f_hi);
+  bool imu_only = false;
+  std::string json_path;
+  app.add_flag("--imu-only", imu_only, "truth of the IMU alone (no latency, no reference delay)");
+  app.add_option("--json", json_path, "write the errors as JSON");
   CLI11_PARSE(app, argc, argv);
   try {
     const sim::Scenario scenario = sim::load_scenario(scenario_path);
-    const sim::Truth truth = accuracy::truth_of(scenario);
+    const sim::Truth whole = accuracy::truth_of(scenario);
+    const sim::Truth truth =
+        imu_only ? sim::Truth(whole.imu_chain(), 0.0, 0.0, whole.reference_quantity(),
+                              whole.f_min_hz(), whole.f_max_hz())
+                 : whole;
     auto load = [](const std::string& path) {
       std::ifstream in(path);
       if (!in) throw std::runtime_error(path + ": cannot open");
@@ -39,6 +50,22 @@ int main(int argc, char** argv) {
     std::printf("truth = the whole chain a user receives (model x 5-sample average x timestamp "
                 "convention); the paper's columns are its own model and estimate (PAPER.md).\n\n");
     const auto r = accuracy::compare_with_truth(ours, truth, f_lo, f_hi);
+    if (!json_path.empty()) {
+      auto opt = [](const std::optional<double>& v) {
+        return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+      };
+      const bool bw = r.bandwidth_hz && r.true_bandwidth_hz;
+      std::ofstream(json_path) << nlohmann::json{
+          {"max_mag_error_db", r.max_mag_error_db},
+          {"max_phase_error_deg", r.max_phase_error_deg},
+          {"bandwidth_hz", opt(r.bandwidth_hz)},
+          {"true_bandwidth_hz", opt(r.true_bandwidth_hz)},
+          {"bandwidth_error_percent", bw ? nlohmann::json(r.bandwidth_error_percent()) : nullptr},
+          {"phase_at_bandwidth_error_deg",
+           bw ? nlohmann::json(r.phase_at_bandwidth_error_deg()) : nullptr},
+          {"imu_only", imu_only}}.dump(1)
+                                << "\n";
+    }
     std::printf("%s", accuracy::format_summary("default (same-instant) method, 1.2-171 Hz", r).c_str());
     if (paper) {
       const auto rp = accuracy::compare_with_truth(*paper, truth, f_lo, f_hi);
