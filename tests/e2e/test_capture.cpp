@@ -116,7 +116,7 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
       GetParam(), report["run"]["time_source"]["response"].get<std::string>().c_str(), checked,
       max_mag, phase_err_at_30, phase_err_at_30 / (360 * 30) * 1e3);
   EXPECT_GT(checked, 50);
-  EXPECT_LT(max_mag, 0.05);
+  EXPECT_LT(max_mag, strobe ? 0.01 : 0.05);  // with the strobe: the accuracy suite's bounds
   EXPECT_LE(max_phase_excess, 0.0);
   const bool can = std::string(GetParam()).find("can") != std::string::npos;
   EXPECT_EQ(report["run"]["time_source"]["response"],
