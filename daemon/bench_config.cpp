@@ -46,7 +46,8 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
   const std::string path = "imu";
   r.expect_object(
       j, path,
-      {"transport", "layout", "serial", "can", "sensitive_axis", "latency_s", "stall_timeout_ms"});
+      {"transport", "layout", "serial", "can", "sensitive_axis", "latency_s", "nominal_rate_hz",
+       "stall_timeout_ms"});
   ImuConfig c;
   const std::string& transport = r.string(r.required(j, path, "transport"), "imu.transport");
   if (transport == "serial") {
@@ -106,6 +107,10 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
   if (const Json* v = Reader::optional(j, "latency_s")) {
     c.latency_s = r.number(*v, "imu.latency_s");
     if (c.latency_s < 0 || c.latency_s > 1) r.fail("imu.latency_s", "must be in [0, 1] s");
+  }
+  if (const Json* v = Reader::optional(j, "nominal_rate_hz"); v && !v->is_null()) {
+    c.nominal_rate_hz = r.number(*v, "imu.nominal_rate_hz");
+    if (!(*c.nominal_rate_hz > 0.0)) r.fail("imu.nominal_rate_hz", "must be > 0");
   }
   if (const Json* v = Reader::optional(j, "stall_timeout_ms")) {
     c.stall_timeout_ms = static_cast<int>(r.unsigned_integer(*v, "imu.stall_timeout_ms", 60000));
@@ -258,6 +263,7 @@ Json to_json(const BenchConfig& c) {
   Json imu = {{"transport", c.imu.transport == ImuConfig::Transport::serial ? "serial" : "can"},
               {"sensitive_axis", std::string(1, "xyz"[c.imu.sensitive_axis])},
               {"latency_s", c.imu.latency_s},
+              {"nominal_rate_hz", c.imu.nominal_rate_hz ? Json(*c.imu.nominal_rate_hz) : Json(nullptr)},
               {"stall_timeout_ms", c.imu.stall_timeout_ms}};
   if (!c.imu.layout_file.empty()) imu["layout"] = c.imu.layout_file;
   if (c.imu.transport == ImuConfig::Transport::serial) {

@@ -16,6 +16,7 @@
 //              {"kind": "seqpacket", "socket_path": "/run/imu_can.sock"},
 //       "sensitive_axis": "x",                     // the axis aligned with the table
 //       "latency_s": 0.0,                          // known fixed transport latency, subtracted
+//       "nominal_rate_hz": 400,                    // optional: datasheet output rate (drift_ppm)
 //       "stall_timeout_ms": 200
 //     },
 //     "adc": {                                     // optional: the angle feedback
@@ -66,6 +67,7 @@ struct ImuConfig {
   drivers::CanTransportOptions can;
   int sensitive_axis = 0;  // 0 x, 1 y, 2 z
   double latency_s = 0.0;
+  std::optional<double> nominal_rate_hz;
   int stall_timeout_ms = 200;
 };
 

@@ -83,14 +83,8 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   const bool strobed = gpio && bench.gpio->imu_strobe;
 
   std::vector<Recorder::StreamInfo> streams;
-  streams.push_back({"imu",
-                     RecordKind::rate,
-                     {{"device", "imu"},
-                      {"quantity", "rate_dps"},
-                      {"sensitive_axis", std::string(1, "xyz"[bench.imu.sensitive_axis])},
-                      {"latency_s", bench.imu.latency_s},
-                      {"time_basis", strobed ? "strobe" : "arrival"},
-                      {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0}}});
+  streams.push_back({"imu", RecordKind::rate,
+                     imu_stream_description(bench, bench.imu.sensitive_axis, 1, strobed)});
   if (adc)
     streams.push_back({"adc",
                        RecordKind::angle,

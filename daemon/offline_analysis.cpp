@@ -26,6 +26,12 @@ std::string format_hz(double f) {
 
 }  // namespace
 
+double StreamSummary::time_sigma_s(double t_s) const {
+  const double periods = period_s > 0.0 ? (t_s - t_ref_s) / period_s : 0.0;
+  const double from_period = std::isfinite(period_uncertainty_s) ? periods * period_uncertainty_s : 0.0;
+  return std::sqrt(offset_uncertainty_s * offset_uncertainty_s + from_period * from_period);
+}
+
 GriddedStream grid_stream(const TimedStream& stream) {
   GriddedStream out;
   dsp::InferredIndex inferred;
@@ -51,6 +57,9 @@ GriddedStream grid_stream(const TimedStream& stream) {
   s.rate_hz = 1.0 / fit.period_s;
   s.jitter_s = fit.jitter_s;
   s.offset_uncertainty_s = fit.offset_uncertainty_s;
+  s.period_uncertainty_s = fit.period_uncertainty_s;
+  s.t_ref_s = fit.time_s(fit.index_ref);
+  s.time_basis = "csv";
   s.t_first_s = stream.t_s.front();
   s.t_last_s = stream.t_s.back();
   s.clock_steps = fit.steps.size();
@@ -129,6 +138,18 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
     }
     result.at.push_back(g);
   }
+  if (const auto& bw = result.summary.bandwidth_hz) {
+    // When the sweep passed the bandwidth: the instant of the nearest point.
+    const auto& pts = result.summary.points;
+    const auto it = std::min_element(pts.begin(), pts.end(), [&](const auto& a, const auto& b) {
+      return std::abs(a.f_hz - *bw) < std::abs(b.f_hz - *bw);
+    });
+    if (it != pts.end()) {
+      const double a = ref.summary.time_sigma_s(it->t_s);
+      const double b = resp.summary.time_sigma_s(it->t_s);
+      result.timing_phase_sigma_at_bandwidth_deg = 360.0 * *bw * std::sqrt(a * a + b * b);
+    }
+  }
   dsp::ScalogramOptions picture;
   picture.f_min_hz = options.f_min_hz;
   picture.f_max_hz = options.f_max_hz;
@@ -145,6 +166,11 @@ nlohmann::json stream_json(const StreamSummary& s) {
           {"period_s", s.period_s},
           {"timestamp_jitter_s", s.jitter_s},
           {"clock_offset_uncertainty_s", s.offset_uncertainty_s},
+          {"clock_period_uncertainty_s",
+           std::isfinite(s.period_uncertainty_s) ? nlohmann::json(s.period_uncertainty_s)
+                                                 : nlohmann::json(nullptr)},
+          {"time_basis", s.time_basis},
+          {"drift_ppm", s.drift_ppm ? nlohmann::json(*s.drift_ppm) : nlohmann::json(nullptr)},
           {"t_first_s", s.t_first_s},
           {"t_last_s", s.t_last_s},
           {"clock_steps", s.clock_steps}};
@@ -220,6 +246,8 @@ nlohmann::json result_to_json(const OfflineResult& r) {
   return {{"points", points},
           {"bandwidth_hz", optional_json(r.summary.bandwidth_hz)},
           {"phase_at_bandwidth_deg", optional_json(r.summary.phase_at_bandwidth_deg)},
+          {"timing_phase_sigma_at_bandwidth_deg",
+           optional_json(r.timing_phase_sigma_at_bandwidth_deg)},
           {"low_frequency_gain_db", r.summary.low_frequency_gain_db},
           {"low_frequency_hz", r.summary.low_frequency_hz},
           {"valid_band_hz", {r.summary.valid_f_min_hz, r.summary.valid_f_max_hz}},

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -25,10 +26,19 @@ struct StreamSummary {
   double rate_hz = 0.0;          // fitted
   double period_s = 0.0;
   double jitter_s = 0.0;         // of the timestamps around the model
-  double offset_uncertainty_s = 0.0;
+  double offset_uncertainty_s = 0.0;  // 1 sigma of the clock line at t_ref_s
+  double period_uncertainty_s = 0.0;  // 1 sigma of the fitted period
+  double t_ref_s = 0.0;               // where the line's offset is known best (its centroid)
   double t_first_s = 0.0;
   double t_last_s = 0.0;
   std::size_t clock_steps = 0;
+  // "strobe", "kernel", "host_arrival", "iio_timestamp" (run directories) or "csv" (files).
+  std::string time_basis;
+  // (fitted period / nominal - 1) 1e6, when the device's nominal rate is known.
+  std::optional<double> drift_ppm;
+
+  // 1 sigma of the clock model's time at t_s (offset and period uncertainty).
+  double time_sigma_s(double t_s) const;
 };
 
 struct GainAt {
@@ -47,6 +57,10 @@ struct OfflineResult {
   // The picture of the sweep for the reports: |W| of the response (deg/s) over its whole span x
   // [f_min, f_max] (dsp/scalogram.h defaults: 200 x 60, w0 = 8). Empty when not computed.
   dsp::Scalogram scalogram;
+  // 1 sigma of the phase at the bandwidth that the two clock models leave: 360 f_bw times
+  // their combined time sigma when the sweep passed f_bw. Statistical only: an arrival time
+  // basis also carries the run-to-run change of the least latency (docs/timing.md).
+  std::optional<double> timing_phase_sigma_at_bandwidth_deg;
 };
 
 // A stream on its model grid: values[i] at grid.t0_s + i * grid.dt_s, NaN where lost.

@@ -548,6 +548,42 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
   return j;
 }
 
+namespace {
+// The step's timing facts (docs/timing.md): per stream its time basis, fitted rate with its
+// 1-sigma, drift against the nominal rate, and the phase sigma the clocks leave at the bandwidth.
+std::string timing_html(const Json& st) {
+  if (!st.contains("streams")) return "";
+  std::string h = "<table><tr><th>stream</th><th>time basis</th><th>fitted rate</th>"
+                  "<th>drift</th><th>timestamp jitter</th><th>clock offset sigma</th></tr>";
+  for (const char* name : {"reference", "response"}) {
+    if (!st["streams"].contains(name)) continue;
+    const Json& s = st["streams"][name];
+    const double rate = s.value("rate_hz", 0.0);
+    const Json pu = s.value("clock_period_uncertainty_s", Json());
+    const Json drift = s.value("drift_ppm", Json());
+    std::string rate_text = fmt("%.6f Hz", rate);
+    if (pu.is_number() && s.value("period_s", 0.0) > 0.0)
+      rate_text += fmt(" &plusmn; %.2g ppm", pu.get<double>() / s["period_s"].get<double>() * 1e6);
+    h += "<tr><td>" + std::string(name) + "</td><td>" + escape_html(s.value("time_basis", "")) +
+         "</td><td>" + rate_text + "</td><td>" +
+         (drift.is_number() ? fmt("%+.2f ppm", drift.get<double>()) : std::string("n/a")) +
+         "</td><td>" + fmt("%.3g s", s.value("timestamp_jitter_s", 0.0)) + "</td><td>" +
+         fmt("%.3g s", s.value("clock_offset_uncertainty_s", 0.0)) + "</td></tr>";
+  }
+  h += "</table>\n";
+  const Json sigma = st.value("timing_phase_sigma_at_bandwidth_deg", Json());
+  if (sigma.is_number())
+    h += "<p>Phase sigma the clock models leave at the bandwidth: " +
+         fmt("%.2g deg", sigma.get<double>()) +
+         (st.value("time_source", Json::object()).value("response", "") == "strobe"
+              ? std::string(" (strobe time basis).")
+              : std::string(" (statistical only: an arrival time basis also carries the "
+                            "run-to-run change of the least latency, docs/timing.md).")) +
+         "</p>\n";
+  return h;
+}
+}  // namespace
+
 std::string report_html(const Json& r) {
   std::vector<Mark> mag_marks, phase_marks;
   const Json& lim = r["test"]["limits"];
@@ -622,7 +658,7 @@ std::string report_html(const Json& r) {
            (v["pass"].get<bool>() ? "pass" : "FAIL") + "</td><td>" +
            (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
            escape_html(v["text"]) + "</td></tr>";
-    h += "</table>\n<p class=\"counters\">Samples: IMU " +
+    h += "</table>\n" + timing_html(st) + "<p class=\"counters\">Samples: IMU " +
          std::to_string(st["imu_samples"].get<std::uint64_t>()) + ", ADC " +
          std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
          escape_html(st["counters"].dump()) + "</p>\n";

@@ -78,6 +78,8 @@ GriddedStream grid(const std::string& path, const std::vector<double>& index,
   s.rate_hz = 1.0 / line.period_s;
   s.jitter_s = line.jitter_s;
   s.offset_uncertainty_s = line.offset_uncertainty_s;
+  s.period_uncertainty_s = line.period_uncertainty_s;
+  s.t_ref_s = line.time_s(line.index_ref);
   s.t_first_s = line.time_s(i0);
   s.t_last_s = line.time_s(i1);
   s.clock_steps = fit.steps.size();
@@ -172,6 +174,10 @@ RunStreams load_run_streams(const std::string& run_dir) {
     out.response =
         grid(imu_path, index, v, fit_index, t,
              use_strobe ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
+    out.response.summary.time_basis = out.time_source_response;
+    if (const auto nominal = imu_desc.value("nominal_rate_hz", nlohmann::json()); nominal.is_number())
+      out.response.summary.drift_ppm =
+          (out.response.summary.period_s * nominal.get<double>() - 1.0) * 1e6;
 
     const bool adc_ts = std::all_of(adc.samples.begin(), adc.samples.end(),
                                     [](const auto& s) { return s.t_device_ns >= 0; });
@@ -187,6 +193,11 @@ RunStreams load_run_streams(const std::string& run_dir) {
     out.reference =
         grid(adc_path, index, v, index, t,
              adc_ts ? dsp::DelayModel::symmetric : dsp::DelayModel::one_sided, out.notes);
+    out.reference.summary.time_basis = out.time_source_reference;
+    if (const auto nominal = adc_desc.value("sampling_frequency_hz", nlohmann::json());
+        nominal.is_number())
+      out.reference.summary.drift_ppm =
+          (out.reference.summary.period_s * nominal.get<double>() - 1.0) * 1e6;
   } catch (const nlohmann::json::exception& e) {
     throw InputError(run_dir + "/config.json: " + e.what());
   }

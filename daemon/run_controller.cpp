@@ -593,15 +593,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         throw std::invalid_argument("test config: the table's limits changed: " + problems.front());
 
       std::vector<Recorder::StreamInfo> streams;
-      streams.push_back({"imu",
-                         RecordKind::rate,
-                         {{"device", "imu"},
-                          {"quantity", "rate_dps"},
-                          {"sensitive_axis", axis_name(step.axis)},
-                          {"sign", step.sign},
-                          {"latency_s", bench_.imu.latency_s},
-                          {"time_basis", strobed ? "strobe" : "arrival"},
-                          {"strobe_offset_s", strobed ? bench_.gpio->strobe_offset_s : 0.0}}});
+      streams.push_back({"imu", RecordKind::rate,
+                         imu_stream_description(bench_, step.axis, step.sign, strobed)});
       streams.push_back({"adc",
                          RecordKind::angle,
                          {{"device", "adc"},

@@ -644,6 +644,26 @@ TEST_P(DaemonTimingTest, StrobeKeepsBandwidthAndPhaseExactThroughDriftLatencyAnd
               phase_bw - true_phase_bw, step["streams"]["response"]["rate_hz"].get<double>());
   EXPECT_LE(std::abs(bw_err_pct), 0.05);
   EXPECT_LE(std::abs(phase_bw - true_phase_bw), 0.1);
+
+  // The report states the timing: basis per stream, the fitted drifts (benchsim's clocks) and
+  // the phase sigma the clock models leave at the bandwidth.
+  const Json& resp = step["streams"]["response"];
+  const Json& ref = step["streams"]["reference"];
+  EXPECT_EQ(resp["time_basis"], "strobe");
+  EXPECT_EQ(ref["time_basis"], "iio_timestamp");
+  ASSERT_TRUE(resp["drift_ppm"].is_number()) << resp.dump();
+  EXPECT_NEAR(resp["drift_ppm"].get<double>(), GetParam().imu_drift_ppm, 0.5);
+  ASSERT_TRUE(ref["drift_ppm"].is_number()) << ref.dump();
+  EXPECT_NEAR(ref["drift_ppm"].get<double>(), 50.0, 0.5);
+  ASSERT_TRUE(step["timing_phase_sigma_at_bandwidth_deg"].is_number());
+  EXPECT_LT(step["timing_phase_sigma_at_bandwidth_deg"].get<double>(), 0.01);
+  std::printf("  fitted drift: IMU %+.3f ppm, ADC %+.3f ppm; timing phase sigma at the "
+              "bandwidth %.2g deg\n",
+              resp["drift_ppm"].get<double>(), ref["drift_ppm"].get<double>(),
+              step["timing_phase_sigma_at_bandwidth_deg"].get<double>());
+  const std::string html = slurp(run / "report.html");
+  EXPECT_NE(html.find("time basis"), std::string::npos);
+  EXPECT_NE(html.find("Phase sigma the clock models leave"), std::string::npos);
 }
 
 INSTANTIATE_TEST_SUITE_P(
