@@ -6,7 +6,7 @@
 //
 // Cost: a cell is one window-length inner product (morlet_coefficient), read from the coarsest
 // level of a half-band decimation pyramid whose clean band still holds the cell's band
-// (f + 4 sigma_f), so a window holds 45-90 samples at any frequency and any input rate.
+// (f + 4 sigma_f), so a window holds at most about 90 samples at any frequency and input rate.
 // Why not the analyser's pyramid (dsp/multirate_stream.h): its pair averages are weak anti-alias
 // filters (a tone near the level's rate R -+ f reaches the cell at f attenuated only to about
 // f / R). The analyser reads where the sweep is, so the signal dominates its own windows; a
@@ -35,7 +35,7 @@
 namespace sweepbench::dsp {
 
 // The window's half-width in sigmas: beyond 4 sigma the Gaussian is below 3.4e-4 of its peak,
-// its truncation's sidelobes below -80 dB of the tone: invisible in a picture.
+// its truncation's sidelobes near -80 dB of the tone: invisible in a picture.
 inline constexpr double kScalogramSupportSigmas = 4.0;
 
 struct ScalogramOptions {
