@@ -614,7 +614,8 @@ std::string report_html(const Json& r) {
       "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>sweepbench " +
       escape_html(r["run_id"]) +
       "</title><style>body{font-family:sans-serif;margin:2em;max-width:60em}"
-      "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
+      "table{border-collapse:collapse;margin:0.4em 0}"
+      "td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
       "td,.counters{overflow-wrap:anywhere}"
       ".verdict{font-size:2em;font-weight:bold;color:" +
       colour + "}</style></head><body>\n";
