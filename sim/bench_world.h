@@ -65,6 +65,25 @@ class BenchWorld {
   void stall_imu_output(double until_s) { imu_stalled_until_s_.store(until_s); }
   bool imu_output_stalled(double now_s) const { return now_s < imu_stalled_until_s_.load(); }
 
+  // The operator re-mounts the IMU (magic register inject 7): `axis` (0 x, 1 y, 2 z) aligned
+  // with the table, `sign` +1 or -1. Any thread; the IMU device polls imu_mounting() every tick
+  // and applies a new request with ImuSimulator::remount(). Each request gets a new serial
+  // number, so the same mounting asked twice is applied twice (harmless).
+  struct ImuMounting {
+    std::uint32_t serial = 0;  // 0 = never re-mounted (the scenario's mounting)
+    int axis = 0;
+    int sign = 1;
+  };
+  void remount_imu(int axis, int sign) {
+    const std::uint32_t serial = (imu_mounting_.load() >> 8) + 1;
+    imu_mounting_.store(serial << 8 | static_cast<std::uint32_t>(axis & 0x3) << 1 |
+                        (sign < 0 ? 1u : 0u));
+  }
+  ImuMounting imu_mounting() const {
+    const std::uint32_t v = imu_mounting_.load();
+    return {v >> 8, static_cast<int>((v >> 1) & 0x3), (v & 1u) != 0 ? -1 : 1};
+  }
+
  private:
   struct Episode {
     double t_start_s;
@@ -80,6 +99,7 @@ class BenchWorld {
   std::shared_ptr<const Episodes> episodes_ = std::make_shared<Episodes>();
   std::atomic<std::uint64_t> estop_presses_{0};
   std::atomic<double> imu_stalled_until_s_{-1.0};
+  std::atomic<std::uint32_t> imu_mounting_{0};  // serial << 8 | axis << 1 | (sign < 0)
 };
 
 // Steady periodic wake-ups on CLOCK_MONOTONIC (clock_nanosleep, absolute deadlines), so a

@@ -74,8 +74,7 @@ ImuSimulator::ImuSimulator(ImuSpec spec, AnalyticSignal table_rate_dps, std::uin
                             derive_seed(seed, 102))},
       window_(static_cast<std::size_t>(spec_.average)) {
   if (!std::isfinite(start_time_s_)) throw std::invalid_argument("imu: start time must be finite");
-  for (int a = 0; a < 3; ++a)
-    axis_gain_[a] = a == spec_.sensitive_axis ? chain_.sensitivity : spec_.cross_coupling;
+  remount(spec_.sensitive_axis, spec_.axis_sign);
   // Start from rest before the input starts and with a full window (plus one output period)
   // of history before the first requested output.
   const double t_rest = std::min(start_time_s_, table_rate_dps.zero_before_s);
@@ -84,6 +83,17 @@ ImuSimulator::ImuSimulator(ImuSpec spec, AnalyticSignal table_rate_dps, std::uin
       spec_.clock.first_index_at_or_after(t_rest, nominal) - spec_.average - spec_.decimation - 1;
   next_k_ = first_k_;
   system_.reset();
+}
+
+void ImuSimulator::remount(int sensitive_axis, double axis_sign) {
+  if (sensitive_axis < 0 || sensitive_axis > 2)
+    throw std::invalid_argument("imu: remount: axis must be 0, 1 or 2");
+  if (axis_sign != 1.0 && axis_sign != -1.0)
+    throw std::invalid_argument("imu: remount: sign must be +1 or -1");
+  mounted_axis_ = sensitive_axis;
+  mounted_sign_ = axis_sign;
+  for (int a = 0; a < 3; ++a)
+    axis_gain_[a] = a == sensitive_axis ? axis_sign * spec_.scale_factor : spec_.cross_coupling;
 }
 
 void ImuSimulator::advance_to(double t_host_s, const Emit& emit) {

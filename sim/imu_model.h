@@ -22,6 +22,17 @@
 // the clock offset is not (it only moves the sampling grid). For drift 0, Th = Ts.
 // Noise, quantisation and transport latency/jitter are not in the truth (zero-mean or applied by
 // the recorder).
+//
+// Re-mount (remount(), benchsim's magic register inject 7): the operator turns the IMU so that
+// another axis, with another sign, is aligned with the table. From the next internal sample on,
+// the new sensitive axis gets new_sign * scale_factor and the two others cross_coupling (as
+// given, not turned by the sign: the cross axes see the table rate itself). The truth then still applies: the new sensitive axis is
+// the same chain T(f) with the new sign (T(f) * new_sign / axis_sign); each cross axis is
+// cross_coupling / (new_sign * scale_factor) * T(f) for the new sign, i.e.
+// cross_coupling * model.response(f) * average kernel. The noise stays with its channel (the
+// scenario's first sensitive axis keeps `noise`, the others `cross_axis_noise`). Meant while the
+// table is at rest (a real IMU cannot be turned on a moving table); during motion the gains
+// simply switch between two internal samples.
 #pragma once
 
 #include <array>
@@ -90,7 +101,13 @@ class ImuSimulator {
   // come in any increments (a real-time loop or one call for a whole recording).
   void advance_to(double t_host_s, const Emit& emit);
 
-  // Truth of the sensitive axis (see the file comment).
+  // The mounting from the next internal sample on (see the file comment). axis 0..2, sign +-1;
+  // throws std::invalid_argument otherwise. Not thread-safe: call from the thread that advances.
+  void remount(int sensitive_axis, double axis_sign);
+  int mounted_axis() const { return mounted_axis_; }
+  double mounted_sign() const { return mounted_sign_; }
+
+  // Truth of the sensitive axis as the scenario mounts it (see the file comment).
   std::complex<double> truth_response(double f_hz) const { return chain_.response(f_hz); }
   const ImuChain& chain() const { return chain_; }
   const ImuSpec& spec() const { return spec_; }
@@ -109,6 +126,8 @@ class ImuSimulator {
   SampledSystem system_;
   std::array<NoiseGenerator, 3> noise_;
   std::array<double, 3> axis_gain_{};  // multiplies the clean model output of u = table rate
+  int mounted_axis_ = 0;
+  double mounted_sign_ = 1.0;
   std::vector<std::array<double, 3>> window_;  // ring of the N newest internal samples
   std::int64_t first_k_ = 0;
   std::int64_t next_k_ = 0;

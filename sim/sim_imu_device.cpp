@@ -30,9 +30,15 @@ void SimImuDevice::run() {
   const auto tick_ns = static_cast<std::int64_t>(std::min(1e-3, out_period_s) * 1e9);
   SteadyTicker ticker(tick_ns);
   const bool strobe = gpio_ != nullptr && gpio_->strobe_enabled();
+  std::uint32_t mounting_serial = 0;
   while (!stopping_) {
     ticker.wait();
     const double now = world_.now_s();
+    if (const BenchWorld::ImuMounting m = world_.imu_mounting(); m.serial != mounting_serial) {
+      mounting_serial = m.serial;
+      imu_.remount(m.axis, static_cast<double>(m.sign));
+      ++remounts_;
+    }
     imu_.advance_to(now, [&](const ImuOutputSample& s) {
       const double jitter = scenario_.imu_jitter_s * (2.0 * jitter_.uniform() - 1.0);
       queue_.push_back(Queued{s.host_time_s + scenario_.imu_latency_s + jitter, s});

@@ -2,7 +2,8 @@
 // in its own thread, its output sent over the serial pty and/or the CAN socket, with the
 // scenario's transport latency and jitter (each frame leaves at its sample instant +
 // imu.latency_s + uniform[-jitter_s, +jitter_s], never before the sample exists), and one
-// strobe edge per sample on the sim GPIO when enabled.
+// strobe edge per sample on the sim GPIO when enabled. A re-mount requested on BenchWorld
+// (magic register inject 7) is applied at the next tick, before that tick's samples.
 #pragma once
 
 #include <atomic>
@@ -32,6 +33,8 @@ class SimImuDevice {
   std::uint64_t samples() const { return samples_.load(); }
   // Frames not sent while the world's IMU output was stalled (magic register, BenchWorld).
   std::uint64_t stalled_frames() const { return stalled_frames_.load(); }
+  // Re-mounts applied (BenchWorld::remount_imu, magic register inject 7).
+  std::uint64_t remounts() const { return remounts_.load(); }
 
  private:
   struct Queued {
@@ -52,6 +55,7 @@ class SimImuDevice {
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> samples_{0};
   std::atomic<std::uint64_t> stalled_frames_{0};
+  std::atomic<std::uint64_t> remounts_{0};
   SteadyTicker::Lateness lateness_;
 };
 

@@ -49,7 +49,7 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
   drivers::require_vibration_table_points(map_);
   const int holding_n =
       std::max(registers_needed(map_, drivers::RegisterTable::holding),
-               kMagicImuStallMsRegister + 1);
+               kMagicRemountSignRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
   if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
@@ -73,6 +73,8 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
   mapping_->tab_registers[kMagicStallMsRegister] = 1000;
   mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] = 2000;
   mapping_->tab_registers[kMagicImuStallMsRegister] = 2000;
+  mapping_->tab_registers[kMagicRemountAxisRegister] = static_cast<std::uint16_t>(scenario.imu.sensitive_axis);
+  mapping_->tab_registers[kMagicRemountSignRegister] = scenario.imu.axis_sign < 0 ? 0 : 1;
   refresh_inputs(world_.now_s());
 }
 
@@ -292,6 +294,10 @@ void SimTableServer::run() {
             t_s + mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] * 1e-3;
       } else if (inject == 6) {
         world_.stall_imu_output(t_s + mapping_->tab_registers[kMagicImuStallMsRegister] * 1e-3);
+      } else if (inject == 7) {
+        const std::uint16_t axis = mapping_->tab_registers[kMagicRemountAxisRegister];
+        const std::uint16_t sign = mapping_->tab_registers[kMagicRemountSignRegister];
+        if (axis <= 2 && sign <= 1) world_.remount_imu(axis, sign == 1 ? 1 : -1);
       } else if (inject <= 3) {
         pending = static_cast<Pending>(inject);
       }

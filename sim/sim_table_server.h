@@ -26,6 +26,11 @@
 //            on), as when the table's controller hangs while its Modbus interface answers;
 //          6 the IMU sends nothing for register 104 ms (default 2000; it keeps sampling and
 //            strobing), as when its cable is pulled (BenchWorld::stall_imu_output);
+//          7 re-mount the IMU now: register 105 = the axis aligned with the table (0 x, 1 y,
+//            2 z), register 106 = its sign (1 = +1, 0 = -1); the new sensitive axis gets
+//            axis_sign * scale_factor, the others cross_coupling (ImuSimulator::remount, which
+//            also says how benchsim's truth applies); an axis above 2 or a sign other than 0/1
+//            is ignored (nothing changes);
 //      on RTU, "close the connection" sends no reply (a serial line cannot be closed);
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
 #pragma once
@@ -50,6 +55,8 @@ inline constexpr int kMagicExceptionCodeRegister = 101;
 inline constexpr int kMagicStallMsRegister = 102;
 inline constexpr int kMagicHeartbeatFreezeMsRegister = 103;
 inline constexpr int kMagicImuStallMsRegister = 104;  // inject 6: the IMU sends nothing for N ms
+inline constexpr int kMagicRemountAxisRegister = 105;  // inject 7: 0 x, 1 y, 2 z
+inline constexpr int kMagicRemountSignRegister = 106;  // inject 7: 1 = +1, 0 = -1
 
 class SimTableServer {
  public:

@@ -12,7 +12,9 @@
 #include <termios.h>
 #include <unistd.h>
 
+#include <array>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <thread>
@@ -257,6 +259,89 @@ TEST(BenchsimImuSerial, InjectedFaultsAreSeenByTheDecoder) {
   EXPECT_GT(s.garbage_bytes, 50u);
   // After close_at_s the stream ends: reading ended before the 2.5 s were over or got EOF.
   EXPECT_LT(samples, 900u);
+}
+
+// Decoded rates (deg/s) of the frames read from the pty for about `duration`.
+std::vector<std::array<double, 3>> read_rates(const std::string& pty,
+                                              std::chrono::milliseconds duration) {
+  const auto bytes = read_pty(pty, duration);
+  std::vector<std::array<double, 3>> rates;
+  std::size_t i = 0;
+  while (i + 20 <= bytes.size() && !drivers::reference_decode(&bytes[i])) ++i;
+  for (; i + 20 <= bytes.size(); i += 20) {
+    const auto f = drivers::reference_decode(&bytes[i]);
+    if (!f) break;
+    rates.push_back({f->rate_dps[0], f->rate_dps[1], f->rate_dps[2]});
+  }
+  return rates;
+}
+
+// Magic register inject 7: the operator re-mounts the IMU. The table rate moves to the new axis
+// with the new sign; the two others carry cross_coupling of it.
+TEST(BenchsimImu, RemountMovesTheTableRateToTheNewAxisWithItsSign) {
+  ScratchDir dir;
+  auto j = short_scenario();
+  j["imu"]["cross_axis"] = {{"coupling", 0.02}};
+  LiveBenchsim sim(j.dump(), dir);
+  ModbusClient c(sim.endpoints());
+  std::uint16_t mount[2];
+  ASSERT_EQ(modbus_read_registers(c.ctx(), 105, 2, mount), 2);
+  EXPECT_EQ(mount[0], 0) << "the scenario's mounting reads back: x";
+  EXPECT_EQ(mount[1], 1) << "sign +1";
+  c.sweep_parameters(2, 20, 8.0, 20, 1);
+  c.write(tp::command, 1);
+  ASSERT_EQ(c.wait_state(1, 2000ms), 1);
+  const std::string pty = sim.endpoints().at("imu_serial_pty");
+
+  // Checks that `axis` carries the table rate times `sign` and the others 2 % of it: noise-free
+  // scenario, so the ratios are exact up to the wire's 1e-6 deg/s LSB.
+  auto check = [](const std::vector<std::array<double, 3>>& rates, int axis, double sign) {
+    ASSERT_GT(rates.size(), 200u);
+    double sum_sq = 0;
+    int compared = 0;
+    for (std::size_t k = 20; k < rates.size(); ++k) {  // the first ones may predate the change
+      const auto& r = rates[k];
+      sum_sq += r[axis] * r[axis];
+      for (int other = 0; other < 3; ++other) {
+        if (other == axis) continue;
+        ASSERT_NEAR(r[other], 0.02 * sign * r[axis], 2e-6)
+            << "frame " << k << " axis " << other << " vs " << axis;
+      }
+      ++compared;
+    }
+    EXPECT_GT(std::sqrt(sum_sq / compared), 5.0) << "the table moves about axis " << axis;
+  };
+  {
+    SCOPED_TRACE("scenario mounting x+");
+    check(read_rates(pty, 700ms), 0, 1.0);
+  }
+  // y, sign -1: registers 105 = 1, 106 = 0, then 100 = 7.
+  const std::uint16_t remount_y_minus[2] = {1, 0};
+  ASSERT_EQ(modbus_write_registers(c.ctx(), 105, 2, remount_y_minus), 2);
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 7), 1);
+  std::this_thread::sleep_for(100ms);
+  {
+    SCOPED_TRACE("re-mounted y-");
+    check(read_rates(pty, 700ms), 1, -1.0);
+  }
+  const std::uint16_t remount_z_plus[2] = {2, 1};
+  ASSERT_EQ(modbus_write_registers(c.ctx(), 105, 2, remount_z_plus), 2);
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 7), 1);
+  std::this_thread::sleep_for(100ms);
+  {
+    SCOPED_TRACE("re-mounted z+");
+    check(read_rates(pty, 700ms), 2, 1.0);
+  }
+  // Out of range: ignored, the mounting stays z+.
+  const std::uint16_t bad[2] = {3, 1};
+  ASSERT_EQ(modbus_write_registers(c.ctx(), 105, 2, bad), 2);
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 7), 1);
+  std::this_thread::sleep_for(100ms);
+  {
+    SCOPED_TRACE("bad axis ignored");
+    check(read_rates(pty, 500ms), 2, 1.0);
+  }
+  ASSERT_EQ(c.input(tp::state), 1) << "the sweep was still running throughout";
 }
 
 TEST(BenchsimImuCan, SeqpacketCarriesWholeCanFramesThatAssembleIntoSamples) {
