@@ -44,8 +44,9 @@ KnownResponse load_known_response(const std::string& file) {
   for (std::size_t i = 0; i < j[key].size(); ++i) {
     const auto& p = j[key][i];
     const std::string where = file + ": " + key + "[" + std::to_string(i) + "]";
-    if (!p.is_object() || !p.contains("f_hz") || !p.contains("mag_db") || !p.contains("phase_deg") ||
-        !p["f_hz"].is_number() || !p["mag_db"].is_number() || !p["phase_deg"].is_number())
+    if (!p.is_object() || !p.contains("f_hz") || !p.contains("mag_db") ||
+        !p.contains("phase_deg") || !p["f_hz"].is_number() || !p["mag_db"].is_number() ||
+        !p["phase_deg"].is_number())
       throw InputError(where + ": needs numbers f_hz, mag_db, phase_deg");
     const double f = p["f_hz"];
     if (!(f > 0.0) || (!pts.empty() && std::log(f) <= pts.back().log_f))
@@ -62,7 +63,8 @@ KnownResponse load_known_response(const std::string& file) {
             const P& b = *it;
             const double w = (x - a.log_f) / (b.log_f - a.log_f);
             const double mag = std::pow(10.0, (a.mag_db + w * (b.mag_db - a.mag_db)) / 20.0);
-            const double ph = (a.phase_deg + w * (b.phase_deg - a.phase_deg)) * std::numbers::pi / 180.0;
+            const double ph =
+                (a.phase_deg + w * (b.phase_deg - a.phase_deg)) * std::numbers::pi / 180.0;
             return std::polar(mag, ph);
           }};
 }
@@ -110,9 +112,10 @@ CalibrationResult calibrate_run(const std::string& run_dir, const KnownResponse&
   if (r.phase_rms_deg > kMaxPhaseRmsDeg)
     throw InputError(run_dir + ": the phase error is not a delay (rms " +
                      std::to_string(r.phase_rms_deg) + " deg after the fit, limit " +
-                     std::to_string(kMaxPhaseRmsDeg) +
-                     "): is the reference IMU the known one (" + known.name + ")?");
-  const nlohmann::json config = read_json((std::filesystem::path(run_dir) / "config.json").string());
+                     std::to_string(kMaxPhaseRmsDeg) + "): is the reference IMU the known one (" +
+                     known.name + ")?");
+  const nlohmann::json config =
+      read_json((std::filesystem::path(run_dir) / "config.json").string());
   const auto& imu = config.at("streams").at("imu");
   if (r.time_basis == "strobe") {
     r.setting = "gpio.strobe_offset_s";

@@ -30,17 +30,17 @@ KnownResponse ideal_response();
 KnownResponse load_known_response(const std::string& file);
 
 struct CalibrationResult {
-  double residual_delay_s = 0.0;    // tau
-  double uncertainty_s = 0.0;       // 1 sigma of tau, from the fit's residuals
-  double phase_rms_deg = 0.0;       // of the residuals after the fit
-  double mag_mean_db = 0.0;         // mean magnitude error (a gain problem, not timing)
+  double residual_delay_s = 0.0;  // tau
+  double uncertainty_s = 0.0;     // 1 sigma of tau, from the fit's residuals
+  double phase_rms_deg = 0.0;     // of the residuals after the fit
+  double mag_mean_db = 0.0;       // mean magnitude error (a gain problem, not timing)
   std::size_t points = 0;
   double f_lo_hz = 0.0;
   double f_hi_hz = 0.0;
-  std::string time_basis;            // of the response stream
-  std::string setting;               // "imu.latency_s" or "gpio.strobe_offset_s"
-  double setting_before_s = 0.0;     // as recorded in the run
-  double setting_after_s = 0.0;      // before + tau
+  std::string time_basis;         // of the response stream
+  std::string setting;            // "imu.latency_s" or "gpio.strobe_offset_s"
+  double setting_before_s = 0.0;  // as recorded in the run
+  double setting_after_s = 0.0;   // before + tau
 };
 
 // Analyses run_dir (as `sweepbench analyze --run`) and fits tau against `known`. Throws

@@ -2,8 +2,7 @@
 
 namespace sweepbench::daemon {
 
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign,
-                                      bool strobed) {
+nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed) {
   return {{"device", "imu"},
           {"quantity", "rate_dps"},
           {"sensitive_axis", std::string(1, "xyz"[axis])},

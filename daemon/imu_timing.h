@@ -20,8 +20,7 @@ namespace sweepbench::daemon {
 // The "imu" stream's description in a run's config.json, the same for capture and the daemon:
 // device, quantity, sensitive axis and mounting sign, the timing settings the analysis applies
 // (latency_s, time_basis, strobe_offset_s) and the IMU's nominal rate when the bench gives it.
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign,
-                                      bool strobed);
+nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed);
 
 class ImuSampleSource {
  public:

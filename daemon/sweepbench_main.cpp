@@ -18,6 +18,7 @@
 #include "daemon/bench_config.h"
 #include "daemon/calibration.h"
 #include "daemon/capture.h"
+#include "daemon/report.h"
 #include "daemon/cli_client.h"
 #include "daemon/offline_analysis.h"
 #include "daemon/run_analysis.h"
@@ -59,7 +60,8 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path, const s
     }
     nlohmann::json out = result_to_json(result);
     if (!run_dir.empty()) out["run"] = run_fields;
-    const std::string json = out.dump(1) + "\n";
+    // Arrays of numbers on one line each (the scalogram is 12 000 of them).
+    const std::string json = daemon::report_json_text(out);
     if (!csv_path.empty()) daemon::write_file_atomically(csv_path, daemon::bode_csv(result.summary));
     daemon::write_file_atomically(json_path, json);
     const auto& s = result.summary;

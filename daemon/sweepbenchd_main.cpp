@@ -161,6 +161,11 @@ int main(int argc, char** argv) {
     std::lock_guard lock(control_mutex);
     control.reset();
   }
+  // STOPPING=1 should reach the manager before we exit; a manager that does not read gets 1 s.
+  if (!daemon::notify_flush(std::chrono::seconds(1)))
+    spdlog::warn("systemd notifications still queued at exit (the manager is not reading)");
+  if (const auto n = daemon::notify_dropped(); n > 0)
+    spdlog::warn("{} systemd notifications dropped (the manager was not reading)", n);
   spdlog::info("sweepbenchd stopped");
   return 0;
 }

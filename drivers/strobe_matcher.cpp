@@ -114,8 +114,7 @@ bool StrobeMatcher::try_lock(bool expired) {
 bool StrobeMatcher::decide_front(bool final) {
   const RateSample& s = pending_.front();
   const std::int64_t a = arrival_ns(s);
-  const bool expired =
-      final || static_cast<double>(newest_arrival_ns_ - a) > options_.hold_s * 1e9;
+  const bool expired = final || static_cast<double>(newest_arrival_ns_ - a) > options_.hold_s * 1e9;
   if (edges_.empty()) {
     if (!expired) return false;
     emit_front(-1);
@@ -148,8 +147,8 @@ bool StrobeMatcher::decide_front(bool final) {
       auto next = std::lower_bound(edges_.begin(), edges_.end(), want,
                                    [](const Edge& x, std::int64_t i) { return x.index < i; });
       const Edge& near = next == edges_.begin() ? *next : *(next - 1);
-      const double expected_ns = static_cast<double>(near.t_ns) +
-                                 static_cast<double>(want - near.index) * period_ns_;
+      const double expected_ns =
+          static_cast<double>(near.t_ns) + static_cast<double>(want - near.index) * period_ns_;
       const double delay = static_cast<double>(a) - expected_ns;
       if (delay >= -0.5 * period_ns_ && delay <= static_cast<double>(max_ns)) {
         emit_front(-1);
@@ -170,9 +169,9 @@ void StrobeMatcher::take(std::vector<RateSample>& out) {
   // Edges older than the oldest sample still undecided can no longer be anyone's.
   if (locked_) {
     const std::int64_t keep_from =
-        pending_.empty() ? last_want_ + 1
-                         : std::min(last_want_ + 1,
-                                    static_cast<std::int64_t>(pending_.front().counter) + lock_);
+        pending_.empty()
+            ? last_want_ + 1
+            : std::min(last_want_ + 1, static_cast<std::int64_t>(pending_.front().counter) + lock_);
     while (edges_.size() > 1 && edges_.front().index < keep_from - 2) edges_.pop_front();
   }
   out.insert(out.end(), ready_.begin(), ready_.end());

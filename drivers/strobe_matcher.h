@@ -76,7 +76,7 @@ class StrobeMatcher {
   std::vector<RateSample> ready_;
   std::int64_t newest_arrival_ns_ = -1;
   bool locked_ = false;
-  std::int64_t lock_ = 0;  // edge index - sample counter
+  std::int64_t lock_ = 0;       // edge index - sample counter
   std::int64_t last_want_ = 0;  // edge index of the newest sample decided while locked
   std::uint64_t matched_ = 0;
   std::uint64_t unmatched_ = 0;

@@ -44,8 +44,9 @@ TEST(StreamSummaryTiming, JitteredTimestampsGiveAPhaseSigmaAtTheBandwidth) {
   dsp::BodeOptions o;
   o.f_min_hz = 1.2;
   o.f_max_hz = 171.0;
-  o.reference = rec.reference_quantity == sim::ReferenceQuantity::angle ? dsp::ReferenceQuantity::angle
-                                                                    : dsp::ReferenceQuantity::rate;
+  o.reference = rec.reference_quantity == sim::ReferenceQuantity::angle
+                    ? dsp::ReferenceQuantity::angle
+                    : dsp::ReferenceQuantity::rate;
   const OfflineResult r = analyze_recordings(to_stream(rec.reference, "reference.csv"),
                                              to_stream(rec.response, "response.csv"), o, {});
   ASSERT_TRUE(r.summary.bandwidth_hz.has_value());

@@ -1,8 +1,6 @@
 // StrobeMatcher: each IMU sample gets the time of its own strobe edge, by order alone, through
 // transport latency and jitter, lost samples, missed edges, a counter reset and edges that
 // reach the consumer after the sample they belong to.
-#include "drivers/strobe_matcher.h"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -12,21 +10,23 @@
 #include <set>
 #include <vector>
 
+#include "drivers/strobe_matcher.h"
+
 namespace sweepbench::drivers {
 namespace {
 
 struct Stream {
-  double period_ns = 2.5e6;          // 400 Hz
-  double drift_ppm = 100.0;          // IMU oscillator
-  double latency_ns = 1.0e6;         // least transport latency
-  double jitter_ns = 0.4e6;          // one-sided, uniform on [0, jitter]
-  double edge_delivery_ns = 0.0;     // how late the consumer sees an edge (GPIO thread)
-  std::uint32_t counter0 = 65530;    // first sample's unwrapped counter
+  double period_ns = 2.5e6;        // 400 Hz
+  double drift_ppm = 100.0;        // IMU oscillator
+  double latency_ns = 1.0e6;       // least transport latency
+  double jitter_ns = 0.4e6;        // one-sided, uniform on [0, jitter]
+  double edge_delivery_ns = 0.0;   // how late the consumer sees an edge (GPIO thread)
+  std::uint32_t counter0 = 65530;  // first sample's unwrapped counter
   std::int64_t t0_ns = 5'000'000'000;
   int samples = 4000;
-  std::set<int> lost_samples;        // never arrive
-  std::set<int> missed_edges;        // never seen on the GPIO
-  int reset_at = -1;                 // counter reset: time jumps 40 periods, counter goes +1
+  std::set<int> lost_samples;  // never arrive
+  std::set<int> missed_edges;  // never seen on the GPIO
+  int reset_at = -1;           // counter reset: time jumps 40 periods, counter goes +1
   unsigned seed = 1;
 };
 
@@ -54,7 +54,8 @@ std::vector<RateSample> run(const Stream& st, StrobeMatcher& m, Truth& truth) {
         st.t0_ns + static_cast<std::int64_t>(slot * st.period_ns * (1.0 + st.drift_ppm * 1e-6));
     truth.sample_instant_ns.push_back(instant);
     if (!st.missed_edges.count(k))
-      items.push_back({instant + static_cast<std::int64_t>(st.edge_delivery_ns), true, instant, {}});
+      items.push_back(
+          {instant + static_cast<std::int64_t>(st.edge_delivery_ns), true, instant, {}});
     if (!st.lost_samples.count(k)) {
       RateSample s;
       s.counter = counter;
@@ -196,12 +197,14 @@ TEST(StrobeMatcher, AStartBeforeWeListenedCostsOnlyThoseSamples) {
       s.counter = 100 + static_cast<std::uint32_t>(k);
       const std::int64_t instant = 1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000;
       truth2.sample_instant_ns.push_back(instant);
-      s.t_host_before_ns = k < 4 ? 1'000'000'000 + 11'000'000 : instant + 1'000'000 + k % 3 * 100'000;
+      s.t_host_before_ns =
+          k < 4 ? 1'000'000'000 + 11'000'000 : instant + 1'000'000 + k % 3 * 100'000;
       s.t_host_after_ns = s.t_host_before_ns + 10'000;
       s.rate_dps[0] = k;
       samples.push_back(s);
     }
-    for (int k = 3; k < 420; ++k) m2.add_edge(1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000);
+    for (int k = 3; k < 420; ++k)
+      m2.add_edge(1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000);
     for (const auto& s : samples) m2.add_sample(s);
     m2.finish();
     m2.take(out2);

@@ -51,7 +51,8 @@ SweepTracker track(const Record& r, double f_min_hz) {
   SweepTracker tracker(f_min_hz, r.t0_s, 1.0 / kFs_hz);
   // In blocks, as a live stream arrives.
   for (std::size_t i = 0; i < r.angle_deg.size(); i += 97)
-    tracker.push(std::span(r.angle_deg).subspan(i, std::min<std::size_t>(97, r.angle_deg.size() - i)));
+    tracker.push(
+        std::span(r.angle_deg).subspan(i, std::min<std::size_t>(97, r.angle_deg.size() - i)));
   return tracker;
 }
 
@@ -61,8 +62,8 @@ TEST(SweepTracker, NoiseBeforeTheMotionIsNotTakenForTheSweep) {
     for (unsigned seed = 1; seed <= 5; ++seed) {
       const SweepTracker tracker = track(quiet_then_sweep(law, quiet_s, 0.5, 10.0, seed), 2.0);
       ASSERT_FALSE(tracker.knots().empty());
-      EXPECT_GE(tracker.knots().front().t_s, 0.0)
-          << "a knot from the quiet start survived (quiet " << quiet_s << " s, seed " << seed << ")";
+      EXPECT_GE(tracker.knots().front().t_s, 0.0) << "a knot from the quiet start survived (quiet "
+                                                  << quiet_s << " s, seed " << seed << ")";
       for (const double f : {2.5, 4.0, 8.0, 15.0, 40.0, 100.0}) {
         double t = 0.0;
         ASSERT_TRUE(tracker.passage_time_s(f, 0.02, &t)) << f << " Hz";

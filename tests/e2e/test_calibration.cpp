@@ -41,16 +41,18 @@ nlohmann::json scenario(const char* model, int average) {
   return j;
 }
 
-int run(const std::string& command) { return std::system(command.c_str()); }
+int run(const std::string& command) {
+  return std::system(command.c_str());
+}
 
 const std::string kSweepbench = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
 
 void capture(const ScratchDir& dir, const std::string& bench, const std::string& out) {
-  ASSERT_EQ(run(kSweepbench + " capture --config " + bench + " --endpoints " +
-                (dir.path() / "endpoints.json").string() +
-                " --seconds 6.5 --sweep 2,40,4 --amplitude-dps 20 --out " + out + " > " + out +
-                ".json"),
-            0);
+  ASSERT_EQ(
+      run(kSweepbench + " capture --config " + bench + " --endpoints " +
+          (dir.path() / "endpoints.json").string() +
+          " --seconds 6.5 --sweep 2,40,4 --amplitude-dps 20 --out " + out + " > " + out + ".json"),
+      0);
 }
 
 double interpolate(const nlohmann::json& points, double f, const char* key) {
@@ -126,8 +128,8 @@ TEST(Calibration, BadInputsAreClearErrors) {
   std::stringstream s;
   s << std::ifstream(out).rdbuf();
   EXPECT_NE(s.str().find("nope"), std::string::npos) << s.str();
-  EXPECT_EQ(WEXITSTATUS(run(kSweepbench + " calibrate --run " + dir.path().string() +
-                            " --known " + (dir.path() / "missing.json").string() + " 2> " + out)),
+  EXPECT_EQ(WEXITSTATUS(run(kSweepbench + " calibrate --run " + dir.path().string() + " --known " +
+                            (dir.path() / "missing.json").string() + " 2> " + out)),
             2);
   std::stringstream s2;
   s2 << std::ifstream(out).rdbuf();
