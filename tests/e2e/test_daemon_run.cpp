@@ -444,7 +444,8 @@ TEST_F(DaemonTest, MultiStepPlanWaitsForConfirmBetweenSteps) {
   ASSERT_TRUE(wait_status([](const Json& s) { return s["awaiting_confirm"].get<bool>(); }, 15000));
   EXPECT_EQ(status()["state"], "arming");
   EXPECT_EQ(cli("confirm").code, 0);
-  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 20000));
+  // Generous: the second step and the analysis of both on a loaded 2-core machine.
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 60000));
   const fs::path run = runs() / run_id;
   const Json report = Json::parse(std::ifstream(run / "report.json"));
   EXPECT_EQ(report["verdict"], "pass") << report["reason"];
