@@ -32,7 +32,7 @@ target_link_libraries(accuracy_report PRIVATE sweepbench_test_support CLI11::CLI
 sweepbench_add_test_dir(dsp "sweepbench_dsp" unit)
 sweepbench_add_test_dir(sim "sweepbench_sim" unit)
 sweepbench_add_test_dir(drivers "sweepbench_drivers;sweepbench_sim" unit)
-sweepbench_add_test_dir(daemon "sweepbench_daemon;sweepbench_sim" unit)
+sweepbench_add_test_dir(daemon "sweepbench_test_support" unit)
 sweepbench_add_test_dir(accuracy "sweepbench_test_support" accuracy)
 sweepbench_add_test_dir(e2e "sweepbench_daemon;sweepbench_sim" e2e)
 

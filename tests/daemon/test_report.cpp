@@ -7,6 +7,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "tests/support/accuracy_check.h"
+
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
@@ -114,16 +116,6 @@ nlohmann::json ShortScenario() {
   })");
 }
 
-TimedStream ToStream(const std::vector<sweepbench::sim::TimedValue>& samples, const char* name) {
-  TimedStream s;
-  s.path = name;
-  for (const auto& v : samples) {
-    s.t_s.push_back(v.t_s);
-    s.value.push_back(v.value);
-  }
-  return s;
-}
-
 struct ShortRun {
   nlohmann::json report;
   std::string html;
@@ -148,8 +140,8 @@ ShortRun RunShortSimulatedTest(const fs::path& dir) {
   StepReport step;
   step.step = test.steps.at(0);
   step.dir = dir.string();
-  step.result = analyze_recordings(ToStream(recording.reference, "reference"),
-                                   ToStream(recording.response, "response"), options, at_hz);
+  step.result = analyze_recordings(sweepbench::accuracy::to_stream(recording.reference, "reference"),
+                                   sweepbench::accuracy::to_stream(recording.response, "response"), options, at_hz);
   step.analysed = true;
   step.verdicts = judge(test.limits, step.result);
   step.time_source_reference = "simulated";

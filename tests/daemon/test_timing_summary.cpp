@@ -7,6 +7,7 @@
 #include "daemon/offline_analysis.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
+#include "tests/support/accuracy_check.h"
 
 namespace sweepbench::daemon {
 namespace {
@@ -25,16 +26,6 @@ TEST(StreamSummaryTiming, TimeSigmaGrowsWithDistanceFromTheLinesCentroid) {
   EXPECT_DOUBLE_EQ(s.time_sigma_s(110.0), 3e-6);
 }
 
-TimedStream to_stream(const std::vector<sim::TimedValue>& v, const char* name) {
-  TimedStream s;
-  s.path = name;
-  for (const auto& x : v) {
-    s.t_s.push_back(x.t_s);
-    s.value.push_back(x.value);
-  }
-  return s;
-}
-
 TEST(StreamSummaryTiming, JitteredTimestampsGiveAPhaseSigmaAtTheBandwidth) {
   // +-100 us of uniform jitter on the response timestamps: the clock line's offset sigma is
   // about 58 us / sqrt(N) and the phase sigma at the bandwidth follows from it.
@@ -47,8 +38,9 @@ TEST(StreamSummaryTiming, JitteredTimestampsGiveAPhaseSigmaAtTheBandwidth) {
   o.reference = rec.reference_quantity == sim::ReferenceQuantity::angle
                     ? dsp::ReferenceQuantity::angle
                     : dsp::ReferenceQuantity::rate;
-  const OfflineResult r = analyze_recordings(to_stream(rec.reference, "reference.csv"),
-                                             to_stream(rec.response, "response.csv"), o, {});
+  const OfflineResult r =
+      analyze_recordings(accuracy::to_stream(rec.reference, "reference.csv"),
+                         accuracy::to_stream(rec.response, "response.csv"), o, {});
   ASSERT_TRUE(r.summary.bandwidth_hz.has_value());
   ASSERT_TRUE(r.timing_phase_sigma_at_bandwidth_deg.has_value());
   const double n = static_cast<double>(r.response.samples);

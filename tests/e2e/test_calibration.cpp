@@ -11,6 +11,7 @@
 #include <fstream>
 
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/truth_table.h"
 
 namespace {
 
@@ -55,17 +56,6 @@ void capture(const ScratchDir& dir, const std::string& bench, const std::string&
       0);
 }
 
-double interpolate(const nlohmann::json& points, double f, const char* key) {
-  for (std::size_t i = 1; i < points.size(); ++i) {
-    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
-    if (f <= f1) {
-      const double w = (f - f0) / (f1 - f0);
-      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
-    }
-  }
-  return points.back()[key];
-}
-
 TEST(Calibration, IdealImuRunCalibratesTheLatencyAndTheNextRunReadsTheImuAlone) {
   ScratchDir dir;
   const std::string bench = (dir.path() / "bench.json").string();
@@ -108,7 +98,7 @@ TEST(Calibration, IdealImuRunCalibratesTheLatencyAndTheNextRunReadsTheImuAlone) 
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
     max_phase = std::max(max_phase, std::abs(p["phase_deg"].get<double>() -
-                                             interpolate(truth["imu_points"], f, "phase_deg")));
+                                             sweepbench::testing::truth_at(truth["imu_points"], f, "phase_deg")));
     ++n;
   }
   std::printf("calibrated bench, paper IMU: max |phase err| %.3f deg over 8-35 Hz (%d points)\n",

@@ -20,6 +20,7 @@
 #include <fstream>
 
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/truth_table.h"
 
 namespace {
 
@@ -45,17 +46,6 @@ nlohmann::json scenario(bool strobe) {
     j["gpio"] = {{"imu_strobe", true}};
   }
   return j;
-}
-
-double interpolate(const nlohmann::json& points, double f, const char* key) {
-  for (std::size_t i = 1; i < points.size(); ++i) {
-    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
-    if (f <= f1) {
-      const double w = (f - f0) / (f1 - f0);
-      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
-    }
-  }
-  return points.back()[key];
 }
 
 int run(const std::string& command) {
@@ -101,9 +91,9 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   for (const auto& p : report["points"]) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
-    const double mag_err = p["mag_db"].get<double>() - interpolate(truth_points, f, "mag_db");
+    const double mag_err = p["mag_db"].get<double>() - sweepbench::testing::truth_at(truth_points, f, "mag_db");
     const double phase_err =
-        p["phase_deg"].get<double>() - interpolate(truth_points, f, "phase_deg");
+        p["phase_deg"].get<double>() - sweepbench::testing::truth_at(truth_points, f, "phase_deg");
     max_mag = std::max(max_mag, std::abs(mag_err));
     const double phase_bound_deg = strobe ? 0.1 : 360 * f * 0.6e-3 + 0.3;
     max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - phase_bound_deg);

@@ -34,6 +34,7 @@
 #include "sim/imu_model.h"
 #include "sim/scenario.h"
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/truth_table.h"
 #include "tests/support/modbus_test_client.h"
 
 namespace {
@@ -244,17 +245,6 @@ class DaemonTest : public ::testing::Test {
   int exit_code_ = -1;
 };
 
-double interpolate(const Json& points, double f, const char* key) {
-  for (std::size_t i = 1; i < points.size(); ++i) {
-    const double f0 = points[i - 1]["f_hz"], f1 = points[i]["f_hz"];
-    if (f <= f1) {
-      const double w = (f - f0) / (f1 - f0);
-      return points[i - 1][key].get<double>() * (1 - w) + points[i][key].get<double>() * w;
-    }
-  }
-  return points.back()[key];
-}
-
 TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
   struct stat st {};
   ASSERT_EQ(stat(socket_.c_str(), &st), 0);
@@ -285,9 +275,9 @@ TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
     max_mag = std::max(
-        max_mag, std::abs(p["mag_db"].get<double>() - interpolate(truth["points"], f, "mag_db")));
+        max_mag, std::abs(p["mag_db"].get<double>() - sweepbench::testing::truth_at(truth["points"], f, "mag_db")));
     const double phase_err =
-        p["phase_deg"].get<double>() - interpolate(truth["points"], f, "phase_deg");
+        p["phase_deg"].get<double>() - sweepbench::testing::truth_at(truth["points"], f, "phase_deg");
     EXPECT_LE(std::abs(phase_err), 360 * f * 0.6e-3 + 0.3) << f;
     ++checked;
   }
@@ -735,9 +725,9 @@ TEST_F(DaemonStrobeTest, StrobeTimedRunReadsThePhaseOfTheImuAlone) {
     const double f = p["f_hz"];
     if (f < 8 || f > 35) continue;
     max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() -
-                                         interpolate(truth["imu_points"], f, "mag_db")));
+                                         sweepbench::testing::truth_at(truth["imu_points"], f, "mag_db")));
     max_phase = std::max(max_phase, std::abs(p["phase_deg"].get<double>() -
-                                             interpolate(truth["imu_points"], f, "phase_deg")));
+                                             sweepbench::testing::truth_at(truth["imu_points"], f, "phase_deg")));
     ++checked;
   }
   std::printf("strobe-timed daemon run: %d points 8-35 Hz, max |mag err| %.4f dB, "
