@@ -72,8 +72,11 @@ OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream
   return analyze_gridded(grid_stream(reference), grid_stream(response), options, at_hz);
 }
 
-OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& resp,
-                              const dsp::BodeOptions& options, const std::vector<double>& at_hz) {
+namespace {
+// The Bode points of resp against ref, after checking the sweep covers the options' range and
+// the response spans it.
+std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const GriddedStream& resp,
+                                           const dsp::BodeOptions& options) {
   dsp::BodeAnalyzer analyzer(options, ref.grid, resp.grid);
   std::vector<dsp::BodePoint> points;
   // Feed both in time order, as the daemon does live.
@@ -123,7 +126,13 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
                   format_hz(options.f_max_hz).c_str(), t_lo, t_hi);
     throw InputError(resp.summary.path + msg);
   }
+  return points;
+}
+}  // namespace
 
+OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& resp,
+                              const dsp::BodeOptions& options, const std::vector<double>& at_hz) {
+  std::vector<dsp::BodePoint> points = gridded_points(ref, resp, options);
   OfflineResult result;
   result.options = options;
   result.summary = dsp::summarise_bode(std::move(points));
@@ -155,6 +164,156 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
   picture.f_max_hz = options.f_max_hz;
   result.scalogram = dsp::compute_scalogram(resp.grid, resp.values, picture);
   return result;
+}
+
+CouplingResult analyze_coupling(const GriddedStream& ref, const GriddedStream& cross,
+                                const dsp::BodeOptions& options, const std::string& axis,
+                                double band_f_min_hz, double band_f_max_hz,
+                                const std::vector<double>& at_hz) {
+  dsp::BodeOptions o = options;
+  o.min_snr_db = -std::numeric_limits<double>::infinity();  // the floor is judged here
+  std::vector<dsp::BodePoint> raw = gridded_points(ref, cross, o);
+  std::erase_if(raw, [&](const dsp::BodePoint& p) {
+    return !p.valid || p.f_hz < band_f_min_hz * (1 - 1e-12) || p.f_hz > band_f_max_hz * (1 + 1e-12);
+  });
+  std::sort(raw.begin(), raw.end(), [](const auto& a, const auto& b) { return a.f_hz < b.f_hz; });
+  CouplingResult r;
+  r.axis = axis;
+  r.band_f_min_hz = band_f_min_hz;
+  r.band_f_max_hz = band_f_max_hz;
+  std::vector<double> floor_raw;
+  for (const auto& p : raw) {
+    const double ratio = std::abs(p.ratio);
+    floor_raw.push_back(ratio * std::pow(10.0, -p.snr_db / 20.0));
+  }
+  constexpr std::size_t kHalf = 4;
+  auto median = [](std::vector<double> v) {
+    if (v.empty()) return 0.0;
+    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    return *mid;
+  };
+  auto judged = [](CouplingPoint c) {
+    c.resolved = c.ratio >= kCouplingResolvedFactor * c.noise_floor;
+    c.bound = c.resolved ? c.ratio : c.ratio + kCouplingBoundSigmas * c.noise_floor;
+    return c;
+  };
+  for (std::size_t i = 0; i < raw.size(); ++i) {
+    const std::size_t a = i >= kHalf ? i - kHalf : 0, b = std::min(raw.size(), i + kHalf + 1);
+    CouplingPoint c;
+    c.f_hz = raw[i].f_hz;
+    c.ratio = std::abs(raw[i].ratio);
+    c.snr_db = raw[i].snr_db;
+    c.noise_floor = median(std::vector<double>(floor_raw.begin() + static_cast<std::ptrdiff_t>(a),
+                                               floor_raw.begin() + static_cast<std::ptrdiff_t>(b)));
+    c = judged(c);
+    if (c.resolved) {
+      ++r.resolved_points;
+      if (!r.max || c.ratio > r.max->ratio) r.max = c;
+    }
+    r.bound_max = std::max(r.bound_max, c.bound);
+    r.points.push_back(c);
+  }
+  std::vector<double> floors;
+  for (const auto& c : r.points) floors.push_back(c.noise_floor);
+  r.noise_floor_median = median(floors);
+  for (double f : at_hz) {
+    CouplingAt at{f, false, {}};
+    for (std::size_t i = 1; i < r.points.size(); ++i) {
+      const CouplingPoint& lo = r.points[i - 1];
+      const CouplingPoint& hi = r.points[i];
+      if (f < lo.f_hz || f > hi.f_hz) continue;
+      const double w = hi.f_hz > lo.f_hz ? std::log(f / lo.f_hz) / std::log(hi.f_hz / lo.f_hz) : 0.0;
+      CouplingPoint c;
+      c.f_hz = f;
+      c.ratio = lo.ratio + w * (hi.ratio - lo.ratio);
+      c.noise_floor = lo.noise_floor + w * (hi.noise_floor - lo.noise_floor);
+      c.snr_db = lo.snr_db + w * (hi.snr_db - lo.snr_db);
+      at.in_band = true;
+      at.value = judged(c);
+      break;
+    }
+    r.at.push_back(at);
+  }
+  return r;
+}
+
+namespace {
+nlohmann::json pct(double ratio) { return std::round(ratio * 100.0 * 1e6) / 1e6; }
+nlohmann::json ratio_db(double ratio) {
+  return ratio > 0.0 ? nlohmann::json(std::round(2e4 * std::log10(ratio)) / 1e3)
+                     : nlohmann::json(nullptr);
+}
+double six_digits(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", x);
+  return std::strtod(buf, nullptr);
+}
+std::string text_pct(double ratio) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.3g %%", ratio * 100.0);
+  return buf;
+}
+}  // namespace
+
+nlohmann::json coupling_to_json(const CouplingResult& r) {
+  nlohmann::json at = nlohmann::json::array();
+  for (const auto& a : r.at) {
+    if (!a.in_band) {
+      at.push_back({{"f_hz", a.f_hz}, {"ratio_pct", nullptr}, {"ratio_db", nullptr},
+                    {"noise_floor_pct", nullptr}, {"resolved", false}, {"bound_pct", nullptr}});
+      continue;
+    }
+    const CouplingPoint& c = a.value;
+    at.push_back({{"f_hz", a.f_hz}, {"ratio_pct", pct(c.ratio)}, {"ratio_db", ratio_db(c.ratio)},
+                  {"noise_floor_pct", pct(c.noise_floor)}, {"resolved", c.resolved},
+                  {"bound_pct", pct(c.bound)}});
+  }
+  nlohmann::json f = nlohmann::json::array(), ratio = nlohmann::json::array(),
+                 floor = nlohmann::json::array(), resolved = nlohmann::json::array();
+  for (const auto& c : r.points) {
+    f.push_back(six_digits(c.f_hz));
+    ratio.push_back(pct(c.ratio));
+    floor.push_back(pct(c.noise_floor));
+    resolved.push_back(c.resolved);
+  }
+  char band[96];
+  std::snprintf(band, sizeof band, "%.4g-%.4g Hz", r.band_f_min_hz, r.band_f_max_hz);
+  std::string statement;
+  if (r.points.empty()) {
+    statement = std::string("no valid points over ") + band;
+  } else if (r.max && r.resolved_points == r.points.size()) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "max %s (%.1f dB) at %.4g Hz over %s", text_pct(r.max->ratio).c_str(),
+                  20.0 * std::log10(r.max->ratio), r.max->f_hz, band);
+    statement = buf;
+  } else if (r.max) {
+    char buf[256];
+    std::snprintf(buf, sizeof buf,
+                  "max %s (%.1f dB) at %.4g Hz over %s; below the noise floor at %zu of %zu "
+                  "points (coupling < %s there)",
+                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz, band,
+                  r.points.size() - r.resolved_points, r.points.size(), text_pct(r.bound_max).c_str());
+    statement = buf;
+  } else {
+    statement = std::string("below the noise floor (") + text_pct(r.noise_floor_median) +
+                " median) over " + band + ": coupling < " + text_pct(r.bound_max);
+  }
+  nlohmann::json max = nullptr;
+  if (r.max)
+    max = {{"f_hz", r.max->f_hz}, {"ratio_pct", pct(r.max->ratio)}, {"ratio_db", ratio_db(r.max->ratio)}};
+  return {{"axis", r.axis},
+          {"relative_to", "table rate"},
+          {"band_hz", {r.band_f_min_hz, r.band_f_max_hz}},
+          {"points", r.points.size()},
+          {"resolved_points", r.resolved_points},
+          {"noise_floor_pct", pct(r.noise_floor_median)},
+          {"max", max},
+          {"bound_pct", pct(r.bound_max)},
+          {"bound_db", ratio_db(r.bound_max)},
+          {"at", at},
+          {"curve", {{"f_hz", f}, {"ratio_pct", ratio}, {"noise_floor_pct", floor}, {"resolved", resolved}}},
+          {"statement", statement}};
 }
 
 namespace {

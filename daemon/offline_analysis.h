@@ -89,6 +89,57 @@ OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStrea
                               const dsp::BodeOptions& options,
                               const std::vector<double>& at_hz = {});
 
+// ---- cross-axis coupling: a channel not aligned with the table, against the same reference.
+// ratio = |response of the cross axis| / |table rate| at each Bode point (the same analysis as
+// the sensitive axis, with no SNR cut). The noise floor of a point, in the same unit, is
+// ratio * 10^(-snr_db / 20): the noise the analyser's probes beside f found, relative to the
+// table rate; its local value is the median over the point and its 4 neighbours on each side
+// (one probe is a poor estimate). A point resolves the coupling when ratio >= 4 x the local
+// floor (12 dB: pure noise reaches that with a probability of about 1e-7 per point); else the
+// coupling there is only bounded: bound = ratio + 3 x floor. Resolved points have bound = ratio.
+struct CouplingPoint {
+  double f_hz = 0.0;
+  double ratio = 0.0;
+  double noise_floor = 0.0;  // local (median) floor
+  double snr_db = 0.0;
+  bool resolved = false;
+  double bound = 0.0;
+};
+
+struct CouplingAt {
+  double f_hz = 0.0;
+  bool in_band = false;  // inside the points' range
+  CouplingPoint value;   // interpolated linearly in log f
+};
+
+struct CouplingResult {
+  std::string axis;  // "x", "y" or "z"
+  double band_f_min_hz = 0.0;
+  double band_f_max_hz = 0.0;
+  std::vector<CouplingPoint> points;  // in the band, increasing f
+  std::vector<CouplingAt> at;
+  std::optional<CouplingPoint> max;  // the largest resolved ratio in the band
+  double bound_max = 0.0;            // the largest bound in the band: coupling <= this
+  double noise_floor_median = 0.0;   // over the band
+  std::size_t resolved_points = 0;
+};
+
+inline constexpr double kCouplingResolvedFactor = 4.0;
+inline constexpr double kCouplingBoundSigmas = 3.0;
+
+// The coupling of `cross` (a cross axis' rate on its model grid) over [band_f_min_hz,
+// band_f_max_hz] (the sensitive axis' valid band). Throws InputError as analyze_gridded.
+CouplingResult analyze_coupling(const GriddedStream& reference, const GriddedStream& cross,
+                                const dsp::BodeOptions& options, const std::string& axis,
+                                double band_f_min_hz, double band_f_max_hz,
+                                const std::vector<double>& at_hz = {});
+// {"axis", "relative_to": "table rate", "band_hz", "points", "resolved_points",
+//  "noise_floor_pct" (median), "max": {"f_hz", "ratio_pct", "ratio_db"} or null, "bound_pct",
+//  "bound_db", "at": [{"f_hz", "ratio_pct", "ratio_db", "noise_floor_pct", "resolved",
+//  "bound_pct"}], "curve": {"f_hz", "ratio_pct", "noise_floor_pct", "resolved"}, "statement"}
+// ratio_db is 20 log10 ratio (null for an exact 0).
+nlohmann::json coupling_to_json(const CouplingResult& result);
+
 // The fields of `sweepbench analyze`'s JSON (DESIGN.md), plus "scalogram" (null when empty):
 //   {"quantity": "response rate", "unit": "dB re 1 deg/s", "w0", "t_s": [columns],
 //    "f_hz": [rows], "mag_db": [[row of f_hz[0] over t_s], ...], "floor_db"}

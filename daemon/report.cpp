@@ -481,6 +481,32 @@ std::vector<LimitVerdict> judge(const AcceptanceLimits& limits, const OfflineRes
   return out;
 }
 
+std::vector<LimitVerdict> judge_coupling(const AcceptanceLimits& limits,
+                                         const std::vector<CouplingResult>& coupling) {
+  std::vector<LimitVerdict> out;
+  if (!limits.max_cross_coupling_pct) return out;
+  const double limit = *limits.max_cross_coupling_pct;
+  for (const auto& c : coupling) {
+    LimitVerdict v;
+    v.limit = "max_cross_coupling_pct." + c.axis;
+    if (c.points.empty()) {
+      v.text = "cross-axis coupling of " + c.axis + ": no valid points, cannot be evaluated";
+    } else {
+      v.evaluated = true;
+      v.measured = 100.0 * c.bound_max;
+      v.margin = limit - v.measured;
+      v.pass = v.margin >= 0;
+      v.text = "cross-axis coupling of " + c.axis + " " +
+               (c.resolved_points == c.points.size() ? "max " : "at most ") +
+               fmt("%.3g", v.measured) + " % vs max " + fmt("%g", limit) + " %" +
+               (c.resolved_points < c.points.size() ? " (noise floor included where it hides it)"
+                                                    : "");
+    }
+    out.push_back(v);
+  }
+  return out;
+}
+
 Json report_json(const RunFacts& facts, const TestConfig& test,
                  const std::vector<StepReport>& steps) {
   Json j;
@@ -529,6 +555,9 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
         all_pass = all_pass && lv.pass;
       }
       s["verdicts"] = v;
+      Json coupling = Json::object();
+      for (const auto& c : st.coupling) coupling[c.axis] = coupling_to_json(c);
+      s["coupling"] = coupling;
     } else {
       all_pass = false;
     }
@@ -581,6 +610,48 @@ std::string timing_html(const Json& st) {
                             "run-to-run change of the least latency, docs/timing.md).")) +
          "</p>\n";
   return h;
+}
+}  // namespace
+
+namespace {
+// The step's cross-axis coupling (report.json "coupling"): per cross axis the ratio to the table
+// rate at the gain limits' frequencies, the maximum over the band, the noise floor.
+std::string coupling_html(const Json& st) {
+  const Json coupling = st.value("coupling", Json::object());
+  if (!coupling.is_object() || coupling.empty()) return "";
+  auto pct_db = [](const Json& pct, const Json& db) {
+    if (!pct.is_number()) return std::string("n/a");
+    return fmt("%.3g %%", pct.get<double>()) +
+           (db.is_number() ? fmt(" (%.1f dB)", db.get<double>()) : std::string());
+  };
+  std::vector<double> at_f;
+  for (const auto& [axis, c] : coupling.items())
+    for (const auto& a : c.value("at", Json::array())) {
+      const double f = a["f_hz"];
+      if (std::find(at_f.begin(), at_f.end(), f) == at_f.end()) at_f.push_back(f);
+    }
+  std::string h = "<p>Cross-axis coupling, relative to the table rate:</p><table><tr><th>axis</th>";
+  for (double f : at_f) h += "<th>at " + fmt("%g", f) + " Hz</th>";
+  h += "<th>max over the band</th><th>noise floor (median)</th><th></th></tr>";
+  for (const auto& [axis, c] : coupling.items()) {
+    h += "<tr><td>" + escape_html(axis) + "</td>";
+    for (double f : at_f) {
+      std::string cell = "n/a";
+      for (const auto& a : c.value("at", Json::array()))
+        if (a["f_hz"].get<double>() == f && a["ratio_pct"].is_number())
+          cell = a.value("resolved", false)
+                     ? pct_db(a["ratio_pct"], a["ratio_db"])
+                     : "&lt; " + fmt("%.3g %%", a["bound_pct"].get<double>()) + " (noise)";
+      h += "<td>" + cell + "</td>";
+    }
+    const Json& max = c["max"];
+    h += "<td>" + (max.is_object() ? pct_db(max["ratio_pct"], max["ratio_db"]) + " at " +
+                                         fmt("%.4g Hz", max["f_hz"].get<double>())
+                                   : std::string("below the noise")) +
+         "</td><td>" + fmt("%.3g %%", c.value("noise_floor_pct", 0.0)) + "</td><td>" +
+         escape_html(c.value("statement", "")) + "</td></tr>";
+  }
+  return h + "</table>\n";
 }
 }  // namespace
 
@@ -659,7 +730,7 @@ std::string report_html(const Json& r) {
            (v["pass"].get<bool>() ? "pass" : "FAIL") + "</td><td>" +
            (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
            escape_html(v["text"]) + "</td></tr>";
-    h += "</table>\n" + timing_html(st) + "<p class=\"counters\">Samples: IMU " +
+    h += "</table>\n" + coupling_html(st) + timing_html(st) + "<p class=\"counters\">Samples: IMU " +
          std::to_string(st["imu_samples"].get<std::uint64_t>()) + ", ADC " +
          std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
          escape_html(st["counters"].dump()) + "</p>\n";

@@ -28,6 +28,10 @@ struct LimitVerdict {
 };
 
 std::vector<LimitVerdict> judge(const AcceptanceLimits& limits, const OfflineResult& result);
+// limits.max_cross_coupling_pct against each cross axis ("max_cross_coupling_pct.y"); empty
+// without that limit. A cross axis without valid points fails, not evaluated.
+std::vector<LimitVerdict> judge_coupling(const AcceptanceLimits& limits,
+                                         const std::vector<CouplingResult>& coupling);
 
 struct StepReport {
   AxisStep step;
@@ -35,6 +39,8 @@ struct StepReport {
   bool analysed = false;
   OfflineResult result;  // when analysed
   std::vector<LimitVerdict> verdicts;
+  // The two axes not aligned with the table, against the same reference (report.json "coupling").
+  std::vector<CouplingResult> coupling;
   std::string time_source_reference;
   std::string time_source_response;
   std::vector<std::string> notes;

@@ -106,7 +106,7 @@ std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_
   return std::make_pair(std::min(a, b), std::max(a, b));
 }
 
-RunStreams load_run_streams(const std::string& run_dir) {
+RunStreams load_run_streams(const std::string& run_dir, int response_axis) {
   const nlohmann::json config = read_config(run_dir);
   RunStreams out;
   try {
@@ -115,7 +115,10 @@ RunStreams load_run_streams(const std::string& run_dir) {
     const auto& imu_desc = config["streams"]["imu"];
     const auto& adc_desc = config["streams"]["adc"];
     const std::string axis_name = imu_desc.value("sensitive_axis", std::string("x"));
-    const int axis = axis_name == "y" ? 1 : axis_name == "z" ? 2 : 0;
+    const int axis = response_axis >= 0 && response_axis <= 2 ? response_axis
+                     : axis_name == "y"                      ? 1
+                     : axis_name == "z"                      ? 2
+                                                             : 0;
     const double imu_latency_s = imu_desc.value("latency_s", 0.0);
     const double adc_latency_s = adc_desc.value("latency_s", 0.0);
 

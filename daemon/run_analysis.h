@@ -33,8 +33,10 @@ struct RunStreams {
 };
 
 // Throws InputError naming the run directory or file on a missing/bad config.json, a missing
-// stream, too few samples or an unusable clock.
-RunStreams load_run_streams(const std::string& run_dir);
+// stream, too few samples or an unusable clock. response_axis (0 x, 1 y, 2 z) picks the IMU
+// channel for the response; -1 = the recorded stream's sensitive_axis. The response's grid (its
+// clock model) is the same for every axis.
+RunStreams load_run_streams(const std::string& run_dir, int response_axis = -1);
 
 // Sweep range stored by `capture --sweep`, if any (for --f-min/--f-max defaults).
 std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir);

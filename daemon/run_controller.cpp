@@ -869,6 +869,17 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
                                    at_hz);
         r.analysed = true;
         r.verdicts = judge(test.limits, r.result);
+        // Cross-axis coupling: the two channels not aligned with the table, against the same
+        // reference over the sensitive axis' valid band (unsigned ratios: no mounting sign).
+        for (int other = 0; other < 3; ++other) {
+          if (other == r.step.axis) continue;
+          const RunStreams cross = load_run_streams(r.dir, other);
+          r.coupling.push_back(analyze_coupling(
+              streams.reference, cross.response, bode_options(test.analysis), axis_name(other),
+              r.result.summary.valid_f_min_hz, r.result.summary.valid_f_max_hz, at_hz));
+        }
+        const auto coupling_verdicts = judge_coupling(test.limits, r.coupling);
+        r.verdicts.insert(r.verdicts.end(), coupling_verdicts.begin(), coupling_verdicts.end());
         r.time_source_reference = streams.time_source_reference;
         r.time_source_response = streams.time_source_response;
         r.notes = streams.notes;

@@ -169,7 +169,8 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
            fmt(a.f_max_hz) + " Hz is above the sweep's end " + fmt(s.f_end_hz) + " Hz");
 
   const Json& lim = r.required(j, "", "limits");
-  r.expect_object(lim, "limits", {"min_bandwidth_hz", "phase_at_bandwidth_deg", "gains"});
+  r.expect_object(lim, "limits",
+                  {"min_bandwidth_hz", "phase_at_bandwidth_deg", "gains", "max_cross_coupling_pct"});
   AcceptanceLimits& l = t.limits;
   if (const Json* v = Reader::optional(lim, "min_bandwidth_hz")) {
     l.min_bandwidth_hz = positive(r, *v, "limits.min_bandwidth_hz");
@@ -207,8 +208,10 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
       l.gains.push_back(g);
     }
   }
+  if (const Json* v = Reader::optional(lim, "max_cross_coupling_pct"))
+    l.max_cross_coupling_pct = positive(r, *v, "limits.max_cross_coupling_pct");
   if (!l.min_bandwidth_hz && !l.phase_at_bandwidth_min_deg && !l.phase_at_bandwidth_max_deg &&
-      l.gains.empty())
+      l.gains.empty() && !l.max_cross_coupling_pct)
     r.fail("limits", "no acceptance limit given: a test without limits cannot pass or fail");
   return t;
 }

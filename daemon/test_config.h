@@ -60,6 +60,10 @@ struct AcceptanceLimits {
   std::optional<double> phase_at_bandwidth_min_deg;
   std::optional<double> phase_at_bandwidth_max_deg;
   std::vector<GainLimit> gains;
+  // Each cross axis' coupling bound over the valid band (offline_analysis.h CouplingResult
+  // bound_max: the resolved ratio, or ratio + 3 floor where noise hides it), in % of the table
+  // rate, must be at most this.
+  std::optional<double> max_cross_coupling_pct;
 };
 
 struct TestConfig {
