@@ -550,6 +550,138 @@ TEST_F(DaemonTest, LostImuStreamStopsTheTableAndTheRunAsAFault) {
   EXPECT_EQ(next.code, 0) << next.out << next.err << slurp(dir_.path() / "daemon.log");
 }
 
+// benchsim's magic re-mount (sim/sim_table_server.h inject 7): the operator turns the IMU so
+// that `axis` (0 x, 1 y, 2 z) is aligned with the table with `sign`.
+void remount(const Json& endpoints, int axis, int sign) {
+  ModbusClient m(endpoints);
+  const std::uint16_t regs[2] = {static_cast<std::uint16_t>(axis),
+                                 static_cast<std::uint16_t>(sign > 0 ? 1 : 0)};
+  ASSERT_EQ(modbus_write_registers(m.ctx(), 105, 2, regs), 2);
+  ASSERT_EQ(modbus_write_register(m.ctx(), 100, 7), 1);
+  (void)m.input("state");
+}
+
+// Issue 5: a three-axis acceptance test. The IMU has 2 % cross-axis coupling; the plan measures
+// x+, y- and z+, the operator re-mounts the IMU (benchsim's magic register) and confirms between
+// steps. Each step is analysed on its own axis against the truth, and the two others' response
+// is reported as coupling: 2 % of the table rate times the channel's |T(f)| (sim/imu_model.h).
+// |measured coupling - truth|, % of the table rate: the sensitive axis' 0.05 dB bound (0.58 %
+// relative) applied to the 2 % ratio, which goes through the same analysis and the same chain
+// and here (no IMU noise) meets the same reference noise. Measured: <= 0.0003 %.
+constexpr double kCouplingTolerancePct = 0.012;
+
+class DaemonThreeAxisTest : public DaemonTest {
+ protected:
+  Json base_scenario() const override {
+    Json sc = scenario();
+    sc["imu"]["cross_axis"] = {{"coupling", 0.02}};
+    return sc;
+  }
+  void run_three_axes();
+};
+
+void DaemonThreeAxisTest::run_three_axes() {
+  Json t = Json::parse(std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) +
+                                     "/config/tests/sim-three-axis.json"));
+  const Cmd started = cli("run " + write_test(t) + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  const int axes[3] = {0, 1, 2};
+  const int signs[3] = {1, -1, 1};
+  for (int k = 1; k < 3; ++k) {
+    ASSERT_TRUE(wait_status([](const Json& s) { return s["awaiting_confirm"].get<bool>(); }, 30000))
+        << "step " << k + 1 << " never waited for confirmation\n" << slurp(dir_.path() / "daemon.log");
+    EXPECT_EQ(status()["state"], "arming");
+    remount(bench_->endpoints(), axes[k], signs[k]);
+    ASSERT_EQ(cli("confirm").code, 0);
+    ASSERT_TRUE(wait_status([](const Json& s) { return !s["awaiting_confirm"].get<bool>(); }, 5000));
+  }
+  ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 30000));
+  const fs::path run = runs() / run_id;
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  ASSERT_EQ(report["verdict"], "pass") << report["reason"] << " " << report.dump().substr(0, 3000);
+  ASSERT_EQ(report["steps"].size(), 3u);
+
+  const Json truth = Json::parse(std::ifstream(bench_->endpoints()["truth"].get<std::string>()));
+  const char* names[3] = {"x", "y", "z"};
+  for (int k = 0; k < 3; ++k) {
+    const Json& step = report["steps"][static_cast<std::size_t>(k)];
+    SCOPED_TRACE(std::string("step ") + names[k]);
+    EXPECT_EQ(step["axis"], names[k]);
+    EXPECT_EQ(step["sign"], signs[k]);
+    for (const auto& v : step["verdicts"]) EXPECT_TRUE(v["pass"].get<bool>()) << v.dump();
+    // The sensitive axis, sign applied, against the truth (ShortSweepReachesPassVerdict's bounds).
+    double max_mag = 0, max_phase = 0;
+    int checked = 0;
+    for (const auto& p : step["points"]) {
+      const double f = p["f_hz"];
+      if (f < 8 || f > 35) continue;
+      max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() -
+                                           sweepbench::testing::truth_at(truth["points"], f, "mag_db")));
+      const double phase_err =
+          p["phase_deg"].get<double>() - sweepbench::testing::truth_at(truth["points"], f, "phase_deg");
+      max_phase = std::max(max_phase, std::abs(phase_err));
+      EXPECT_LE(std::abs(phase_err), 360 * f * 0.6e-3 + 0.3) << f;
+      ++checked;
+    }
+    EXPECT_GT(checked, 50);
+    EXPECT_LT(max_mag, 0.05);
+    // The two other axes: 2 % of the table rate through the same chain.
+    ASSERT_TRUE(step["coupling"].is_object()) << step.dump().substr(0, 1000);
+    EXPECT_EQ(step["coupling"].size(), 2u);
+    for (int other = 0; other < 3; ++other) {
+      if (other == k) continue;
+      const Json& c = step["coupling"][names[other]];
+      ASSERT_TRUE(c.is_object()) << names[other];
+      EXPECT_EQ(c["resolved_points"], c["points"]) << c["statement"];
+      double max_err_pct = 0;
+      int n = 0;
+      const Json& curve = c["curve"];
+      for (std::size_t i = 0; i < curve["f_hz"].size(); ++i) {
+        const double f = curve["f_hz"][i];
+        if (f < 8 || f > 35) continue;
+        const double want = 2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20);
+        max_err_pct = std::max(max_err_pct, std::abs(curve["ratio_pct"][i].get<double>() - want));
+        ++n;
+      }
+      EXPECT_GT(n, 50);
+      EXPECT_LT(max_err_pct, kCouplingTolerancePct) << names[other];
+      for (const auto& a : c["at"]) {
+        const double f = a["f_hz"];
+        ASSERT_TRUE(a["resolved"].get<bool>()) << a.dump();
+        EXPECT_NEAR(a["ratio_pct"].get<double>(),
+                    2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20),
+                    kCouplingTolerancePct) << f;
+        EXPECT_NEAR(a["ratio_db"].get<double>(), 20 * std::log10(a["ratio_pct"].get<double>() / 100), 1e-3);
+      }
+      ASSERT_TRUE(c["max"].is_object());
+      EXPECT_NEAR(c["max"]["ratio_pct"].get<double>(), 2.0, 0.05) << c["statement"];
+      std::printf("step %s, coupling of %s: max |ratio - truth| %.4f %% (8-35 Hz, %d points); "
+                  "%s; noise floor %.2g %%\n",
+                  names[k], names[other], max_err_pct, n, c["statement"].get<std::string>().c_str(),
+                  c["noise_floor_pct"].get<double>());
+    }
+    std::printf("step %s: max |mag err| %.4f dB, max |phase err| %.4f deg (8-35 Hz)\n", names[k],
+                max_mag, max_phase);
+    EXPECT_TRUE(fs::exists(run / (std::string("step") + std::to_string(k + 1) + "-" + names[k]) /
+                           "bode.csv"));
+  }
+  const std::string html = slurp(run / "report.html");
+  EXPECT_NE(html.find("Cross-axis coupling"), std::string::npos);
+}
+
+TEST_F(DaemonThreeAxisTest, ThreeAxesWithConfirmationReportCrossAxisCoupling) { run_three_axes(); }
+
+class DaemonCanThreeAxisTest : public DaemonThreeAxisTest {
+ protected:
+  const char* bench_file() const override { return "sim-can.json"; }
+  Json transports() const override { return Json::parse(R"({"iio": {}, "imu_can": {}})"); }
+};
+
+TEST_F(DaemonCanThreeAxisTest, ThreeAxesOverCanWithConfirmationReportCrossAxisCoupling) {
+  run_three_axes();
+}
+
 // Issue 6: the phase is the IMU's, not the bench's. Through the daemon with the strobe, against
 // the exact truth: an IMU clock off by +-100 ppm and by 150 s (so its 16-bit counter wraps
 // mid-sweep), transport latency 3 or 5 ms with 1 or 0.1 ms of one-sided jitter, an ADC clock
