@@ -168,14 +168,28 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
 
 CouplingResult analyze_coupling(const GriddedStream& ref, const GriddedStream& cross,
                                 const dsp::BodeOptions& options, const std::string& axis,
-                                double band_f_min_hz, double band_f_max_hz,
+                                const dsp::BodeSummary& sensitive,
                                 const std::vector<double>& at_hz) {
+  const double band_f_min_hz = sensitive.valid_f_min_hz;
+  const double band_f_max_hz = sensitive.valid_f_max_hz;
   dsp::BodeOptions o = options;
   o.min_snr_db = -std::numeric_limits<double>::infinity();  // the floor is judged here
   std::vector<dsp::BodePoint> raw = gridded_points(ref, cross, o);
   std::erase_if(raw, [&](const dsp::BodePoint& p) {
-    return !p.valid || p.f_hz < band_f_min_hz * (1 - 1e-12) || p.f_hz > band_f_max_hz * (1 + 1e-12);
+    const bool silent = p.ratio == std::complex<double>(0.0, 0.0) &&
+                        p.reason == "no reference signal at this frequency";
+    return !(p.valid || silent) || p.f_hz < band_f_min_hz * (1 - 1e-12) ||
+           p.f_hz > band_f_max_hz * (1 + 1e-12);
   });
+  // The reference's relative noise at f: the sensitive axis' point nearest in frequency.
+  auto rel_ref_at = [&](double f) {
+    const auto& pts = sensitive.points;
+    if (pts.empty()) return 0.0;
+    const auto it = std::min_element(pts.begin(), pts.end(), [&](const auto& a, const auto& b) {
+      return std::abs(a.f_hz - f) < std::abs(b.f_hz - f);
+    });
+    return std::pow(10.0, -it->snr_db / 20.0);
+  };
   std::sort(raw.begin(), raw.end(), [](const auto& a, const auto& b) { return a.f_hz < b.f_hz; });
   CouplingResult r;
   r.axis = axis;
@@ -184,7 +198,9 @@ CouplingResult analyze_coupling(const GriddedStream& ref, const GriddedStream& c
   std::vector<double> floor_raw;
   for (const auto& p : raw) {
     const double ratio = std::abs(p.ratio);
-    floor_raw.push_back(ratio * std::pow(10.0, -p.snr_db / 20.0));
+    const double rel = std::pow(10.0, -p.snr_db / 20.0);
+    const double rel_ref = rel_ref_at(p.f_hz);
+    floor_raw.push_back(ratio * std::sqrt(std::max(0.0, rel * rel - rel_ref * rel_ref)));
   }
   constexpr std::size_t kHalf = 4;
   auto median = [](std::vector<double> v) {

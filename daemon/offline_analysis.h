@@ -91,10 +91,14 @@ OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStrea
 
 // ---- cross-axis coupling: a channel not aligned with the table, against the same reference.
 // ratio = |response of the cross axis| / |table rate| at each Bode point (the same analysis as
-// the sensitive axis, with no SNR cut). The noise floor of a point, in the same unit, is
-// ratio * 10^(-snr_db / 20): the noise the analyser's probes beside f found, relative to the
-// table rate; its local value is the median over the point and its 4 neighbours on each side
-// (one probe is a poor estimate). A point resolves the coupling when ratio >= 4 x the local
+// the sensitive axis, with no SNR cut). A point's snr_db combines the reference's relative noise
+// and the response's (dsp/bode_analyzer.cpp fill_quality); the reference's part is taken from
+// the sensitive axis' point at the same frequency (whose own response noise is far smaller), so
+// the noise floor, in the ratio's unit, is ratio * sqrt(rel^2 - rel_ref^2) with rel =
+// 10^(-snr_db / 20): the cross channel's noise relative to the table rate (the reference's part
+// is a relative error of the ratio, not a floor; at the low end of a sweep it is mostly leakage
+// of the swept signal into the probes). Its local value is the median over the point and its 4
+// neighbours on each side (one probe is a poor estimate). A point resolves the coupling when ratio >= 4 x the local
 // floor (12 dB: pure noise reaches that with a probability of about 1e-7 per point); else the
 // coupling there is only bounded: bound = ratio + 3 x floor. Resolved points have bound = ratio.
 struct CouplingPoint {
@@ -127,11 +131,13 @@ struct CouplingResult {
 inline constexpr double kCouplingResolvedFactor = 4.0;
 inline constexpr double kCouplingBoundSigmas = 3.0;
 
-// The coupling of `cross` (a cross axis' rate on its model grid) over [band_f_min_hz,
-// band_f_max_hz] (the sensitive axis' valid band). Throws InputError as analyze_gridded.
+// The coupling of `cross` (a cross axis' rate on its model grid) over the sensitive axis' valid
+// band, `sensitive` being that axis' analysis of the same step. A cross axis that is exactly zero
+// gives ratio 0 (the analyser calls such a point "no reference signal"; inside the sensitive
+// axis' valid band the reference is there). Throws InputError as analyze_gridded.
 CouplingResult analyze_coupling(const GriddedStream& reference, const GriddedStream& cross,
                                 const dsp::BodeOptions& options, const std::string& axis,
-                                double band_f_min_hz, double band_f_max_hz,
+                                const dsp::BodeSummary& sensitive,
                                 const std::vector<double>& at_hz = {});
 // {"axis", "relative_to": "table rate", "band_hz", "points", "resolved_points",
 //  "noise_floor_pct" (median), "max": {"f_hz", "ratio_pct", "ratio_db"} or null, "bound_pct",
