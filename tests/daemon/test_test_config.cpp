@@ -56,6 +56,21 @@ TEST(TestConfig, ValidConfigParsesWithDefaults) {
 TEST(TestConfig, ShippedExampleParses) {
   EXPECT_NO_THROW(sweepbench::daemon::load_test_config(std::string(SWEEPBENCH_SOURCE_DIR) +
                                                        "/config/tests/sim-short-x.json"));
+  const auto three = sweepbench::daemon::load_test_config(std::string(SWEEPBENCH_SOURCE_DIR) +
+                                                          "/config/tests/sim-three-axis.json");
+  ASSERT_EQ(three.steps.size(), 3u);
+  EXPECT_EQ(three.steps[1].sign, -1);
+  EXPECT_TRUE(three.confirm_between_steps);
+  ASSERT_TRUE(three.limits.max_cross_coupling_pct);
+  EXPECT_DOUBLE_EQ(*three.limits.max_cross_coupling_pct, 2.5);
+}
+
+TEST(TestConfig, CrossCouplingLimitAloneIsALimit) {
+  Json j = valid();
+  j["limits"] = {{"max_cross_coupling_pct", 1.5}};
+  const auto t = parse_test_config(j, "t.json");
+  ASSERT_TRUE(t.limits.max_cross_coupling_pct);
+  EXPECT_DOUBLE_EQ(*t.limits.max_cross_coupling_pct, 1.5);
 }
 
 TEST(TestConfig, EachMistakeNamesItsPath) {
@@ -85,6 +100,8 @@ TEST(TestConfig, EachMistakeNamesItsPath) {
       {"/limits/gains/0/f_hz", 39, "limits.gains[0].f_hz"},
       {"/limits/gains/0/tolerance_db", 0, "limits.gains[0].tolerance_db"},
       {"/limits/phase_at_bandwidth_deg/max", -130, "limits.phase_at_bandwidth_deg.min"},
+      {"/limits/max_cross_coupling_pct", 0, "limits.max_cross_coupling_pct"},
+      {"/limits/max_cross_coupling_pct", "2", "limits.max_cross_coupling_pct"},
       {"/extra", 1, "extra: unknown key"},
   };
   for (const auto& c : cases) {
