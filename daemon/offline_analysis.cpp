@@ -239,7 +239,8 @@ CouplingResult analyze_coupling(const GriddedStream& ref, const GriddedStream& c
       const CouplingPoint& lo = r.points[i - 1];
       const CouplingPoint& hi = r.points[i];
       if (f < lo.f_hz || f > hi.f_hz) continue;
-      const double w = hi.f_hz > lo.f_hz ? std::log(f / lo.f_hz) / std::log(hi.f_hz / lo.f_hz) : 0.0;
+      const double w =
+          hi.f_hz > lo.f_hz ? std::log(f / lo.f_hz) / std::log(hi.f_hz / lo.f_hz) : 0.0;
       CouplingPoint c;
       c.f_hz = f;
       c.ratio = lo.ratio + w * (hi.ratio - lo.ratio);
@@ -255,7 +256,9 @@ CouplingResult analyze_coupling(const GriddedStream& ref, const GriddedStream& c
 }
 
 namespace {
-nlohmann::json pct(double ratio) { return std::round(ratio * 100.0 * 1e6) / 1e6; }
+nlohmann::json pct(double ratio) {
+  return std::round(ratio * 100.0 * 1e6) / 1e6;
+}
 nlohmann::json ratio_db(double ratio) {
   return ratio > 0.0 ? nlohmann::json(std::round(2e4 * std::log10(ratio)) / 1e3)
                      : nlohmann::json(nullptr);
@@ -276,13 +279,20 @@ nlohmann::json coupling_to_json(const CouplingResult& r) {
   nlohmann::json at = nlohmann::json::array();
   for (const auto& a : r.at) {
     if (!a.in_band) {
-      at.push_back({{"f_hz", a.f_hz}, {"ratio_pct", nullptr}, {"ratio_db", nullptr},
-                    {"noise_floor_pct", nullptr}, {"resolved", false}, {"bound_pct", nullptr}});
+      at.push_back({{"f_hz", a.f_hz},
+                    {"ratio_pct", nullptr},
+                    {"ratio_db", nullptr},
+                    {"noise_floor_pct", nullptr},
+                    {"resolved", false},
+                    {"bound_pct", nullptr}});
       continue;
     }
     const CouplingPoint& c = a.value;
-    at.push_back({{"f_hz", a.f_hz}, {"ratio_pct", pct(c.ratio)}, {"ratio_db", ratio_db(c.ratio)},
-                  {"noise_floor_pct", pct(c.noise_floor)}, {"resolved", c.resolved},
+    at.push_back({{"f_hz", a.f_hz},
+                  {"ratio_pct", pct(c.ratio)},
+                  {"ratio_db", ratio_db(c.ratio)},
+                  {"noise_floor_pct", pct(c.noise_floor)},
+                  {"resolved", c.resolved},
                   {"bound_pct", pct(c.bound)}});
   }
   nlohmann::json f = nlohmann::json::array(), ratio = nlohmann::json::array(),
@@ -300,16 +310,18 @@ nlohmann::json coupling_to_json(const CouplingResult& r) {
     statement = std::string("no valid points over ") + band;
   } else if (r.max && r.resolved_points == r.points.size()) {
     char buf[160];
-    std::snprintf(buf, sizeof buf, "max %s (%.1f dB) at %.4g Hz over %s", text_pct(r.max->ratio).c_str(),
-                  20.0 * std::log10(r.max->ratio), r.max->f_hz, band);
+    std::snprintf(buf, sizeof buf, "max %s (%.1f dB) at %.4g Hz over %s",
+                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz,
+                  band);
     statement = buf;
   } else if (r.max) {
     char buf[256];
     std::snprintf(buf, sizeof buf,
                   "max %s (%.1f dB) at %.4g Hz over %s; below the noise floor at %zu of %zu "
                   "points (coupling < %s there)",
-                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz, band,
-                  r.points.size() - r.resolved_points, r.points.size(), text_pct(r.bound_max).c_str());
+                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz,
+                  band, r.points.size() - r.resolved_points, r.points.size(),
+                  text_pct(r.bound_max).c_str());
     statement = buf;
   } else {
     statement = std::string("below the noise floor (") + text_pct(r.noise_floor_median) +
@@ -317,7 +329,9 @@ nlohmann::json coupling_to_json(const CouplingResult& r) {
   }
   nlohmann::json max = nullptr;
   if (r.max)
-    max = {{"f_hz", r.max->f_hz}, {"ratio_pct", pct(r.max->ratio)}, {"ratio_db", ratio_db(r.max->ratio)}};
+    max = {{"f_hz", r.max->f_hz},
+           {"ratio_pct", pct(r.max->ratio)},
+           {"ratio_db", ratio_db(r.max->ratio)}};
   return {{"axis", r.axis},
           {"relative_to", "table rate"},
           {"band_hz", {r.band_f_min_hz, r.band_f_max_hz}},
@@ -328,7 +342,8 @@ nlohmann::json coupling_to_json(const CouplingResult& r) {
           {"bound_pct", pct(r.bound_max)},
           {"bound_db", ratio_db(r.bound_max)},
           {"at", at},
-          {"curve", {{"f_hz", f}, {"ratio_pct", ratio}, {"noise_floor_pct", floor}, {"resolved", resolved}}},
+          {"curve",
+           {{"f_hz", f}, {"ratio_pct", ratio}, {"noise_floor_pct", floor}, {"resolved", resolved}}},
           {"statement", statement}};
 }
 

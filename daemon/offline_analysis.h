@@ -98,9 +98,10 @@ OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStrea
 // 10^(-snr_db / 20): the cross channel's noise relative to the table rate (the reference's part
 // is a relative error of the ratio, not a floor; at the low end of a sweep it is mostly leakage
 // of the swept signal into the probes). Its local value is the median over the point and its 4
-// neighbours on each side (one probe is a poor estimate). A point resolves the coupling when ratio >= 4 x the local
-// floor (12 dB: pure noise reaches that with a probability of about 1e-7 per point); else the
-// coupling there is only bounded: bound = ratio + 3 x floor. Resolved points have bound = ratio.
+// neighbours on each side (one probe is a poor estimate). A point resolves the coupling when ratio
+// >= 4 x the local floor (12 dB: pure noise reaches that with a probability of about 1e-7 per
+// point); else the coupling there is only bounded: bound = ratio + 3 x floor. Resolved points have
+// bound = ratio.
 struct CouplingPoint {
   double f_hz = 0.0;
   double ratio = 0.0;

@@ -496,11 +496,11 @@ std::vector<LimitVerdict> judge_coupling(const AcceptanceLimits& limits,
       v.measured = 100.0 * c.bound_max;
       v.margin = limit - v.measured;
       v.pass = v.margin >= 0;
-      v.text = "cross-axis coupling of " + c.axis + " " +
-               (c.resolved_points == c.points.size() ? "max " : "at most ") +
-               fmt("%.3g", v.measured) + " % vs max " + fmt("%g", limit) + " %" +
-               (c.resolved_points < c.points.size() ? " (noise floor included where it hides it)"
-                                                    : "");
+      v.text =
+          "cross-axis coupling of " + c.axis + " " +
+          (c.resolved_points == c.points.size() ? "max " : "at most ") + fmt("%.3g", v.measured) +
+          " % vs max " + fmt("%g", limit) + " %" +
+          (c.resolved_points < c.points.size() ? " (noise floor included where it hides it)" : "");
     }
     out.push_back(v);
   }
@@ -645,9 +645,10 @@ std::string coupling_html(const Json& st) {
       h += "<td>" + cell + "</td>";
     }
     const Json& max = c["max"];
-    h += "<td>" + (max.is_object() ? pct_db(max["ratio_pct"], max["ratio_db"]) + " at " +
-                                         fmt("%.4g Hz", max["f_hz"].get<double>())
-                                   : std::string("below the noise")) +
+    h += "<td>" +
+         (max.is_object() ? pct_db(max["ratio_pct"], max["ratio_db"]) + " at " +
+                                fmt("%.4g Hz", max["f_hz"].get<double>())
+                          : std::string("below the noise")) +
          "</td><td>" + fmt("%.3g %%", c.value("noise_floor_pct", 0.0)) + "</td><td>" +
          escape_html(c.value("statement", "")) + "</td></tr>";
   }
@@ -730,7 +731,8 @@ std::string report_html(const Json& r) {
            (v["pass"].get<bool>() ? "pass" : "FAIL") + "</td><td>" +
            (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
            escape_html(v["text"]) + "</td></tr>";
-    h += "</table>\n" + coupling_html(st) + timing_html(st) + "<p class=\"counters\">Samples: IMU " +
+    h += "</table>\n" + coupling_html(st) + timing_html(st) +
+         "<p class=\"counters\">Samples: IMU " +
          std::to_string(st["imu_samples"].get<std::uint64_t>()) + ", ADC " +
          std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
          escape_html(st["counters"].dump()) + "</p>\n";

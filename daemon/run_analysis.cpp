@@ -116,9 +116,9 @@ RunStreams load_run_streams(const std::string& run_dir, int response_axis) {
     const auto& adc_desc = config["streams"]["adc"];
     const std::string axis_name = imu_desc.value("sensitive_axis", std::string("x"));
     const int axis = response_axis >= 0 && response_axis <= 2 ? response_axis
-                     : axis_name == "y"                      ? 1
-                     : axis_name == "z"                      ? 2
-                                                             : 0;
+                     : axis_name == "y"                       ? 1
+                     : axis_name == "z"                       ? 2
+                                                              : 0;
     const double imu_latency_s = imu_desc.value("latency_s", 0.0);
     const double adc_latency_s = adc_desc.value("latency_s", 0.0);
 

@@ -874,9 +874,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         for (int other = 0; other < 3; ++other) {
           if (other == r.step.axis) continue;
           const RunStreams cross = load_run_streams(r.dir, other);
-          r.coupling.push_back(analyze_coupling(
-              streams.reference, cross.response, bode_options(test.analysis), axis_name(other),
-              r.result.summary, at_hz));
+          r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
+                                                bode_options(test.analysis), axis_name(other),
+                                                r.result.summary, at_hz));
         }
         const auto coupling_verdicts = judge_coupling(test.limits, r.coupling);
         r.verdicts.insert(r.verdicts.end(), coupling_verdicts.begin(), coupling_verdicts.end());

@@ -169,8 +169,9 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
            fmt(a.f_max_hz) + " Hz is above the sweep's end " + fmt(s.f_end_hz) + " Hz");
 
   const Json& lim = r.required(j, "", "limits");
-  r.expect_object(lim, "limits",
-                  {"min_bandwidth_hz", "phase_at_bandwidth_deg", "gains", "max_cross_coupling_pct"});
+  r.expect_object(
+      lim, "limits",
+      {"min_bandwidth_hz", "phase_at_bandwidth_deg", "gains", "max_cross_coupling_pct"});
   AcceptanceLimits& l = t.limits;
   if (const Json* v = Reader::optional(lim, "min_bandwidth_hz")) {
     l.min_bandwidth_hz = positive(r, *v, "limits.min_bandwidth_hz");

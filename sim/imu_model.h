@@ -26,12 +26,12 @@
 // Re-mount (remount(), benchsim's magic register inject 7): the operator turns the IMU so that
 // another axis, with another sign, is aligned with the table. From the next internal sample on,
 // the new sensitive axis gets new_sign * scale_factor and the two others cross_coupling (as
-// given, not turned by the sign: the cross axes see the table rate itself). The truth then still applies: the new sensitive axis is
-// the same chain T(f) with the new sign (T(f) * new_sign / axis_sign); each cross axis is
-// cross_coupling / (new_sign * scale_factor) * T(f) for the new sign, i.e.
-// cross_coupling * model.response(f) * average kernel. The noise stays with its channel (the
-// scenario's first sensitive axis keeps `noise`, the others `cross_axis_noise`). Meant while the
-// table is at rest (a real IMU cannot be turned on a moving table); during motion the gains
+// given, not turned by the sign: the cross axes see the table rate itself). The truth then still
+// applies: the new sensitive axis is the same chain T(f) with the new sign (T(f) * new_sign /
+// axis_sign); each cross axis is cross_coupling / (new_sign * scale_factor) * T(f) for the new
+// sign, i.e. cross_coupling * model.response(f) * average kernel. The noise stays with its channel
+// (the scenario's first sensitive axis keeps `noise`, the others `cross_axis_noise`). Meant while
+// the table is at rest (a real IMU cannot be turned on a moving table); during motion the gains
 // simply switch between two internal samples.
 #pragma once
 

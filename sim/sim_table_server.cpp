@@ -47,9 +47,8 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
       host_(devices.transports.modbus_tcp.host),
       feedback_noise_(derive_seed(scenario.seed, 300)) {
   drivers::require_vibration_table_points(map_);
-  const int holding_n =
-      std::max(registers_needed(map_, drivers::RegisterTable::holding),
-               kMagicRemountSignRegister + 1);
+  const int holding_n = std::max(registers_needed(map_, drivers::RegisterTable::holding),
+                                 kMagicRemountSignRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
   if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
@@ -73,7 +72,8 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
   mapping_->tab_registers[kMagicStallMsRegister] = 1000;
   mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] = 2000;
   mapping_->tab_registers[kMagicImuStallMsRegister] = 2000;
-  mapping_->tab_registers[kMagicRemountAxisRegister] = static_cast<std::uint16_t>(scenario.imu.sensitive_axis);
+  mapping_->tab_registers[kMagicRemountAxisRegister] =
+      static_cast<std::uint16_t>(scenario.imu.sensitive_axis);
   mapping_->tab_registers[kMagicRemountSignRegister] = scenario.imu.axis_sign < 0 ? 0 : 1;
   refresh_inputs(world_.now_s());
 }

@@ -53,7 +53,8 @@ GriddedStream cross_axis(const std::vector<double>& rate, double coupling, doubl
   std::mt19937_64 rng(11);
   std::normal_distribution<double> n(0.0, 1.0);
   std::vector<double> v;
-  for (std::size_t i = 0; i < rate.size(); i += 5) v.push_back(coupling * rate[i] + noise_rms * n(rng));
+  for (std::size_t i = 0; i < rate.size(); i += 5)
+    v.push_back(coupling * rate[i] + noise_rms * n(rng));
   return gridded(std::move(v), 1.0 / 400, "cross.csv");
 }
 
@@ -76,8 +77,8 @@ dsp::BodeSummary sensitive_axis(const GriddedStream& ref, const std::vector<doub
 TEST(Coupling, NoiseAloneIsNotReportedAsCouplingButBoundsIt) {
   const auto rate = table_rate();
   const GriddedStream ref = gridded(rate, 1.0 / 2000, "ref.csv");
-  const CouplingResult c =
-      analyze_coupling(ref, cross_axis(rate, 0.0, 0.05), options(), "y", sensitive_axis(ref, rate), {10, 30});
+  const CouplingResult c = analyze_coupling(ref, cross_axis(rate, 0.0, 0.05), options(), "y",
+                                            sensitive_axis(ref, rate), {10, 30});
   ASSERT_GT(c.points.size(), 50u);
   EXPECT_EQ(c.resolved_points, 0u);
   EXPECT_FALSE(c.max.has_value());
@@ -108,8 +109,8 @@ TEST(Coupling, NoiseAloneIsNotReportedAsCouplingButBoundsIt) {
 TEST(Coupling, TwoPercentIsMeasuredThroughTheNoiseAndJudged) {
   const auto rate = table_rate();
   const GriddedStream ref = gridded(rate, 1.0 / 2000, "ref.csv");
-  const CouplingResult c =
-      analyze_coupling(ref, cross_axis(rate, 0.02, 0.05), options(), "z", sensitive_axis(ref, rate), {10, 30});
+  const CouplingResult c = analyze_coupling(ref, cross_axis(rate, 0.02, 0.05), options(), "z",
+                                            sensitive_axis(ref, rate), {10, 30});
   ASSERT_GT(c.points.size(), 50u);
   EXPECT_EQ(c.resolved_points, c.points.size());
   ASSERT_TRUE(c.max.has_value());
@@ -140,8 +141,8 @@ TEST(Coupling, TwoPercentIsMeasuredThroughTheNoiseAndJudged) {
 TEST(Coupling, AnExactlySilentAxisIsZeroWithoutNoise) {
   const auto rate = table_rate();
   const GriddedStream ref = gridded(rate, 1.0 / 2000, "ref.csv");
-  const CouplingResult c =
-      analyze_coupling(ref, cross_axis(rate, 0.0, 0.0), options(), "x", sensitive_axis(ref, rate), {});
+  const CouplingResult c = analyze_coupling(ref, cross_axis(rate, 0.0, 0.0), options(), "x",
+                                            sensitive_axis(ref, rate), {});
   ASSERT_GT(c.points.size(), 50u);
   EXPECT_EQ(c.bound_max, 0.0);
   const nlohmann::json j = coupling_to_json(c);

@@ -581,8 +581,8 @@ class DaemonThreeAxisTest : public DaemonTest {
 };
 
 void DaemonThreeAxisTest::run_three_axes() {
-  Json t = Json::parse(std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) +
-                                     "/config/tests/sim-three-axis.json"));
+  Json t = Json::parse(
+      std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-three-axis.json"));
   const Cmd started = cli("run " + write_test(t) + " --json");
   ASSERT_EQ(started.code, 0) << started.err;
   const std::string run_id = Json::parse(started.out)["run_id"];
@@ -590,11 +590,13 @@ void DaemonThreeAxisTest::run_three_axes() {
   const int signs[3] = {1, -1, 1};
   for (int k = 1; k < 3; ++k) {
     ASSERT_TRUE(wait_status([](const Json& s) { return s["awaiting_confirm"].get<bool>(); }, 30000))
-        << "step " << k + 1 << " never waited for confirmation\n" << slurp(dir_.path() / "daemon.log");
+        << "step " << k + 1 << " never waited for confirmation\n"
+        << slurp(dir_.path() / "daemon.log");
     EXPECT_EQ(status()["state"], "arming");
     remount(bench_->endpoints(), axes[k], signs[k]);
     ASSERT_EQ(cli("confirm").code, 0);
-    ASSERT_TRUE(wait_status([](const Json& s) { return !s["awaiting_confirm"].get<bool>(); }, 5000));
+    ASSERT_TRUE(
+        wait_status([](const Json& s) { return !s["awaiting_confirm"].get<bool>(); }, 5000));
   }
   ASSERT_TRUE(wait_status([](const Json& s) { return !s["active"].get<bool>(); }, 30000));
   const fs::path run = runs() / run_id;
@@ -616,10 +618,11 @@ void DaemonThreeAxisTest::run_three_axes() {
     for (const auto& p : step["points"]) {
       const double f = p["f_hz"];
       if (f < 8 || f > 35) continue;
-      max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() -
-                                           sweepbench::testing::truth_at(truth["points"], f, "mag_db")));
-      const double phase_err =
-          p["phase_deg"].get<double>() - sweepbench::testing::truth_at(truth["points"], f, "phase_deg");
+      max_mag =
+          std::max(max_mag, std::abs(p["mag_db"].get<double>() -
+                                     sweepbench::testing::truth_at(truth["points"], f, "mag_db")));
+      const double phase_err = p["phase_deg"].get<double>() -
+                               sweepbench::testing::truth_at(truth["points"], f, "phase_deg");
       max_phase = std::max(max_phase, std::abs(phase_err));
       EXPECT_LE(std::abs(phase_err), 360 * f * 0.6e-3 + 0.3) << f;
       ++checked;
@@ -640,7 +643,8 @@ void DaemonThreeAxisTest::run_three_axes() {
       for (std::size_t i = 0; i < curve["f_hz"].size(); ++i) {
         const double f = curve["f_hz"][i];
         if (f < 8 || f > 35) continue;
-        const double want = 2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20);
+        const double want =
+            2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20);
         max_err_pct = std::max(max_err_pct, std::abs(curve["ratio_pct"][i].get<double>() - want));
         ++n;
       }
@@ -649,17 +653,21 @@ void DaemonThreeAxisTest::run_three_axes() {
       for (const auto& a : c["at"]) {
         const double f = a["f_hz"];
         ASSERT_TRUE(a["resolved"].get<bool>()) << a.dump();
-        EXPECT_NEAR(a["ratio_pct"].get<double>(),
-                    2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20),
-                    kCouplingTolerancePct) << f;
-        EXPECT_NEAR(a["ratio_db"].get<double>(), 20 * std::log10(a["ratio_pct"].get<double>() / 100), 1e-3);
+        EXPECT_NEAR(
+            a["ratio_pct"].get<double>(),
+            2.0 * std::pow(10.0, sweepbench::testing::truth_at(truth["points"], f, "mag_db") / 20),
+            kCouplingTolerancePct)
+            << f;
+        EXPECT_NEAR(a["ratio_db"].get<double>(),
+                    20 * std::log10(a["ratio_pct"].get<double>() / 100), 1e-3);
       }
       ASSERT_TRUE(c["max"].is_object());
       EXPECT_NEAR(c["max"]["ratio_pct"].get<double>(), 2.0, 0.05) << c["statement"];
-      std::printf("step %s, coupling of %s: max |ratio - truth| %.4f %% (8-35 Hz, %d points); "
-                  "%s; noise floor %.2g %%\n",
-                  names[k], names[other], max_err_pct, n, c["statement"].get<std::string>().c_str(),
-                  c["noise_floor_pct"].get<double>());
+      std::printf(
+          "step %s, coupling of %s: max |ratio - truth| %.4f %% (8-35 Hz, %d points); "
+          "%s; noise floor %.2g %%\n",
+          names[k], names[other], max_err_pct, n, c["statement"].get<std::string>().c_str(),
+          c["noise_floor_pct"].get<double>());
     }
     std::printf("step %s: max |mag err| %.4f dB, max |phase err| %.4f deg (8-35 Hz)\n", names[k],
                 max_mag, max_phase);
@@ -670,7 +678,9 @@ void DaemonThreeAxisTest::run_three_axes() {
   EXPECT_NE(html.find("Cross-axis coupling"), std::string::npos);
 }
 
-TEST_F(DaemonThreeAxisTest, ThreeAxesWithConfirmationReportCrossAxisCoupling) { run_three_axes(); }
+TEST_F(DaemonThreeAxisTest, ThreeAxesWithConfirmationReportCrossAxisCoupling) {
+  run_three_axes();
+}
 
 class DaemonCanThreeAxisTest : public DaemonThreeAxisTest {
  protected:

@@ -20,8 +20,8 @@
 #include <thread>
 
 #include "drivers/can_codec.h"
-#include "drivers/imu_frame_codec.h"
 #include "drivers/iio_scan.h"
+#include "drivers/imu_frame_codec.h"
 #include "drivers/register_map.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
