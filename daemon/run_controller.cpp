@@ -1,7 +1,5 @@
 #include "daemon/run_controller.h"
 
-#include "daemon/bench_devices.h"
-
 #include <spdlog/spdlog.h>
 #include <time.h>
 
@@ -14,6 +12,7 @@
 #include <stdexcept>
 #include <utility>
 
+#include "daemon/bench_devices.h"
 #include "daemon/imu_timing.h"
 #include "daemon/recorder.h"
 #include "daemon/report.h"
@@ -593,8 +592,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         throw std::invalid_argument("test config: the table's limits changed: " + problems.front());
 
       std::vector<Recorder::StreamInfo> streams;
-      streams.push_back({"imu", RecordKind::rate,
-                         imu_stream_description(bench_, step.axis, step.sign, strobed)});
+      streams.push_back(
+          {"imu", RecordKind::rate, imu_stream_description(bench_, step.axis, step.sign, strobed)});
       streams.push_back({"adc",
                          RecordKind::angle,
                          {{"device", "adc"},
@@ -839,7 +838,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
                          {"table", counters_object(table->counters())}};
       if (gpio) report.counters["gpio"] = counters_object(gpio->counters());
       if (imu_source.strobed()) report.counters["strobe"] = imu_source.counters();
-      if (estop) report.counters["estop"] = {{"trips", estop->trips()}, {"failures", estop->failures()}};
+      if (estop)
+        report.counters["estop"] = {{"trips", estop->trips()}, {"failures", estop->failures()}};
       recorder->event("step_end", {{"step", step_index},
                                    {"imu_samples", report.imu_samples},
                                    {"adc_samples", report.adc_samples},
@@ -871,18 +871,33 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         r.verdicts = judge(test.limits, r.result);
         // Cross-axis coupling: the two channels not aligned with the table, against the same
         // reference over the sensitive axis' valid band (unsigned ratios: no mounting sign).
+        // A cross axis that cannot be analysed costs only its own coupling figure (and fails
+        // a coupling limit), not the sensitive axis' result.
+        std::vector<std::string> coupling_problems;
         for (int other = 0; other < 3; ++other) {
           if (other == r.step.axis) continue;
-          const RunStreams cross = load_run_streams(r.dir, other);
-          r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
-                                                bode_options(test.analysis), axis_name(other),
-                                                r.result.summary, at_hz));
+          try {
+            const RunStreams cross = load_run_streams(r.dir, other);
+            r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
+                                                  bode_options(test.analysis), axis_name(other),
+                                                  r.result.summary, at_hz));
+          } catch (const std::exception& e) {
+            coupling_problems.push_back(std::string("coupling of axis ") + axis_name(other) +
+                                        " not analysed: " + e.what());
+            if (test.limits.max_cross_coupling_pct) {
+              LimitVerdict v;
+              v.limit = std::string("max_cross_coupling_pct.") + axis_name(other);
+              v.text = coupling_problems.back();
+              r.verdicts.push_back(v);
+            }
+          }
         }
         const auto coupling_verdicts = judge_coupling(test.limits, r.coupling);
         r.verdicts.insert(r.verdicts.end(), coupling_verdicts.begin(), coupling_verdicts.end());
         r.time_source_reference = streams.time_source_reference;
         r.time_source_response = streams.time_source_response;
         r.notes = streams.notes;
+        r.notes.insert(r.notes.end(), coupling_problems.begin(), coupling_problems.end());
       } catch (const std::exception& e) {
         end = {RunState::fault, std::string("analysis: ") + e.what()};
         break;
