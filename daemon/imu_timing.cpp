@@ -59,6 +59,7 @@ nlohmann::json ImuSampleSource::counters() const {
   return {{"matched", matcher_->matched()},
           {"unmatched", matcher_->unmatched()},
           {"relocks", matcher_->relocks()},
+          {"late", matcher_->late()},
           {"edges", matcher_->edges()},
           {"period_ns", matcher_->period_ns()}};
 }

@@ -140,6 +140,30 @@ bool StrobeMatcher::decide_front(bool final) {
         emit_front(e->t_ns);
         return true;
       }
+      if (delay > max_ns) {
+        // Too long before its arrival. A wrong lock (a counter reset) gives the samples after
+        // it the same delay, give or take the jitter; a starved reader (a loaded host) hands
+        // over a burst that arrives together, so their delays fall by a period per sample.
+        // Relock only for the first; otherwise this one simply arrived late.
+        if (pending_.size() <= kLockWindow && !expired) return false;
+        bool wrong_lock = true;
+        std::int64_t lo = delay, hi = delay;
+        for (std::size_t j = 1; j < pending_.size() && j <= kLockWindow && wrong_lock; ++j) {
+          const Edge* ej = find(static_cast<std::int64_t>(pending_[j].counter) + lock_);
+          if (ej == nullptr) break;
+          const std::int64_t dj = arrival_ns(pending_[j]) - ej->t_ns;
+          lo = std::min(lo, dj);
+          hi = std::max(hi, dj);
+          wrong_lock = dj > max_ns;
+        }
+        if (static_cast<double>(hi - lo) > 0.5 * static_cast<double>(kLockWindow) * period_ns_)
+          wrong_lock = false;
+        if (!wrong_lock) {
+          ++late_;
+          emit_front(e->t_ns);
+          return true;
+        }
+      }
     } else {
       // No edge of that number: missed (strobe ring full, a glitch, or before we listened) if
       // the number's instant, from the nearest edge, fits the sample's arrival; otherwise the

@@ -9,8 +9,10 @@
 // tightest of those bounds is the lock. That is right when the least transport latency lies
 // within one strobe period above the hint (the bench config's
 // known latency; calibrated, docs/timing.md). A sample whose edge would come after its arrival,
-// or lie more than max_delay_s before it, shows the lock is wrong (a counter reset, edges lost
-// in a burst): the matcher locks again and counts it.
+// or lie more than max_delay_s before it for it and the next 8 samples too, shows the lock is
+// wrong (a counter reset, edges lost in a burst): the matcher locks again and counts it. A
+// burst of late samples followed by timely ones is a starved reader (a loaded host): they keep
+// their edges and count as late().
 //
 // One thread: the consumer that pops both the IMU ring and the GPIO strobe ring. Samples come
 // out in the order they went in, after their edge has been seen or after hold_s of newer
@@ -50,6 +52,9 @@ class StrobeMatcher {
   std::uint64_t matched() const { return matched_; }
   std::uint64_t unmatched() const { return unmatched_; }
   std::uint64_t relocks() const { return relocks_; }
+  // Samples matched although they arrived more than max_delay_s after their edge (the ones
+  // after them were on time: a starved reader, not a wrong lock).
+  std::uint64_t late() const { return late_; }
   std::uint64_t edges() const { return edges_seen_; }
   // The learnt strobe period, ns (0 until period_edges edges have come).
   double period_ns() const { return period_ns_; }
@@ -81,6 +86,7 @@ class StrobeMatcher {
   std::uint64_t matched_ = 0;
   std::uint64_t unmatched_ = 0;
   std::uint64_t relocks_ = 0;
+  std::uint64_t late_ = 0;
   std::uint64_t edges_seen_ = 0;
 };
 

@@ -222,6 +222,34 @@ TEST(StrobeMatcher, AStartBeforeWeListenedCostsOnlyThoseSamples) {
   EXPECT_EQ(m2.unmatched(), 3u);
 }
 
+TEST(StrobeMatcher, AStarvedReaderIsNotAWrongLock) {
+  // The host stalls the reader for 300 ms (more than max_delay_s): the frames of that time
+  // arrive together, late, then the stream is on time again. They keep their own edges.
+  StrobeMatcher m;
+  std::vector<RateSample> out;
+  std::vector<std::int64_t> instant;
+  for (std::uint32_t k = 0; k < 1000; ++k) {
+    const std::int64_t t = 1'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000;
+    instant.push_back(t);
+    m.add_edge(t);
+    RateSample s;
+    s.counter = 500 + k;
+    const bool starved = k >= 400 && k < 520;  // 120 frames = 300 ms
+    s.t_host_before_ns = starved ? instant[400] + 301'000'000 : t + 1'000'000;
+    s.t_host_after_ns = s.t_host_before_ns + 10'000;
+    s.rate_dps[0] = k;
+    m.add_sample(s);
+    m.take(out);
+  }
+  m.finish();
+  m.take(out);
+  ASSERT_EQ(out.size(), 1000u);
+  for (const auto& s : out)
+    ASSERT_EQ(s.t_strobe_ns, instant[static_cast<std::size_t>(s.rate_dps[0])]) << s.rate_dps[0];
+  EXPECT_EQ(m.relocks(), 0u);
+  EXPECT_GT(m.late(), 0u);
+}
+
 TEST(StrobeMatcher, EdgesSeenAfterTheirSampleAreWaitedFor) {
   Stream st;
   st.edge_delivery_ns = 3.0e6;  // the GPIO thread hands edges over after the frame has come
