@@ -34,4 +34,25 @@ std::unique_ptr<drivers::GpioLines> make_gpio(const GpioBenchConfig& config) {
   return std::make_unique<drivers::LibgpiodGpio>(config.lines);
 }
 
+nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed) {
+  return {{"device", "imu"},
+          {"quantity", "rate_dps"},
+          {"sensitive_axis", std::string(1, "xyz"[axis])},
+          {"sign", sign},
+          {"latency_s", bench.imu.latency_s},
+          {"time_basis", strobed ? "strobe" : "arrival"},
+          {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0},
+          {"nominal_rate_hz", bench.imu.nominal_rate_hz ? nlohmann::json(*bench.imu.nominal_rate_hz)
+                                                        : nlohmann::json(nullptr)}};
+}
+
+nlohmann::json adc_stream_description(const BenchConfig& bench, const drivers::IioAdcDriver& adc) {
+  return {{"device", "adc"},
+          {"quantity", "angle_deg"},
+          {"sampling_frequency_hz", adc.sampling_frequency_hz()},
+          {"scale_mv_per_lsb", adc.scale_mv_per_lsb()},
+          {"offset_lsb", adc.offset_lsb()},
+          {"latency_s", bench.adc ? bench.adc->latency_s : 0.0}};
+}
+
 }  // namespace sweepbench::daemon

@@ -2,9 +2,11 @@
 #pragma once
 
 #include <memory>
+#include <nlohmann/json.hpp>
 
 #include "daemon/bench_config.h"
 #include "drivers/gpio_lines.h"
+#include "drivers/iio_adc_driver.h"
 #include "drivers/imu_stream_driver.h"
 #include "drivers/table_driver.h"
 
@@ -16,6 +18,14 @@ std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& confi
 
 // The GPIO backend the config names (libgpiod chip or benchsim's socket), not yet configured.
 std::unique_ptr<drivers::GpioLines> make_gpio(const GpioBenchConfig& config);
+
+// The streams' descriptions in a run's config.json, the same for capture and the daemon: what
+// the analysis applies to them later (latencies, time basis, strobe offset, nominal rates).
+//   imu: device, quantity, sensitive axis and mounting sign, latency_s, time_basis,
+//        strobe_offset_s, nominal_rate_hz (null when the bench does not give it);
+//   adc: device, quantity, sysfs sampling rate and scaling, latency_s (the filter's delay).
+nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed);
+nlohmann::json adc_stream_description(const BenchConfig& bench, const drivers::IioAdcDriver& adc);
 
 // The table driver's settings from the bench config.
 drivers::TableDriverConfig table_driver_config(const TableConfig& config);

@@ -86,14 +86,7 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   streams.push_back({"imu", RecordKind::rate,
                      imu_stream_description(bench, bench.imu.sensitive_axis, 1, strobed)});
   if (adc)
-    streams.push_back({"adc",
-                       RecordKind::angle,
-                       {{"device", "adc"},
-                        {"quantity", "angle_deg"},
-                        {"sampling_frequency_hz", adc->sampling_frequency_hz()},
-                        {"scale_mv_per_lsb", adc->scale_mv_per_lsb()},
-                        {"offset_lsb", adc->offset_lsb()},
-                        {"latency_s", bench.adc->latency_s}}});
+    streams.push_back({"adc", RecordKind::angle, adc_stream_description(bench, *adc)});
   nlohmann::json capture = {
       {"seconds", options.seconds}, {"started_monotonic_ns", monotonic_ns()}, {"sweep", nullptr}};
   if (options.sweep) {
@@ -221,7 +214,7 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
   if (gpio) result.counters.push_back({"gpio", gpio->counters()});
   if (imu_source.strobed()) {
     std::vector<std::pair<std::string, std::uint64_t>> c;
-    for (const char* k : {"matched", "unmatched", "relocks", "edges"})
+    for (const char* k : {"matched", "unmatched", "relocks", "late", "edges"})
       c.emplace_back(k, imu_source.counters()[k].get<std::uint64_t>());
     result.counters.push_back({"strobe", c});
   }

@@ -2,18 +2,6 @@
 
 namespace sweepbench::daemon {
 
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed) {
-  return {{"device", "imu"},
-          {"quantity", "rate_dps"},
-          {"sensitive_axis", std::string(1, "xyz"[axis])},
-          {"sign", sign},
-          {"latency_s", bench.imu.latency_s},
-          {"time_basis", strobed ? "strobe" : "arrival"},
-          {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0},
-          {"nominal_rate_hz", bench.imu.nominal_rate_hz ? nlohmann::json(*bench.imu.nominal_rate_hz)
-                                                        : nlohmann::json(nullptr)}};
-}
-
 ImuSampleSource::ImuSampleSource(drivers::ImuStreamDriver& imu, drivers::GpioLines* gpio,
                                  bool use_strobe, double latency_hint_s)
     : imu_(imu), gpio_(gpio), buf_(4096), edges_(1024) {
@@ -56,12 +44,9 @@ void ImuSampleSource::finish(std::vector<drivers::RateSample>& out) {
 
 nlohmann::json ImuSampleSource::counters() const {
   if (!matcher_) return nlohmann::json::object();
-  return {{"matched", matcher_->matched()},
-          {"unmatched", matcher_->unmatched()},
-          {"relocks", matcher_->relocks()},
-          {"late", matcher_->late()},
-          {"edges", matcher_->edges()},
-          {"period_ns", matcher_->period_ns()}};
+  return {{"matched", matcher_->matched()}, {"unmatched", matcher_->unmatched()},
+          {"relocks", matcher_->relocks()}, {"late", matcher_->late()},
+          {"edges", matcher_->edges()},     {"period_ns", matcher_->period_ns()}};
 }
 
 }  // namespace sweepbench::daemon

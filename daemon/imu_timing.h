@@ -10,17 +10,11 @@
 #include <optional>
 #include <vector>
 
-#include "daemon/bench_config.h"
 #include "drivers/gpio_lines.h"
 #include "drivers/imu_stream_driver.h"
 #include "drivers/strobe_matcher.h"
 
 namespace sweepbench::daemon {
-
-// The "imu" stream's description in a run's config.json, the same for capture and the daemon:
-// device, quantity, sensitive axis and mounting sign, the timing settings the analysis applies
-// (latency_s, time_basis, strobe_offset_s) and the IMU's nominal rate when the bench gives it.
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed);
 
 class ImuSampleSource {
  public:
@@ -35,7 +29,7 @@ class ImuSampleSource {
   void finish(std::vector<drivers::RateSample>& out);
 
   bool strobed() const { return matcher_.has_value(); }
-  // {"matched", "unmatched", "relocks", "edges", "period_ns"} with a strobe, else empty.
+  // {"matched", "unmatched", "relocks", "late", "edges", "period_ns"} with a strobe, else empty.
   nlohmann::json counters() const;
 
  private:

@@ -594,14 +594,7 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       std::vector<Recorder::StreamInfo> streams;
       streams.push_back(
           {"imu", RecordKind::rate, imu_stream_description(bench_, step.axis, step.sign, strobed)});
-      streams.push_back({"adc",
-                         RecordKind::angle,
-                         {{"device", "adc"},
-                          {"quantity", "angle_deg"},
-                          {"sampling_frequency_hz", adc->sampling_frequency_hz()},
-                          {"scale_mv_per_lsb", adc->scale_mv_per_lsb()},
-                          {"offset_lsb", adc->offset_lsb()},
-                          {"latency_s", bench_.adc->latency_s}}});
+      streams.push_back({"adc", RecordKind::angle, adc_stream_description(bench_, *adc)});
       const auto& sw = test.sweep;
       nlohmann::json capture = {
           {"seconds", sw.total_s()},
