@@ -27,6 +27,8 @@ constexpr const char* kGenericJson = R"json({
     {"name": "command", "table": "holding", "address": 0, "type": "u16", "description": "1 start, 2 stop, 3 reset fault, 4 e-stop"},
     {"name": "sweep_mode", "table": "holding", "address": 1, "type": "u16", "description": "0 log, 1 linear"},
     {"name": "amplitude_unit", "table": "holding", "address": 2, "type": "u16", "description": "0 deg, 1 deg/s"},
+    {"name": "keepalive", "table": "holding", "address": 3, "type": "u16", "description": "host keep-alive: write a changed value (a counter) at least every comm_timeout_ms while running"},
+    {"name": "comm_timeout_ms", "table": "holding", "address": 4, "type": "u16", "unit": "ms", "description": "communication-loss watchdog, read at start: 0 off, else 50..60000; expiry while running -> ramped stop, fault comm_loss (8)"},
     {"name": "f_start_hz", "table": "holding", "address": 10, "type": "f32", "unit": "Hz"},
     {"name": "f_end_hz", "table": "holding", "address": 12, "type": "f32", "unit": "Hz"},
     {"name": "duration_s", "table": "holding", "address": 14, "type": "f32", "unit": "s"},
@@ -127,6 +129,8 @@ const char* to_string(TableFault fault) noexcept {
       return "estop";
     case TableFault::servo_fault:
       return "servo_fault";
+    case TableFault::comm_loss:
+      return "comm_loss";
   }
   return "unknown";
 }
@@ -153,7 +157,7 @@ std::optional<TableState> table_state_from_register(std::uint16_t value) noexcep
 }
 
 std::optional<TableFault> table_fault_from_register(std::uint16_t value) noexcept {
-  if (value > static_cast<std::uint16_t>(TableFault::servo_fault)) return std::nullopt;
+  if (value > static_cast<std::uint16_t>(TableFault::comm_loss)) return std::nullopt;
   return static_cast<TableFault>(value);
 }
 
@@ -292,6 +296,26 @@ void require_vibration_table_points(const RegisterMap& map) {
                                   " table");
     }
   }
+}
+
+bool has_keepalive_points(const RegisterMap& map) {
+  namespace tp = table_points;
+  const RegisterPoint* keepalive = map.find(tp::keepalive);
+  const RegisterPoint* timeout = map.find(tp::comm_timeout_ms);
+  if (keepalive == nullptr && timeout == nullptr) return false;
+  if (keepalive == nullptr || timeout == nullptr) {
+    // Half a watchdog is a mistake in the map, not a table without one.
+    const std::string_view has = keepalive ? tp::keepalive : tp::comm_timeout_ms;
+    const std::string_view lacks = keepalive ? tp::comm_timeout_ms : tp::keepalive;
+    throw std::invalid_argument("register map '" + map.name() + "': has '" + std::string(has) +
+                                "' but not '" + std::string(lacks) +
+                                "' (the host keep-alive needs both, or neither)");
+  }
+  if (keepalive->table != RegisterTable::holding || timeout->table != RegisterTable::holding)
+    throw std::invalid_argument("register map '" + map.name() + "': points '" +
+                                std::string(tp::keepalive) + "' and '" +
+                                std::string(tp::comm_timeout_ms) + "' must be holding registers");
+  return true;
 }
 
 void encode_into(const RegisterPoint& point, double value, std::uint16_t* registers) {

@@ -64,9 +64,11 @@ enum class TableFault : std::uint16_t {
   accel_limit = 3,      // peak angular acceleration beyond max_accel_dps2
   frequency_limit = 4,  // f_start_hz or f_end_hz beyond f_max_hz
   bad_parameters = 5,   // non-finite or non-positive f, duration or amplitude, negative pre/post
-                        // roll, unknown sweep_mode or amplitude_unit, unknown command
+                        // roll, unknown sweep_mode or amplitude_unit, unknown command,
+                        // comm_timeout_ms outside the table's range (benchsim: 0 or 50..60000)
   estop = 6,            // stopped by the e-stop command or the e-stop input (state estopped)
   servo_fault = 7,      // drive fault or tracking error beyond tolerance during motion
+  comm_loss = 8,        // the host's keep-alive stopped while running (comm_timeout_ms below)
 };
 
 // Holding register `sweep_mode`.
@@ -93,6 +95,13 @@ inline constexpr std::string_view duration_s = "duration_s";
 inline constexpr std::string_view amplitude = "amplitude";
 inline constexpr std::string_view preroll_s = "preroll_s";
 inline constexpr std::string_view postroll_s = "postroll_s";
+// Host keep-alive (optional: a map without them has no communication-loss watchdog).
+//   comm_timeout_ms u16: 0 = watchdog off; read by the table at each start command.
+//   keepalive u16: the host writes a new value (a counter) at least every comm_timeout_ms;
+//     while running, comm_timeout_ms without a CHANGED value (a stuck master re-sending the
+//     same frame does not count) -> ramped stop, state fault, fault_code comm_loss.
+inline constexpr std::string_view keepalive = "keepalive";
+inline constexpr std::string_view comm_timeout_ms = "comm_timeout_ms";
 inline constexpr std::string_view state = "state";
 inline constexpr std::string_view fault_code = "fault_code";
 inline constexpr std::string_view heartbeat = "heartbeat";
@@ -157,6 +166,12 @@ class RegisterMap {
 // "register map 'x': missing point 'heartbeat' (input)" or "... point 'state' must be in the
 // input table".
 void require_vibration_table_points(const RegisterMap& map);
+
+// True when `map` has the optional host keep-alive points `keepalive` and `comm_timeout_ms`
+// (table_points), false when it has neither (a table without a communication-loss watchdog).
+// Throws std::invalid_argument "register map 'x': has 'keepalive' but not 'comm_timeout_ms'
+// ..." for one without the other, or "... must be holding registers".
+bool has_keepalive_points(const RegisterMap& map);
 
 // Engineering value -> point.words() registers in wire order. Integer types round
 // value / scale to the nearest integer. Throws std::out_of_range naming the point when the

@@ -36,6 +36,57 @@ constexpr std::string_view kInputPoints[] = {
 
 }  // namespace
 
+static_assert(static_cast<std::size_t>(TableIoEvent::Kind::reconnect) + 1 == TableIoEvent::kKinds,
+              "kKinds counts every Kind (io_event_counts_ is indexed by it)");
+
+const char* to_string(TableIoEvent::Kind kind) noexcept {
+  switch (kind) {
+    case TableIoEvent::Kind::exception:
+      return "exception";
+    case TableIoEvent::Kind::timeout:
+      return "timeout";
+    case TableIoEvent::Kind::bad_data:
+      return "bad_data";
+    case TableIoEvent::Kind::disconnect:
+      return "disconnect";
+    case TableIoEvent::Kind::error:
+      return "error";
+    case TableIoEvent::Kind::connect_failed:
+      return "connect_failed";
+    case TableIoEvent::Kind::reconnect:
+      return "reconnect";
+  }
+  return "unknown";
+}
+
+// Holds io_mutex_; the IO events raised meanwhile are handed to the callback only after the
+// mutex is released, on this same thread, so the callback may call back into the driver.
+class TableDriver::IoLock {
+ public:
+  explicit IoLock(TableDriver& driver) : driver_(driver), lock_(driver.io_mutex_) {
+    driver_.io_events_ = &events_;
+  }
+  ~IoLock() {
+    driver_.io_events_ = nullptr;
+    lock_.unlock();
+    if (events_.empty() || !driver_.io_event_callback_) return;
+    for (const TableIoEvent& e : events_) {
+      // A throwing logger must not take the table's safety paths (stop, e-stop) down with it.
+      try {
+        driver_.io_event_callback_(e);
+      } catch (...) {
+      }
+    }
+  }
+  IoLock(const IoLock&) = delete;
+  IoLock& operator=(const IoLock&) = delete;
+
+ private:
+  TableDriver& driver_;
+  std::unique_lock<std::mutex> lock_;
+  std::vector<TableIoEvent> events_;
+};
+
 MotionLimits MotionLimits::stricter(const MotionLimits& a, const MotionLimits& b) {
   return {std::min(a.max_angle_deg, b.max_angle_deg), std::min(a.max_rate_dps, b.max_rate_dps),
           std::min(a.max_accel_dps2, b.max_accel_dps2), std::min(a.f_max_hz, b.f_max_hz)};
@@ -144,19 +195,19 @@ IoStatus TableDriver::modbus_error_status(int e) {
 TableDriver::TableDriver(TableDriverConfig config)
     : config_(std::move(config)),
       counters_({"requests", "errors", "timeouts", "reconnects", "heartbeat_stalls", "stops_sent",
-                 "estops_sent"}) {}
+                 "estops_sent", "keepalives_sent"}) {}
 
 TableDriver::~TableDriver() {
   if (lifecycle_.load() == LifecycleState::active) {
     deactivate();
   } else {
-    std::lock_guard lock(io_mutex_);
+    IoLock lock(*this);
     if (ctx_ != nullptr) {
       std::string error;
       command_locked(TableCommand::stop, error);  // best effort: the last exit path
     }
   }
-  std::lock_guard lock(io_mutex_);
+  std::lock_guard lock(io_mutex_);  // no events from here: nothing is requested
   disconnect_locked();
   if (ctx_ != nullptr) modbus_free(ctx_);
   ctx_ = nullptr;
@@ -173,13 +224,33 @@ std::vector<std::pair<std::string, std::uint64_t>> TableDriver::counters() const
   return counters_.snapshot();
 }
 
+int TableDriver::keepalive_period_ms() const {
+  if (!keepalive_supported_.load() || config_.keepalive_timeout_ms <= 0) return 0;
+  // A quarter of the timeout leaves three lost or late writes before the table trips.
+  return std::clamp(config_.keepalive_timeout_ms / 4, 1, std::max(1, config_.poll_period_ms));
+}
+
 DeviceStatus TableDriver::configure() {
   if (lifecycle_.load() == LifecycleState::active)
     return DeviceStatus::failure("table: configure() while active");
+  const int keepalive_ms = config_.keepalive_timeout_ms;
+  if (keepalive_ms < 0 || keepalive_ms > 65535) {
+    lifecycle_ = LifecycleState::error;
+    return DeviceStatus::failure("table: keepalive_timeout_ms " + std::to_string(keepalive_ms) +
+                                 ": must be 0 (off) or 1..65535 ms (the u16 register)");
+  }
+  if (keepalive_ms > 0 && keepalive_ms <= config_.response_timeout_ms) {
+    lifecycle_ = LifecycleState::error;
+    return DeviceStatus::failure("table: keepalive_timeout_ms " + std::to_string(keepalive_ms) +
+                                 " must exceed response_timeout_ms " +
+                                 std::to_string(config_.response_timeout_ms) +
+                                 " (one unanswered request would stop the table)");
+  }
   try {
     map_ = config_.register_map_file.empty() ? RegisterMap::generic()
                                              : RegisterMap::load(config_.register_map_file);
     require_vibration_table_points(*map_);
+    keepalive_supported_ = has_keepalive_points(*map_);
   } catch (const std::exception& e) {
     lifecycle_ = LifecycleState::error;
     return DeviceStatus::failure(std::string("table: ") + e.what());
@@ -195,11 +266,11 @@ DeviceStatus TableDriver::configure() {
 
   std::string error;
   {
-    std::lock_guard lock(io_mutex_);
+    IoLock lock(*this);
     disconnect_locked();
     if (ctx_ != nullptr) modbus_free(ctx_);
     ctx_ = nullptr;
-    if (!connect_locked(config_.connect_attempts, error)) {
+    if (!connect_locked(config_.connect_attempts, error, "configure")) {
       lifecycle_ = LifecycleState::error;
       return DeviceStatus::failure(error);
     }
@@ -243,7 +314,7 @@ DeviceStatus TableDriver::deactivate() {
 
 // ---- transport -------------------------------------------------------------------------------
 
-bool TableDriver::connect_locked(int attempts, std::string& error) {
+bool TableDriver::connect_locked(int attempts, std::string& error, const std::string& what) {
   if (connected_) return true;
   if (ctx_ == nullptr) {
     ctx_ = config_.transport == TableDriverConfig::Transport::tcp
@@ -263,14 +334,23 @@ bool TableDriver::connect_locked(int attempts, std::string& error) {
   int backoff_ms = std::max(1, config_.backoff_initial_ms);
   for (int attempt = 1; attempt <= std::max(1, attempts); ++attempt) {
     if (modbus_connect(ctx_) == 0) {
-      if (ever_connected_) counters_.add(reconnects);
+      if (ever_connected_) {
+        counters_.add(reconnects);
+        raise_locked(TableIoEvent::Kind::reconnect, what, endpoint());
+      }
       ever_connected_ = true;
       connected_ = true;
       flush_before_next_ = config_.transport == TableDriverConfig::Transport::rtu;
       return true;
     }
-    error = endpoint() + ": connect failed (attempt " + std::to_string(attempt) + " of " +
-            std::to_string(std::max(1, attempts)) + "): " + modbus_strerror(errno);
+    const int e = errno;
+    const std::string attempt_text =
+        "attempt " + std::to_string(attempt) + " of " + std::to_string(std::max(1, attempts));
+    error = endpoint() + ": connect failed (" + attempt_text + "): " + modbus_strerror(e);
+    // The first connect's failures are configure()'s result; only a lost link's are absorbed.
+    if (ever_connected_)
+      raise_locked(TableIoEvent::Kind::connect_failed, what + " (" + attempt_text + ")",
+                   modbus_strerror(e));
     if (attempt < attempts) {
       std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));
       backoff_ms = std::min(backoff_ms * 2, std::max(1, config_.backoff_max_ms));
@@ -290,7 +370,8 @@ IoStatus TableDriver::request_locked(const std::function<int()>& op, const std::
     error = "table: " + what + ": not configured";
     return IoStatus::error;
   }
-  if (!connected_ && !connect_locked(1, error)) return IoStatus::disconnected;
+  if (!connected_ && !connect_locked(1, error, "reconnecting for " + what))
+    return IoStatus::disconnected;
   if (flush_before_next_) {
     modbus_flush(ctx_);
     flush_before_next_ = false;
@@ -302,6 +383,16 @@ IoStatus TableDriver::request_locked(const std::function<int()>& op, const std::
   error = endpoint() + ": " + what + ": " + modbus_error_text(e);
   counters_.add(errors);
   if (status == IoStatus::timeout) counters_.add(timeouts);
+  TableIoEvent::Kind kind = TableIoEvent::Kind::error;
+  if (e >= EMBXILFUN && e <= EMBXGTAR)
+    kind = TableIoEvent::Kind::exception;
+  else if (status == IoStatus::timeout)
+    kind = TableIoEvent::Kind::timeout;
+  else if (status == IoStatus::bad_data)
+    kind = TableIoEvent::Kind::bad_data;
+  else if (status == IoStatus::disconnected)
+    kind = TableIoEvent::Kind::disconnect;
+  raise_locked(kind, what, modbus_error_text(e));
   const bool tcp = config_.transport == TableDriverConfig::Transport::tcp;
   if (status == IoStatus::disconnected || (tcp && (status == IoStatus::timeout ||
                                                    status == IoStatus::bad_data))) {
@@ -385,12 +476,18 @@ IoStatus TableDriver::command_locked(TableCommand command, std::string& error) {
   return write_point_locked(tp::command, static_cast<double>(command), error);
 }
 
+void TableDriver::raise_locked(TableIoEvent::Kind kind, std::string what, std::string detail) {
+  const std::uint64_t count = ++io_event_counts_[static_cast<std::size_t>(kind)];
+  if (io_events_ != nullptr)
+    io_events_->push_back({kind, std::move(what), std::move(detail), count});
+}
+
 // ---- status ----------------------------------------------------------------------------------
 
 IoStatus TableDriver::read_status(TableSnapshot& out) {
   IoStatus st;
   {
-    std::lock_guard lock(io_mutex_);
+    IoLock lock(*this);
     if (ctx_ == nullptr || !map_) {
       out.io = IoStatus::error;
       out.last_error = "table: read_status() before configure()";
@@ -429,58 +526,86 @@ void TableDriver::poll_loop() {
   std::int64_t last_change_ns = monotonic_ns();
   bool stalled = false;
   int backoff_ms = std::max(1, config_.backoff_initial_ms);
+  // Two schedules on one thread: the status poll (poll_period_ms after the last one, or the
+  // reconnect backoff) and the keep-alive (a steady keepalive_period_ms <= poll_period_ms).
+  const std::int64_t keepalive_period_ns = std::int64_t{keepalive_period_ms()} * 1'000'000;
+  std::int64_t next_poll_ns = monotonic_ns();
+  std::int64_t next_keepalive_ns = next_poll_ns;
+  bool link_down = false;  // the last request found no link: the poll's backoff reconnects
   for (;;) {
-    TableSnapshot s = snapshot();
-    TableSnapshot fresh;
-    IoStatus st;
-    {
-      std::lock_guard lock(io_mutex_);
-      st = read_inputs_locked(fresh);
-    }
-    const std::int64_t now = monotonic_ns();
-    if (st == IoStatus::ok) {
-      if (!have_heartbeat || fresh.heartbeat != last_heartbeat) {
-        last_change_ns = now;
-        stalled = false;
+    const std::int64_t now_ns = monotonic_ns();
+    if (keepalive_period_ns > 0 && !link_down && now_ns >= next_keepalive_ns) {
+      IoStatus ks;
+      {
+        IoLock lock(*this);
+        std::string error;
+        // 1..32767, so that it fits any 16-bit or wider point type; every write a new value.
+        keepalive_value_ = static_cast<std::uint16_t>(keepalive_value_ % 32767 + 1);
+        ks = write_point_locked(tp::keepalive, keepalive_value_, error);
       }
-      have_heartbeat = true;
-      last_heartbeat = fresh.heartbeat;
-      s = fresh;
-      backoff_ms = std::max(1, config_.backoff_initial_ms);
-    } else {
-      s.io = st;
-      s.connected = fresh.connected;
-      s.last_error = fresh.last_error;
+      if (ks == IoStatus::ok) counters_.add(keepalives_sent);
+      if (ks == IoStatus::disconnected) link_down = true;
+      next_keepalive_ns += keepalive_period_ns;
+      // Late (a slow request, a busy machine): one write now, no burst to catch up.
+      if (next_keepalive_ns <= now_ns) next_keepalive_ns = now_ns + keepalive_period_ns;
     }
-    // A dead link leaves the heartbeat unread, which is a stall as well: the owner must abort.
-    if (!stalled && now - last_change_ns > std::int64_t{config_.heartbeat_stall_ms} * 1'000'000) {
-      stalled = true;
-      counters_.add(heartbeat_stalls);
-      heartbeat_stall_latched_ = true;
-      const std::string reason =
-          endpoint() + ": heartbeat (input '" + map_->at(tp::heartbeat).name + "') stalled at " +
-          std::to_string(last_heartbeat) + " for more than " +
-          std::to_string(config_.heartbeat_stall_ms) + " ms" +
-          (st == IoStatus::ok ? "" : " (" + s.last_error + ")");
-      s.heartbeat_stalled = true;
-      s.io = IoStatus::timeout;
-      s.last_error = reason;
-      publish(s);
-      stop();  // best effort; the owner decides what else to do
-      if (abort_callback_) abort_callback_(reason);
-    } else {
-      s.heartbeat_stalled = stalled;
-      if (stalled) s.io = IoStatus::timeout;
-      publish(s);
+    if (now_ns >= next_poll_ns) {
+      TableSnapshot s = snapshot();
+      TableSnapshot fresh;
+      IoStatus st;
+      {
+        IoLock lock(*this);
+        st = read_inputs_locked(fresh);
+      }
+      const std::int64_t now = monotonic_ns();
+      if (st == IoStatus::ok) {
+        if (!have_heartbeat || fresh.heartbeat != last_heartbeat) {
+          last_change_ns = now;
+          stalled = false;
+        }
+        have_heartbeat = true;
+        last_heartbeat = fresh.heartbeat;
+        s = fresh;
+        backoff_ms = std::max(1, config_.backoff_initial_ms);
+      } else {
+        s.io = st;
+        s.connected = fresh.connected;
+        s.last_error = fresh.last_error;
+      }
+      // A dead link leaves the heartbeat unread, which is a stall as well: the owner must abort.
+      if (!stalled && now - last_change_ns > std::int64_t{config_.heartbeat_stall_ms} * 1'000'000) {
+        stalled = true;
+        counters_.add(heartbeat_stalls);
+        heartbeat_stall_latched_ = true;
+        const std::string reason = endpoint() + ": heartbeat (input '" +
+                                   map_->at(tp::heartbeat).name + "') stalled at " +
+                                   std::to_string(last_heartbeat) + " for more than " +
+                                   std::to_string(config_.heartbeat_stall_ms) + " ms" +
+                                   (st == IoStatus::ok ? "" : " (" + s.last_error + ")");
+        s.heartbeat_stalled = true;
+        s.io = IoStatus::timeout;
+        s.last_error = reason;
+        publish(s);
+        stop();  // best effort; the owner decides what else to do
+        if (abort_callback_) abort_callback_(reason);
+      } else {
+        s.heartbeat_stalled = stalled;
+        if (stalled) s.io = IoStatus::timeout;
+        publish(s);
+      }
+      int wait_ms = config_.poll_period_ms;
+      link_down = st == IoStatus::disconnected;
+      if (link_down) {
+        wait_ms = backoff_ms;
+        backoff_ms = std::min(backoff_ms * 2, std::max(1, config_.backoff_max_ms));
+      }
+      next_poll_ns = monotonic_ns() + std::int64_t{wait_ms} * 1'000'000;
     }
-    int wait_ms = config_.poll_period_ms;
-    if (st == IoStatus::disconnected) {
-      wait_ms = backoff_ms;
-      backoff_ms = std::min(backoff_ms * 2, std::max(1, config_.backoff_max_ms));
-    }
+    std::int64_t wake_ns = next_poll_ns;
+    if (keepalive_period_ns > 0 && !link_down) wake_ns = std::min(wake_ns, next_keepalive_ns);
+    const auto wait = std::chrono::nanoseconds(std::max<std::int64_t>(0, wake_ns - monotonic_ns()));
     std::unique_lock lock(wake_mutex_);
-    if (wake_.wait_for(lock, std::chrono::milliseconds(wait_ms), [this] { return stopping_; }))
-      return;
+    if (wake_.wait_for(lock, wait, [this] { return stopping_; })) return;
   }
 }
 
@@ -490,7 +615,7 @@ DeviceStatus TableDriver::send_command(TableCommand command, Counter counter) {
   std::string error;
   IoStatus st;
   {
-    std::lock_guard lock(io_mutex_);
+    IoLock lock(*this);
     if (ctx_ == nullptr)
       return DeviceStatus::failure(std::string("table: ") + to_string(command) +
                                    ": not configured");
@@ -515,7 +640,7 @@ DeviceStatus TableDriver::estop() {
 
 DeviceStatus TableDriver::reset_fault() {
   std::string error;
-  std::lock_guard lock(io_mutex_);
+  IoLock lock(*this);
   if (ctx_ == nullptr) return DeviceStatus::failure("table: reset_fault: not configured");
   if (command_locked(TableCommand::reset_fault, error) != IoStatus::ok)
     return DeviceStatus::failure(error);
@@ -549,8 +674,14 @@ DeviceStatus TableDriver::start_sweep(const SweepCommand& sweep) {
 
   std::string error;
   IoStatus st = IoStatus::ok;
+  const bool keepalive = keepalive_on();
   {
-    std::lock_guard lock(io_mutex_);
+    IoLock lock(*this);
+    // The watchdog's timeout first: the table reads it at the start command. 0 when ours is
+    // off, so a timeout a previous host left does not stop this sweep.
+    if (keepalive_supported_.load())
+      st = write_point_locked(tp::comm_timeout_ms, keepalive ? config_.keepalive_timeout_ms : 0,
+                              error);
     const std::pair<std::string_view, double> params[] = {
         {tp::sweep_mode, static_cast<double>(sweep.mode)},
         {tp::amplitude_unit, static_cast<double>(sweep.amplitude_unit)},
@@ -561,8 +692,8 @@ DeviceStatus TableDriver::start_sweep(const SweepCommand& sweep) {
         {tp::preroll_s, sweep.preroll_s},
         {tp::postroll_s, sweep.postroll_s}};
     for (const auto& [point, value] : params) {
-      st = write_point_locked(point, value, error);
       if (st != IoStatus::ok) break;
+      st = write_point_locked(point, value, error);
     }
     if (st == IoStatus::ok) {
       sweep_commanded_ = true;  // from here on a failure must stop the table
@@ -582,10 +713,16 @@ DeviceStatus TableDriver::start_sweep(const SweepCommand& sweep) {
     if (rs == IoStatus::ok && (s.state == TableState::fault || s.state == TableState::estopped)) {
       sweep_commanded_ = false;
       const auto fault = table_fault_from_register(s.fault_code);
-      return DeviceStatus::failure(
-          "table: the table refused the sweep: state " + std::string(to_string(*s.state)) +
-          ", fault_code " + std::to_string(s.fault_code) + " (" +
-          (fault ? to_string(*fault) : "unknown") + ")");
+      // bad_parameters may be our comm_timeout_ms: a table accepts only its own range.
+      const std::string timeout_note = keepalive && fault == TableFault::bad_parameters
+                                           ? " (comm_timeout_ms " +
+                                                 std::to_string(config_.keepalive_timeout_ms) +
+                                                 " was among the parameters)"
+                                           : "";
+      return DeviceStatus::failure("table: the table refused the sweep: state " +
+                                   std::string(to_string(*s.state)) + ", fault_code " +
+                                   std::to_string(s.fault_code) + " (" +
+                                   (fault ? to_string(*fault) : "unknown") + ")" + timeout_note);
     }
     if (monotonic_ns() > deadline) {
       stop();

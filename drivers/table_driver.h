@@ -10,6 +10,32 @@
 //   destructor: deactivate(); stop() is tried on every exit path (destructor, deactivate, an
 //     error during a sweep, a stalled heartbeat) and is idempotent.
 //
+// Host keep-alive (the table stops when this process dies; docs/daemon.md "Host keep-alive"):
+// when the map has the points `keepalive` and `comm_timeout_ms` (generic map: holding 3 and 4)
+// and keepalive_timeout_ms > 0, start_sweep() writes comm_timeout_ms = keepalive_timeout_ms
+// before the start command, and the "table-modbus" thread writes keepalive = 1, 2, 3, ...
+// (u16, wraps; every write a changed value, as the table requires) every
+// keepalive_period_ms() while the driver is active. A table whose keep-alive goes silent that
+// long while running stops itself (ramped) and faults with comm_loss. With
+// keepalive_timeout_ms 0, start_sweep() writes comm_timeout_ms = 0 (watchdog off, so a value a
+// previous host left does not linger). A map without the points (a third-party table) runs as
+// before, without a keep-alive: keepalive_supported() says so after configure(), for the
+// owner to log once. Only the poll thread feeds the keep-alive: a sweep started on a driver
+// that is not active stops itself after keepalive_timeout_ms (activate() first). While the
+// link is down (reconnect backoff) no keep-alive is attempted; the poll's reconnect comes
+// first. keepalive_timeout_ms must exceed response_timeout_ms (one lost reply must not stop
+// the table); configure() refuses otherwise.
+//
+// IO events: every failed request (exception, timeout, bad reply, dropped connection, other),
+// every failed reconnect attempt and every successful reconnect is reported to the IO-event
+// callback, if set (set_io_event_callback, before activate()), besides the counters: the
+// driver absorbs most of them (the poll goes on, the next request reconnects), and the owner
+// logs them. The callback runs on the thread that made the request (the poll thread, or the
+// caller of start_sweep/stop/estop/read_status/...), after io_mutex_ is released, so it may
+// call back into the driver; two threads may call it at the same time. It may run inside
+// deactivate() and the destructor. Keep it cheap (it delays that thread's next request) and
+// rate-limit in the owner: a dead link gives an event per poll or per reconnect attempt.
+//
 // Thread safety: every public call may be made from any thread. libmodbus contexts are not
 // thread safe, so all requests go through one mutex; estop() takes it like any other call,
 // which bounds its latency by at most one request in flight (<= response_timeout_ms when
@@ -77,8 +103,36 @@ struct TableDriverConfig {
   int poll_period_ms = 50;       // status + heartbeat poll (20 Hz)
   int heartbeat_stall_ms = 1000; // heartbeat unchanged this long -> stalled (abort)
   int start_confirm_ms = 1000;   // how long start_sweep waits for the table to leave idle/done
+  // Host keep-alive (header comment): the table stops itself this long after the keep-alive
+  // goes silent while it runs; 0 = off. 0..65535, and above response_timeout_ms.
+  int keepalive_timeout_ms = 500;
   MotionLimits bench_limits;     // the bench config's own limits (stricter one wins)
 };
+
+// One Modbus trouble the driver met (header comment "IO events").
+struct TableIoEvent {
+  enum class Kind : std::uint8_t {
+    exception,       // the table answered with a Modbus exception
+    timeout,         // no reply within response_timeout_ms
+    bad_data,        // a reply with a bad CRC, wrong unit id, bad length, ...
+    disconnect,      // the connection dropped under a request (closed by the table, broken)
+    error,           // any other failed request
+    connect_failed,  // one failed attempt to connect again after the link was lost
+    reconnect,       // connected again after the link was lost
+  };
+  static constexpr std::size_t kKinds = 7;
+  Kind kind = Kind::error;
+  // The request, as in error messages: "reading input registers 0..27 (state..f_max_hz)",
+  // "writing holding 'keepalive' (address 3) = 17"; for connect_failed / reconnect the request
+  // that needed the link ("reconnecting for <request>") or "configure".
+  std::string what;
+  // libmodbus's error, as text ("modbus exception 4 (slave device failure)", "no reply within
+  // the response timeout"); for reconnect the endpoint ("table 'generic' @ tcp 127.0.0.1:N").
+  std::string detail;
+  std::uint64_t count = 0;  // events of this kind so far in this driver, this one included
+};
+// "exception", "timeout", "bad_data", "disconnect", "error", "connect_failed", "reconnect".
+const char* to_string(TableIoEvent::Kind kind) noexcept;
 
 // What start_sweep sends.
 struct SweepCommand {
@@ -132,12 +186,15 @@ class TableDriver final : public Device {
     heartbeat_stalls,
     stops_sent,
     estops_sent,
+    keepalives_sent,
     counter_count
   };
   // Called from the table thread when the run cannot go on (heartbeat stalled, link lost for
   // heartbeat_stall_ms); the reason names what happened. Keep it short: it runs on the poll
   // thread. The driver has already tried stop() when it is called.
   using AbortCallback = std::function<void(const std::string& reason)>;
+  // See the header comment "IO events" for the thread and locking rules.
+  using IoEventCallback = std::function<void(const TableIoEvent& event)>;
 
   explicit TableDriver(TableDriverConfig config);
   ~TableDriver() override;
@@ -154,6 +211,15 @@ class TableDriver final : public Device {
 
   // Before activate().
   void set_abort_callback(AbortCallback callback) { abort_callback_ = std::move(callback); }
+  // Before activate() (and before configure() to see its reconnects too).
+  void set_io_event_callback(IoEventCallback callback) { io_event_callback_ = std::move(callback); }
+
+  // After configure(): whether the map has the keep-alive points (header comment). False for
+  // a third-party map without them: no keep-alive, the table runs on if this process dies.
+  bool keepalive_supported() const { return keepalive_supported_.load(); }
+  // How often the poll thread writes keepalive: keepalive_timeout_ms / 4, at most
+  // poll_period_ms, at least 1; 0 when the keep-alive is off or not supported.
+  int keepalive_period_ms() const;
 
   // Reads every status point now (synchronously, from the caller's thread) and publishes it.
   IoStatus read_status(TableSnapshot& out);
@@ -184,9 +250,14 @@ class TableDriver final : public Device {
   static IoStatus modbus_error_status(int errnum);
 
  private:
-  // All below with io_mutex_ held.
-  // Up to `attempts` connects, backoff doubling between them; counts reconnects.
-  bool connect_locked(int attempts, std::string& error);
+  // io_mutex_ held for its lifetime; IO events raised meanwhile are delivered to the callback
+  // by its destructor, after the mutex is released, on this thread.
+  class IoLock;
+
+  // All below with io_mutex_ held (through an IoLock).
+  // Up to `attempts` connects, backoff doubling between them; counts reconnects. `what`: why
+  // the link is needed (for IO events).
+  bool connect_locked(int attempts, std::string& error, const std::string& what);
   void disconnect_locked();
   // One request: reconnects once if down, counts, maps errno to a message naming `what`.
   IoStatus request_locked(const std::function<int()>& op, const std::string& what,
@@ -194,7 +265,10 @@ class TableDriver final : public Device {
   IoStatus read_inputs_locked(TableSnapshot& out);
   IoStatus write_point_locked(std::string_view point, double value, std::string& error);
   IoStatus command_locked(TableCommand command, std::string& error);
+  // Counts an event and queues it on the IoLock holding io_mutex_ (delivered on release).
+  void raise_locked(TableIoEvent::Kind kind, std::string what, std::string detail);
   std::string endpoint() const;
+  bool keepalive_on() const { return keepalive_period_ms() > 0; }
 
   void poll_loop();
   void publish(const TableSnapshot& s);
@@ -205,6 +279,8 @@ class TableDriver final : public Device {
   std::atomic<LifecycleState> lifecycle_{LifecycleState::unconfigured};
   Counters counters_;
   AbortCallback abort_callback_;
+  IoEventCallback io_event_callback_;
+  std::atomic<bool> keepalive_supported_{false};
 
   mutable std::mutex io_mutex_;
   modbus_t* ctx_ = nullptr;
@@ -213,6 +289,9 @@ class TableDriver final : public Device {
   bool flush_before_next_ = false;  // RTU: a late reply may still arrive after a timeout
   std::uint16_t input_first_ = 0;   // one block read covers every input point
   std::uint16_t input_count_ = 0;
+  std::uint16_t keepalive_value_ = 0;               // the last value written to keepalive
+  std::vector<TableIoEvent>* io_events_ = nullptr;  // the current IoLock's queue
+  std::uint64_t io_event_counts_[TableIoEvent::kKinds] = {};
 
   mutable std::mutex snapshot_mutex_;
   TableSnapshot snapshot_;

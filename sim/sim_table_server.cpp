@@ -47,8 +47,12 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
       host_(devices.transports.modbus_tcp.host),
       feedback_noise_(derive_seed(scenario.seed, 300)) {
   drivers::require_vibration_table_points(map_);
+  if (drivers::has_keepalive_points(map_)) {
+    keepalive_ = map_.find(tp::keepalive);
+    comm_timeout_ = map_.find(tp::comm_timeout_ms);
+  }
   const int holding_n = std::max(registers_needed(map_, drivers::RegisterTable::holding),
-                                 kMagicRemountSignRegister + 1);
+                                 kMagicIgnoreKeepaliveRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
   if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
@@ -148,10 +152,13 @@ void SimTableServer::start_sweep(double t_s) {
   const double amplitude = holding(tp::amplitude);
   const double pre = holding(tp::preroll_s);
   const double post = holding(tp::postroll_s);
+  const double comm_timeout_ms = comm_timeout_ ? holding(tp::comm_timeout_ms) : 0.0;
   const bool finite = std::isfinite(f0) && std::isfinite(f1) && std::isfinite(duration) &&
                       std::isfinite(amplitude) && std::isfinite(pre) && std::isfinite(post);
+  const bool timeout_ok = comm_timeout_ms == 0.0 || (comm_timeout_ms >= kMinCommTimeout_ms &&
+                                                     comm_timeout_ms <= kMaxCommTimeout_ms);
   if (!finite || f0 <= 0 || f1 <= 0 || duration <= 0 || amplitude <= 0 || pre < 0 || post < 0 ||
-      (mode != 0 && mode != 1) || (unit != 0 && unit != 1)) {
+      (mode != 0 && mode != 1) || (unit != 0 && unit != 1) || !timeout_ok) {
     enter_fault(TableFault::bad_parameters, t_s);
     return;
   }
@@ -188,9 +195,36 @@ void SimTableServer::start_sweep(double t_s) {
     last_elapsed_s_ = 0.0;
     state_ = TableState::running;
     fault_ = TableFault::none;
+    // The start command is the first sign of life: the host has comm_timeout_ms from here.
+    comm_timeout_s_ = comm_timeout_ms * 1e-3;
+    last_keepalive_s_ = t_s;
   } catch (const std::invalid_argument&) {
     enter_fault(TableFault::bad_parameters, t_s);
   }
+}
+
+void SimTableServer::note_keepalive(double t_s) {
+  if (keepalive_ == nullptr) return;
+  const double value = drivers::decode(*keepalive_, mapping_->tab_registers + keepalive_->address);
+  if (value != last_keepalive_value_) {
+    last_keepalive_value_ = value;
+    last_keepalive_s_ = t_s;
+  }
+}
+
+void SimTableServer::check_comm_watchdog(double t_s) {
+  if (keepalive_ == nullptr || comm_timeout_s_ <= 0.0) return;
+  if (state_ != TableState::running || !motion_ || stopping_motion_) return;
+  if (mapping_->tab_registers[kMagicIgnoreKeepaliveRegister] != 0) return;
+  if (t_s - last_keepalive_s_ <= comm_timeout_s_) return;
+  // A ramped stop, as the stop command's: losing the master says nothing about the table's
+  // health, and the ramp spares the specimen the 50 ms fault fade's acceleration.
+  world_.stop_motion(scenario_.table.motion.ramp_s);
+  motion_.reset();
+  stopping_motion_ = false;
+  state_ = TableState::fault;
+  fault_ = TableFault::comm_loss;
+  refresh_inputs(t_s);
 }
 
 void SimTableServer::act_on_command(std::uint16_t command, double t_s) {
@@ -284,6 +318,7 @@ void SimTableServer::run() {
     deferred.erase(fd);
   };
   auto after_reply = [&](double t_s) {
+    note_keepalive(t_s);
     if (mapping_->tab_registers[kMagicInjectRegister] != 0) {
       const std::uint16_t inject = mapping_->tab_registers[kMagicInjectRegister];
       mapping_->tab_registers[kMagicInjectRegister] = 0;
@@ -384,7 +419,10 @@ void SimTableServer::run() {
     const std::int64_t wait_ns = std::clamp<std::int64_t>(next_refresh_ns - now_ns, 0, kRefreshPeriodNs);
     timeval tv{0, static_cast<suseconds_t>(wait_ns / 1000)};
     const int ready = select(max_fd + 1, &readable, nullptr, nullptr, &tv);
-    if (ready <= 0) continue;
+    if (ready <= 0) {
+      check_comm_watchdog(world_.now_s());
+      continue;
+    }
     if (listen_fd_ >= 0 && FD_ISSET(listen_fd_, &readable)) {
       const int fd = accept(listen_fd_, nullptr, nullptr);
       if (fd >= 0) clients.push_back(fd);
@@ -405,6 +443,9 @@ void SimTableServer::run() {
       const int rc = modbus_receive(rtu_ctx_, query);
       if (rc > 0) serve(rtu_ctx_, rtu_master_fd_, rc, true);
     }
+    // Only now, with every request that was ready served: a keep-alive that arrived in time
+    // while this worker was late must count before the watchdog looks.
+    check_comm_watchdog(world_.now_s());
   }
   for (int fd : clients) close(fd);
 }

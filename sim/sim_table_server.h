@@ -33,6 +33,20 @@
 //            is ignored (nothing changes);
 //      on RTU, "close the connection" sends no reply (a serial line cannot be closed);
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
+//    107 (not an inject code, a level): nonzero = the table ignores the keep-alive (a
+//      non-conforming table: it accepts keepalive and comm_timeout_ms but never trips).
+//  - Host keep-alive (only when the map has the points `keepalive` and `comm_timeout_ms`;
+//    generic map: holding 3 and 4): comm_timeout_ms is read at each start command: 0 = off,
+//    50..60000 accepted, anything else -> fault bad_parameters, no motion. The start command
+//    arms the watchdog; from then on every write that CHANGES `keepalive` re-arms it (the same
+//    value written again does not: a stuck master re-sending one frame is no sign of life).
+//    While running and not already stopping, comm_timeout_ms of world time (CLOCK_MONOTONIC,
+//    so real elapsed time, like the heartbeat) without such a write -> the motion fades out
+//    over the scenario's ramp_s (as a stop command's: the table itself is healthy, so no 50 ms
+//    fault fade), state fault, fault_code comm_loss (8) at once. A stop already fading
+//    completes as commanded. At rest the watchdog does nothing. It is checked after the
+//    requests that are ready have been served, so a late worker never trips it on a keep-alive
+//    that had arrived in time.
 #pragma once
 
 #include <modbus/modbus.h>
@@ -57,6 +71,10 @@ inline constexpr int kMagicHeartbeatFreezeMsRegister = 103;
 inline constexpr int kMagicImuStallMsRegister = 104;  // inject 6: the IMU sends nothing for N ms
 inline constexpr int kMagicRemountAxisRegister = 105;  // inject 7: 0 x, 1 y, 2 z
 inline constexpr int kMagicRemountSignRegister = 106;  // inject 7: 1 = +1, 0 = -1
+inline constexpr int kMagicIgnoreKeepaliveRegister = 107;  // nonzero: no comm-loss watchdog
+// The comm_timeout_ms values the simulated table accepts (0 = off is accepted too).
+inline constexpr int kMinCommTimeout_ms = 50;
+inline constexpr int kMaxCommTimeout_ms = 60000;
 
 class SimTableServer {
  public:
@@ -85,6 +103,10 @@ class SimTableServer {
   void act_on_command(std::uint16_t command, double t_s);
   void start_sweep(double t_s);
   void enter_fault(drivers::TableFault fault, double t_s);
+  // After each served request: a changed keepalive re-arms the watchdog.
+  void note_keepalive(double t_s);
+  // Trips the comm-loss watchdog when its time has run out (see the header comment).
+  void check_comm_watchdog(double t_s);
   double holding(std::string_view point) const;
   void set_input(std::string_view point, double value);
 
@@ -116,6 +138,12 @@ class SimTableServer {
   double last_elapsed_s_ = 0.0;
   std::uint64_t estops_seen_ = 0;
   double heartbeat_frozen_until_s_ = -1.0;
+  // Host keep-alive; keepalive_ is nullptr when the map has no such points.
+  const drivers::RegisterPoint* keepalive_ = nullptr;
+  const drivers::RegisterPoint* comm_timeout_ = nullptr;
+  double last_keepalive_value_ = 0.0;
+  double last_keepalive_s_ = 0.0;  // world time of the last change (or of the start command)
+  double comm_timeout_s_ = 0.0;    // latched at start; 0 = off
   RandomSource feedback_noise_;
 };
 

@@ -30,6 +30,9 @@ const std::vector<Expected> kDesignTable = {
     {"command", RegisterTable::holding, 0, RegisterType::u16},
     {"sweep_mode", RegisterTable::holding, 1, RegisterType::u16},
     {"amplitude_unit", RegisterTable::holding, 2, RegisterType::u16},
+    // The host keep-alive (docs/daemon.md "Host keep-alive", docs/benchsim.md).
+    {"keepalive", RegisterTable::holding, 3, RegisterType::u16},
+    {"comm_timeout_ms", RegisterTable::holding, 4, RegisterType::u16},
     {"f_start_hz", RegisterTable::holding, 10, RegisterType::f32},
     {"f_end_hz", RegisterTable::holding, 12, RegisterType::f32},
     {"duration_s", RegisterTable::holding, 14, RegisterType::f32},
@@ -63,6 +66,7 @@ void expect_design_points(const RegisterMap& map, WordOrder order) {
     }
   }
   EXPECT_NO_THROW(require_vibration_table_points(map));
+  EXPECT_TRUE(has_keepalive_points(map));
 }
 
 TEST(RegisterMap, ShippedGenericMapIsTheDesignTable) {
@@ -282,13 +286,43 @@ TEST(TableProtocol, EnumValuesAreTheDesignValues) {
   EXPECT_EQ(static_cast<int>(AmplitudeUnitCode::deg), 0);
   EXPECT_EQ(static_cast<int>(AmplitudeUnitCode::dps), 1);
   EXPECT_EQ(static_cast<int>(TableFault::servo_fault), 7);
+  EXPECT_EQ(static_cast<int>(TableFault::comm_loss), 8);
+}
+
+TEST(TableProtocol, KeepalivePointsAreBothOrNeither) {
+  const Json command = {{"name", "command"}, {"table", "holding"}, {"address", 0}, {"type", "u16"}};
+  const Json keepalive = {
+      {"name", "keepalive"}, {"table", "holding"}, {"address", 3}, {"type", "u16"}};
+  const Json timeout = {
+      {"name", "comm_timeout_ms"}, {"table", "holding"}, {"address", 4}, {"type", "u16"}};
+  auto map_of = [](std::vector<Json> points) {
+    return RegisterMap::from_json(Json{{"name", "t"}, {"points", points}});
+  };
+  EXPECT_FALSE(has_keepalive_points(map_of({command})));
+  EXPECT_TRUE(has_keepalive_points(map_of({command, keepalive, timeout})));
+  EXPECT_THAT(invalid_argument_message([&] {
+                has_keepalive_points(map_of({command, keepalive}));
+              }),
+              HasSubstr("register map 't': has 'keepalive' but not 'comm_timeout_ms'"));
+  EXPECT_THAT(invalid_argument_message([&] {
+                has_keepalive_points(map_of({command, timeout}));
+              }),
+              HasSubstr("has 'comm_timeout_ms' but not 'keepalive'"));
+  Json input_timeout = timeout;
+  input_timeout["table"] = "input";
+  EXPECT_THAT(invalid_argument_message([&] {
+                has_keepalive_points(map_of({command, keepalive, input_timeout}));
+              }),
+              HasSubstr("must be holding registers"));
 }
 
 TEST(TableProtocol, RegisterValuesConvertAndName) {
   EXPECT_EQ(table_state_from_register(3), TableState::fault);
   EXPECT_EQ(table_state_from_register(5), std::nullopt);
   EXPECT_EQ(table_fault_from_register(2), TableFault::rate_limit);
-  EXPECT_EQ(table_fault_from_register(8), std::nullopt);
+  EXPECT_EQ(table_fault_from_register(8), TableFault::comm_loss);
+  EXPECT_EQ(table_fault_from_register(9), std::nullopt);
+  EXPECT_STREQ(to_string(TableFault::comm_loss), "comm_loss");
   EXPECT_STREQ(to_string(TableState::estopped), "estopped");
   EXPECT_STREQ(to_string(TableFault::accel_limit), "accel_limit");
   EXPECT_STREQ(to_string(static_cast<TableFault>(99)), "unknown");

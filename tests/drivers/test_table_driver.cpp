@@ -1,15 +1,22 @@
 // TableDriver against benchsim's table through the real transports (Modbus TCP, and RTU on
 // benchsim's pty), with an independent libmodbus client checking what the table really did.
-#include "drivers/table_driver.h"
-
 #include <gtest/gtest.h>
 #include <modbus/modbus.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
 #include <thread>
+#include <utility>
+#include <vector>
 
+#include "drivers/table_driver.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
 
@@ -53,6 +60,8 @@ TableDriverConfig rtu_config(const LiveBenchsim& sim) {
   c.baud = 115200;
   c.parity = 'E';  // a pty ignores it; the driver must still pass it to libmodbus
   c.response_timeout_ms = 500;
+  // Above the 500 ms response timeout (configure() requires it), with room for one lost reply.
+  c.keepalive_timeout_ms = 1500;
   return c;
 }
 
@@ -393,6 +402,354 @@ TEST(TableDriverTcp, EstopAndResetFault) {
   ASSERT_TRUE(table.reset_fault().ok);
   ASSERT_EQ(table.read_status(s), IoStatus::ok);
   EXPECT_EQ(s.state, TableState::idle);
+}
+
+// ---- host keep-alive --------------------------------------------------------------------------
+
+constexpr std::uint16_t kKeepaliveAddress = 3;  // generic map, docs/benchsim.md
+constexpr std::uint16_t kCommTimeoutAddress = 4;
+
+std::uint16_t holding_register(ModbusClient& c, std::uint16_t address) {
+  std::uint16_t v = 0;
+  if (modbus_read_registers(c.ctx(), address, 1, &v) != 1)
+    throw std::runtime_error("read holding " + std::to_string(address) + ": " +
+                             modbus_strerror(errno));
+  return v;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// generic.json without the keep-alive points: a third-party table's map.
+std::string map_without_keepalive(const ScratchDir& dir) {
+  nlohmann::json map;
+  std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tables/generic.json") >> map;
+  auto& points = map["points"];
+  for (auto it = points.begin(); it != points.end();) {
+    const std::string name = (*it)["name"];
+    it = name == tp::keepalive || name == tp::comm_timeout_ms ? points.erase(it) : it + 1;
+  }
+  map["name"] = "no-keepalive";
+  return dir.write("no-keepalive.json", map.dump()).string();
+}
+
+TEST(TableDriverKeepalive, ActiveDriverFeedsTheKeepaliveAndWritesTheTimeoutBeforeStart) {
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  TableDriver table(tcp_config(sim));
+  ASSERT_TRUE(table.configure().ok);
+  EXPECT_TRUE(table.keepalive_supported());
+  EXPECT_EQ(table.keepalive_period_ms(), 50) << "500 / 4 = 125, at most the 50 ms poll";
+  ModbusClient c(sim.endpoints());
+  EXPECT_EQ(holding_register(c, kKeepaliveAddress), 0) << "nothing before activate()";
+  ASSERT_TRUE(table.activate().ok);
+  std::this_thread::sleep_for(100ms);
+  const std::uint16_t k0 = holding_register(c, kKeepaliveAddress);
+  std::this_thread::sleep_for(300ms);
+  const std::uint16_t k1 = holding_register(c, kKeepaliveAddress);
+  // 300 ms at 50 ms: about 6 writes; a loaded machine only makes it fewer, never zero.
+  EXPECT_GE(static_cast<std::uint16_t>(k1 - k0), 2) << k0 << " -> " << k1;
+  EXPECT_GE(table.counter(TableDriver::keepalives_sent), 3u);
+  EXPECT_EQ(holding_register(c, kCommTimeoutAddress), 0) << "written by start_sweep only";
+
+  ASSERT_TRUE(table.start_sweep(short_sweep(1.5)).ok);
+  EXPECT_EQ(holding_register(c, kCommTimeoutAddress), 500);
+  // Fed all along, the table runs its sweep to the end.
+  ASSERT_TRUE(wait_for([&] { return table.snapshot().state == TableState::done; }, 4000ms))
+      << "state " << table.snapshot().state_raw << " fault " << table.snapshot().fault_code;
+  EXPECT_EQ(table.snapshot().fault_code, 0);
+
+  ASSERT_TRUE(table.deactivate().ok);
+  const std::uint16_t k2 = holding_register(c, kKeepaliveAddress);
+  std::this_thread::sleep_for(200ms);
+  EXPECT_EQ(holding_register(c, kKeepaliveAddress), k2) << "no keep-alive after deactivate()";
+}
+
+TEST(TableDriverKeepalive, SweepOnADriverWithoutItsThreadStopsItselfWithCommLoss) {
+  // No activate(): nothing feeds the keep-alive, as when the owner's thread is gone.
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  TableDriverConfig cfg = tcp_config(sim);
+  cfg.keepalive_timeout_ms = 400;
+  TableDriver table(cfg);
+  ASSERT_TRUE(table.configure().ok);
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_TRUE(table.start_sweep(short_sweep(6.0)).ok);
+  ModbusClient c(sim.endpoints());
+  EXPECT_EQ(c.wait_state(3, 3000ms), 3) << "fault";
+  const double tripped_s = seconds_since(t0);
+  std::printf(
+      "keep-alive silent from the start command: table in fault after %.3f s "
+      "(comm_timeout_ms 400)\n",
+      tripped_s);
+  EXPECT_EQ(c.input(tp::fault_code), static_cast<double>(TableFault::comm_loss));
+  EXPECT_GE(tripped_s, 0.4) << "the table must give the host its whole timeout";
+  EXPECT_LT(tripped_s, 0.4 + 1.5);
+  TableSnapshot s;
+  ASSERT_EQ(table.read_status(s), IoStatus::ok);
+  EXPECT_EQ(s.state, TableState::fault);
+  const DeviceStatus again = table.start_sweep(short_sweep());
+  EXPECT_TRUE(contains(again.message, "fault_code 8")) << again.message;
+  ASSERT_TRUE(table.reset_fault().ok);
+}
+
+TEST(TableDriverKeepalive, ZeroTimeoutWritesZeroAndTheTableRunsUnwatched) {
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  ModbusClient c(sim.endpoints());
+  c.write(tp::comm_timeout_ms, 300);  // left by a previous host
+  TableDriverConfig cfg = tcp_config(sim);
+  cfg.keepalive_timeout_ms = 0;
+  TableDriver table(cfg);
+  ASSERT_TRUE(table.configure().ok);
+  EXPECT_TRUE(table.keepalive_supported());
+  EXPECT_EQ(table.keepalive_period_ms(), 0);
+  ASSERT_TRUE(table.start_sweep(short_sweep(1.0)).ok);  // not active: no keep-alive at all
+  EXPECT_EQ(holding_register(c, kCommTimeoutAddress), 0);
+  EXPECT_EQ(c.wait_state(2, 3000ms), 2) << "done, not comm_loss";
+  EXPECT_EQ(c.input(tp::fault_code), 0);
+}
+
+TEST(TableDriverKeepalive, MapWithoutKeepaliveRunsAsBefore) {
+  ScratchDir dir;
+  const std::string map_file = map_without_keepalive(dir);
+  nlohmann::json scenario = nlohmann::json::parse(table_scenario());
+  scenario["transports"]["modbus_tcp"]["register_map"] = map_file;
+  LiveBenchsim sim(scenario.dump(), dir);
+  TableDriverConfig cfg = tcp_config(sim);
+  cfg.register_map_file = map_file;
+  TableDriver table(cfg);
+  const DeviceStatus configured = table.configure();
+  ASSERT_TRUE(configured.ok) << configured.message;
+  EXPECT_FALSE(table.keepalive_supported());
+  EXPECT_EQ(table.keepalive_period_ms(), 0);
+  ASSERT_TRUE(table.activate().ok);
+  const DeviceStatus started = table.start_sweep(short_sweep(1.5));
+  ASSERT_TRUE(started.ok) << started.message;
+  ASSERT_TRUE(wait_for([&] { return table.snapshot().state == TableState::done; }, 4000ms))
+      << "state " << table.snapshot().state_raw;
+  EXPECT_EQ(table.counter(TableDriver::keepalives_sent), 0u);
+  ModbusClient c(sim.endpoints());
+  EXPECT_EQ(holding_register(c, kKeepaliveAddress), 0)
+      << "nothing written where the map has no point";
+  EXPECT_EQ(holding_register(c, kCommTimeoutAddress), 0);
+  EXPECT_TRUE(table.deactivate().ok);
+}
+
+TEST(TableDriverKeepalive, ConfigureRefusesHalfAMapAndATimeoutBelowTheResponseTimeout) {
+  ScratchDir dir;
+  nlohmann::json map;
+  std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tables/generic.json") >> map;
+  auto& points = map["points"];
+  for (auto it = points.begin(); it != points.end();)
+    it = (*it)["name"] == tp::comm_timeout_ms ? points.erase(it) : it + 1;
+  TableDriverConfig half;
+  half.port = 1;  // the map is checked before anything connects
+  half.register_map_file = dir.write("half.json", map.dump()).string();
+  TableDriver a(half);
+  DeviceStatus s = a.configure();
+  EXPECT_FALSE(s.ok);
+  EXPECT_TRUE(contains(s.message,
+                       "register map 'generic': has 'keepalive' but not "
+                       "'comm_timeout_ms'"))
+      << s.message;
+
+  TableDriverConfig fast;
+  fast.port = 1;
+  fast.keepalive_timeout_ms = 300;  // = the default response timeout
+  TableDriver b(fast);
+  s = b.configure();
+  EXPECT_FALSE(s.ok);
+  EXPECT_TRUE(contains(s.message, "keepalive_timeout_ms 300 must exceed response_timeout_ms 300"))
+      << s.message;
+  fast.keepalive_timeout_ms = 70000;
+  TableDriver c(fast);
+  EXPECT_TRUE(contains(c.configure().message,
+                       "keepalive_timeout_ms 70000: must be 0 (off) or "
+                       "1..65535"));
+}
+
+// The safety issue end to end: a process drives the table through TableDriver and dies by
+// SIGKILL mid-sweep (no destructor, no stop); the table must come to rest by itself.
+TEST(TableDriverKeepalive, KillNineOfTheDrivingProcessBringsTheTableToRest) {
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  const TableDriverConfig cfg = tcp_config(sim);  // the default keepalive_timeout_ms, 500
+  ASSERT_EQ(cfg.keepalive_timeout_ms, 500);
+  int ready[2];
+  ASSERT_EQ(pipe(ready), 0);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    close(ready[0]);
+    TableDriver table(cfg);
+    char status = 'E';
+    if (table.configure().ok && table.activate().ok && table.start_sweep(short_sweep(10.0)).ok)
+      status = 'S';
+    (void)!write(ready[1], &status, 1);
+    if (status != 'S') _exit(1);
+    for (;;) pause();  // driving the table until killed
+  }
+  close(ready[1]);
+  char status = 0;
+  const bool got = read(ready[0], &status, 1) == 1;
+  close(ready[0]);
+  if (!got || status != 'S') {
+    kill(child, SIGKILL);
+    waitpid(child, nullptr, 0);
+    FAIL() << "the child could not start the sweep";
+  }
+  ModbusClient c(sim.endpoints());
+  std::this_thread::sleep_for(500ms);  // well into the sweep, the keep-alive running
+  ASSERT_EQ(c.input(tp::state), 1) << "running before the kill";
+  const auto killed = std::chrono::steady_clock::now();
+  ASSERT_EQ(kill(child, SIGKILL), 0);
+  // Table at rest: state no longer running and the angle exactly 0 (this scenario has no
+  // feedback noise, and benchsim's angle is exactly 0 once the fade is over) on 3 reads in a
+  // row, 10 ms apart; the first of them is the time at rest.
+  double not_running_s = -1;
+  double at_rest_s = -1;
+  int zero_reads = 0;
+  double first_zero_s = -1;
+  while (seconds_since(killed) < 5.0) {
+    const double t = seconds_since(killed);
+    const double state = c.input(tp::state);
+    const double angle = c.input(tp::angle_deg);
+    if (state != 1 && not_running_s < 0) not_running_s = t;
+    if (state != 1 && angle == 0.0) {
+      if (zero_reads++ == 0) first_zero_s = t;
+      if (zero_reads == 3) {
+        at_rest_s = first_zero_s;
+        break;
+      }
+    } else {
+      zero_reads = 0;
+    }
+    std::this_thread::sleep_for(10ms);
+  }
+  int wstatus = 0;
+  waitpid(child, &wstatus, 0);
+  EXPECT_TRUE(WIFSIGNALED(wstatus) && WTERMSIG(wstatus) == SIGKILL);
+  std::printf(
+      "kill -9 of the driving process -> table state no longer running after %.3f s, "
+      "at rest (angle 0) after %.3f s (keepalive_timeout_ms 500, keep-alive every "
+      "50 ms, scenario ramp_s 0.2)\n",
+      not_running_s, at_rest_s);
+  ASSERT_GT(not_running_s, 0) << "the table ran on after its host died";
+  ASSERT_GT(at_rest_s, 0) << "the table did not come to rest";
+  EXPECT_EQ(c.input(tp::state), 3);
+  EXPECT_EQ(c.input(tp::fault_code), static_cast<double>(TableFault::comm_loss));
+  // Loose: the timeout plus 1.5 s for timers on a shared VM. Not a deadline the table promises.
+  EXPECT_LT(at_rest_s, 0.5 + 1.5);
+}
+
+// ---- IO events -------------------------------------------------------------------------------
+
+struct EventLog {
+  std::mutex mutex;
+  std::vector<TableIoEvent> events;
+  void add(const TableIoEvent& e) {
+    std::lock_guard lock(mutex);
+    events.push_back(e);
+  }
+  std::vector<TableIoEvent> take() {
+    std::lock_guard lock(mutex);
+    return std::exchange(events, {});
+  }
+};
+
+TEST(TableDriverIoEvents, ExceptionStallAndDropAreReportedWithTheirCounts) {
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  TableDriver table(tcp_config(sim));  // not activated: the next request is ours
+  EventLog log;
+  bool called_back = false;
+  table.set_io_event_callback([&](const TableIoEvent& e) {
+    log.add(e);
+    if (!called_back) {
+      // A request from inside the callback: it would deadlock if the callback ran under the
+      // driver's IO mutex.
+      called_back = true;
+      TableSnapshot inner;
+      EXPECT_EQ(table.read_status(inner), IoStatus::ok) << inner.last_error;
+    }
+  });
+  ASSERT_TRUE(table.configure().ok);
+  EXPECT_TRUE(log.take().empty()) << "a first connect is no event";
+  ModbusClient c(sim.endpoints());
+  TableSnapshot s;
+
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 1), 1);  // exception (code 4)
+  EXPECT_EQ(table.read_status(s), IoStatus::error);
+  std::vector<TableIoEvent> ev = log.take();
+  ASSERT_EQ(ev.size(), 1u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::exception);
+  EXPECT_STREQ(to_string(ev[0].kind), "exception");
+  EXPECT_EQ(ev[0].what, "reading input registers 0..27 (state..f_max_hz)");
+  EXPECT_EQ(ev[0].detail, "modbus exception 4 (slave device failure)");
+  EXPECT_EQ(ev[0].count, 1u);
+  EXPECT_TRUE(called_back);
+
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 1), 1);  // the second exception
+  EXPECT_EQ(table.read_status(s), IoStatus::error);
+  ev = log.take();
+  ASSERT_EQ(ev.size(), 1u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::exception);
+  EXPECT_EQ(ev[0].count, 2u);
+
+  ASSERT_EQ(modbus_write_register(c.ctx(), 102, 800), 1);  // stall 800 ms > 300 ms timeout
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 2), 1);
+  EXPECT_EQ(table.read_status(s), IoStatus::timeout);
+  ev = log.take();
+  ASSERT_EQ(ev.size(), 1u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::timeout);
+  EXPECT_EQ(ev[0].detail, "no reply within the response timeout");
+  EXPECT_EQ(ev[0].count, 1u);
+  EXPECT_EQ(table.read_status(s), IoStatus::ok) << s.last_error;  // on a fresh connection
+  ev = log.take();
+  ASSERT_EQ(ev.size(), 1u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::reconnect);
+  EXPECT_EQ(ev[0].what, "reconnecting for reading input registers 0..27 (state..f_max_hz)");
+  EXPECT_TRUE(contains(ev[0].detail, "table 'generic' @ tcp 127.0.0.1:")) << ev[0].detail;
+  EXPECT_EQ(ev[0].count, 1u);
+
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 3), 1);  // drop the connection
+  EXPECT_EQ(table.read_status(s), IoStatus::disconnected);
+  EXPECT_EQ(table.read_status(s), IoStatus::ok) << s.last_error;
+  ev = log.take();
+  ASSERT_EQ(ev.size(), 2u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::disconnect);
+  EXPECT_STREQ(to_string(ev[0].kind), "disconnect");
+  EXPECT_EQ(ev[0].detail, "connection closed by the table");
+  EXPECT_EQ(ev[0].count, 1u);
+  EXPECT_EQ(ev[1].kind, TableIoEvent::Kind::reconnect);
+  EXPECT_EQ(ev[1].count, 2u);
+  EXPECT_EQ(table.counter(TableDriver::reconnects), 2u);
+  EXPECT_EQ(table.counter(TableDriver::timeouts), 1u);
+}
+
+TEST(TableDriverIoEvents, PollThreadReportsADroppedConnectionAndTheReconnect) {
+  ScratchDir dir;
+  LiveBenchsim sim(table_scenario(), dir);
+  TableDriver table(tcp_config(sim));
+  EventLog log;
+  table.set_io_event_callback([&](const TableIoEvent& e) { log.add(e); });
+  ASSERT_TRUE(table.configure().ok);
+  ASSERT_TRUE(table.activate().ok);
+  ModbusClient c(sim.endpoints());
+  ASSERT_EQ(modbus_write_register(c.ctx(), 100, 3), 1);  // the poll thread's next request
+  EXPECT_TRUE(wait_for([&] { return table.counter(TableDriver::reconnects) >= 1; }, 2000ms));
+  ASSERT_TRUE(table.deactivate().ok);
+  const std::vector<TableIoEvent> ev = log.take();
+  ASSERT_GE(ev.size(), 2u);
+  EXPECT_EQ(ev[0].kind, TableIoEvent::Kind::disconnect);
+  // The poll or the keep-alive, whichever came first after the inject.
+  EXPECT_TRUE(contains(ev[0].what, "reading input registers") ||
+              contains(ev[0].what, "writing holding 'keepalive' (address 3)"))
+      << ev[0].what;
+  EXPECT_EQ(ev[1].kind, TableIoEvent::Kind::reconnect);
+  EXPECT_EQ(ev[1].count, 1u);
 }
 
 // ---- RTU -------------------------------------------------------------------------------------
