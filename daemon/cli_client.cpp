@@ -8,11 +8,14 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
+
+#include "daemon/control_request.h"
 
 namespace sweepbench::daemon {
 
@@ -54,7 +57,7 @@ class Connection {
     if (fd_ >= 0) ::close(fd_);
   }
   void send(const Json& j) {
-    const std::string line = j.dump() + "\n";
+    const std::string line = j.dump(-1, ' ', false, Json::error_handler_t::replace) + "\n";
     std::size_t done = 0;
     while (done < line.size()) {
       const ssize_t n = ::send(fd_, line.data() + done, line.size() - done, MSG_NOSIGNAL);
@@ -120,14 +123,7 @@ int exit_for(const std::string& verdict) {
 }
 
 int do_run(ClientCommands& c) {
-  std::ifstream in(c.test_file);
-  if (!in) throw std::runtime_error(c.test_file + ": cannot open");
-  Json test;
-  try {
-    test = Json::parse(in);
-  } catch (const Json::parse_error& e) {
-    throw std::runtime_error(c.test_file + ": invalid JSON: " + e.what());
-  }
+  const Json test = read_test_file(c.test_file);
   Connection conn(c.socket_path);
   const Json reply = conn.request(
       {{"cmd", "run"}, {"test", test}, {"source", c.test_file}, {"subscribe", c.wait}});
@@ -180,9 +176,16 @@ int do_run(ClientCommands& c) {
           print_summary(report);
         else
           std::printf("run %s: %s\n", run_id.c_str(), verdict.c_str());
-        const std::string dir = e.value("run_dir", "");
-        std::printf("reports: %s/report.json %s/report.html %s/bode.csv\n", dir.c_str(),
-                    dir.c_str(), dir.c_str());
+        // Only the files that exist (the socket is local: the daemon's paths are ours): a
+        // run refused at arming or faulted before its analysis has fewer, or none.
+        const std::filesystem::path dir = e.value("run_dir", "");
+        std::string files;
+        for (const char* name : {"report.json", "report.html", "bode.csv"})
+          if (std::filesystem::exists(dir / name)) files += " " + (dir / name).string();
+        if (files.empty())
+          std::printf("no report files (%s)\n", e.value("reason", "").c_str());
+        else
+          std::printf("reports:%s\n", files.c_str());
       }
       return exit_for(verdict);
     }
@@ -227,6 +230,27 @@ int simple(ClientCommands& c, const Json& request) {
 }
 
 }  // namespace
+
+Json read_test_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path + ": cannot open (" + std::strerror(errno) + ")");
+  // The daemon would refuse more than this in one request line anyway; do not read a huge file.
+  std::string text(kMaxRequestBytes + 1, '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
+  if (in.bad()) throw std::runtime_error(path + ": cannot read");
+  text.resize(static_cast<std::size_t>(in.gcount()));
+  try {
+    // The daemon's limits (nesting, string length, UTF-8, numbers that fit a double), so that
+    // every problem is one line naming the file, not a library exception.
+    Json test = parse_limited_json(text, path);
+    if (!test.is_object())
+      throw std::invalid_argument(path + ": expected a test config object, got " +
+                                  test.type_name());
+    return test;
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(e.what());
+  }
+}
 
 std::string default_socket_path() {
   if (const char* env = std::getenv("SWEEPBENCH_SOCKET"); env && *env) return env;

@@ -5,6 +5,7 @@
 // refused, run aborted or faulted).
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 
 namespace CLI {
@@ -20,5 +21,10 @@ ClientCommands* add_client_commands(CLI::App& app);
 int run_client_command(ClientCommands* commands);
 
 std::string default_socket_path();
+
+// The test config file for `run`, read under the control socket's limits
+// (daemon/control_request.h). Throws std::runtime_error, one line naming the file: cannot open,
+// invalid JSON, invalid UTF-8, too deep, a number beyond the double range (1e309), not an object.
+nlohmann::json read_test_file(const std::string& path);
 
 }  // namespace sweepbench::daemon

@@ -10,11 +10,14 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
+#include <thread>
 
 #include "daemon/run_controller.h"
 
@@ -25,17 +28,32 @@ namespace {
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
-Json error_reply(const std::string& message) {
-  return {{"ok", false}, {"error", message}};
+// One error line to a connection that is not going to be served, then close it. The socket is
+// fresh, so the line fits its send buffer; if it does not, the client only misses the reason.
+void refuse_connection(int fd, const std::string& message) {
+  const std::string line = serialize_reply(error_reply(message));
+  (void)!::send(fd, line.data(), line.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+  ::close(fd);
 }
 
-// Run ids are directory names under runs/: refuse anything that could leave it.
-bool safe_run_id(const std::string& id) {
-  if (id.empty() || id.size() > 200 || id[0] == '.') return false;
-  for (char c : id)
-    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
-      return false;
-  return true;
+const char* command_name(ControlCommand command) {
+  switch (command) {
+    case ControlCommand::run:
+      return "run";
+    case ControlCommand::status:
+      return "status";
+    case ControlCommand::abort:
+      return "abort";
+    case ControlCommand::confirm:
+      return "confirm";
+    case ControlCommand::list:
+      return "list";
+    case ControlCommand::get:
+      return "get";
+    case ControlCommand::subscribe:
+      return "subscribe";
+  }
+  return "?";
 }
 
 }  // namespace
@@ -78,12 +96,14 @@ ControlSocket::ControlSocket(std::string path, const std::string& group_name,
                                "': " + std::strerror(errno));
   }
   wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  reserve_fd_ = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
 }
 
 ControlSocket::~ControlSocket() {
   stop();
   if (listen_fd_ >= 0) ::close(listen_fd_);
   if (wake_fd_ >= 0) ::close(wake_fd_);
+  if (reserve_fd_ >= 0) ::close(reserve_fd_);
   ::unlink(path_.c_str());
 }
 
@@ -101,7 +121,7 @@ void ControlSocket::stop() {
 void ControlSocket::publish(const Json& event) {
   {
     std::lock_guard lock(events_mutex_);
-    events_.push_back(event.dump() + "\n");
+    events_.push_back(serialize_reply(event));
   }
   const std::uint64_t one = 1;
   (void)!::write(wake_fd_, &one, sizeof one);
@@ -165,140 +185,224 @@ Json ControlSocket::get_run(const std::string& run_id) const {
   }
 }
 
-Json ControlSocket::handle(const std::string& line, bool* subscribe) {
-  Json req;
+Json ControlSocket::handle(std::string_view line, bool* subscribe) {
   try {
-    req = Json::parse(line);
-  } catch (const Json::parse_error& e) {
-    return error_reply(std::string("malformed request (not JSON): ") + e.what());
+    ParsedControlRequest parsed = parse_control_request(line);
+    if (!parsed.request) return std::move(parsed.error);
+    return execute(*parsed.request, subscribe);
+  } catch (const std::exception& e) {
+    return error_reply(std::string("request: ") + e.what());
+  } catch (...) {
+    return error_reply("request: unexpected error");
   }
-  if (!req.is_object() || !req.contains("cmd") || !req["cmd"].is_string())
-    return error_reply("malformed request: expected an object with a string \"cmd\"");
-  const std::string cmd = req["cmd"];
+}
+
+Json ControlSocket::execute(const ControlRequest& req, bool* subscribe) {
   try {
-    if (cmd == "status") return {{"ok", true}, {"status", controller_.status()}};
-    if (cmd == "run") {
-      if (!req.contains("test") || !req["test"].is_object())
-        return error_reply("run: \"test\" must be the test config object");
-      const std::string source = req.value("source", std::string("request"));
-      const std::string id = controller_.start(req["test"], source);
-      if (req.value("subscribe", false)) *subscribe = true;
-      return {{"ok", true},
-              {"run_id", id},
-              {"run_dir", (fs::path(controller_.runs_dir()) / id).string()}};
-    }
-    if (cmd == "abort") {
-      const bool any = controller_.abort("operator abort");
-      return any ? Json{{"ok", true}} : error_reply("abort: no run is active");
-    }
-    if (cmd == "confirm") {
-      const bool any = controller_.confirm();
-      return any ? Json{{"ok", true}} : error_reply("confirm: no run is waiting for confirmation");
-    }
-    if (cmd == "list") return {{"ok", true}, {"runs", list_runs()}};
-    if (cmd == "get") {
-      if (!req.contains("run_id") || !req["run_id"].is_string())
-        return error_reply("get: \"run_id\" (string) is required");
-      return get_run(req["run_id"]);
-    }
-    if (cmd == "subscribe") {
-      *subscribe = true;
-      return {{"ok", true}, {"subscribed", true}};
+    switch (req.command) {
+      case ControlCommand::status:
+        return {{"ok", true}, {"status", controller_.status()}};
+      case ControlCommand::run: {
+        const std::string id = controller_.start(req.test, req.source);
+        if (req.subscribe) *subscribe = true;
+        return {{"ok", true},
+                {"run_id", id},
+                {"run_dir", (fs::path(controller_.runs_dir()) / id).string()}};
+      }
+      case ControlCommand::abort:
+        return controller_.abort("operator abort") ? Json{{"ok", true}}
+                                                   : error_reply("abort: no run is active");
+      case ControlCommand::confirm:
+        return controller_.confirm() ? Json{{"ok", true}}
+                                     : error_reply("confirm: no run is waiting for confirmation");
+      case ControlCommand::list:
+        return {{"ok", true}, {"runs", list_runs()}};
+      case ControlCommand::get:
+        return get_run(req.run_id);
+      case ControlCommand::subscribe:
+        *subscribe = true;
+        return {{"ok", true}, {"subscribed", true}};
     }
   } catch (const std::exception& e) {
-    return error_reply(cmd + ": " + e.what());
+    return error_reply(std::string(command_name(req.command)) + ": " + e.what());
   }
-  return error_reply("unknown cmd '" + cmd +
-                     "' (run, status, abort, confirm, list, get, subscribe)");
+  return error_reply("request: unknown command");
 }
 
 void ControlSocket::serve() {
   std::vector<Client> clients;
   std::vector<pollfd> fds;
+  std::chrono::steady_clock::time_point accept_paused_until{};
   while (!stopping_) {
-    fds.clear();
-    fds.push_back({listen_fd_, POLLIN, 0});
-    fds.push_back({wake_fd_, POLLIN, 0});
-    for (const auto& c : clients)
-      fds.push_back({c.fd, static_cast<short>(POLLIN | (c.out.empty() ? 0 : POLLOUT)), 0});
-    if (::poll(fds.data(), fds.size(), 500) < 0 && errno != EINTR) {
-      spdlog::error("control socket: poll: {}", std::strerror(errno));
-      break;
-    }
-    if (fds[1].revents & POLLIN) {
-      std::uint64_t n;
-      (void)!::read(wake_fd_, &n, sizeof n);
-      std::deque<std::string> events;
-      {
-        std::lock_guard lock(events_mutex_);
-        events.swap(events_);
-      }
-      for (auto& c : clients)
-        if (c.subscribed)
-          for (const auto& e : events) c.out += e;
-    }
-    for (std::size_t i = 0; i < clients.size(); ++i) {
-      Client& c = clients[i];
-      const short re = fds[i + 2].revents;
-      bool dead = false;
-      if (re & POLLIN) {
-        char buf[65536];
-        const ssize_t n = ::read(c.fd, buf, sizeof buf);
-        if (n <= 0) {
-          if (n == 0 || (errno != EAGAIN && errno != EINTR)) dead = true;
-        } else {
-          c.in.append(buf, static_cast<std::size_t>(n));
-          std::size_t pos;
-          while ((pos = c.in.find('\n')) != std::string::npos) {
-            const std::string line = c.in.substr(0, pos);
-            c.in.erase(0, pos + 1);
-            if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-            bool sub = false;
-            const Json reply = handle(line, &sub);
-            if (sub) c.subscribed = true;
-            c.out += reply.dump() + "\n";
-          }
-          if (c.in.size() > kMaxRequestBytes) {
-            c.out += error_reply("request longer than " + std::to_string(kMaxRequestBytes) +
-                                 " bytes: closing the connection")
-                         .dump() +
-                     "\n";
-            c.in.clear();
-            c.close_after_write = true;
-          }
-        }
-      } else if (re & (POLLHUP | POLLERR)) {
-        dead = true;
-      }
-      if (!dead && !c.out.empty()) {
-        const ssize_t n = ::send(c.fd, c.out.data(), c.out.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
-        if (n > 0)
-          c.out.erase(0, static_cast<std::size_t>(n));
-        else if (n < 0 && errno != EAGAIN && errno != EINTR)
-          dead = true;
-      }
-      if (c.out.size() > kMaxPendingBytes) {
-        spdlog::warn("control socket: dropping a client that does not read");
-        dead = true;
-      }
-      if (c.close_after_write && c.out.empty()) dead = true;
-      if (dead) {
-        ::close(c.fd);
-        c.fd = -1;
-      }
-    }
-    std::erase_if(clients, [](const Client& c) { return c.fd < 0; });
-    if (fds[0].revents & POLLIN) {
-      while (true) {
-        const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC | SOCK_NONBLOCK);
-        if (fd < 0) break;
-        Client c;
-        c.fd = fd;
-        clients.push_back(std::move(c));
-      }
+    try {
+      serve_once(clients, fds, &accept_paused_until);
+    } catch (const std::exception& e) {
+      // Only a failure outside any one client gets here (e.g. std::bad_alloc building the poll
+      // set): log it and go on, after a pause so that a persistent failure does not spin.
+      spdlog::error("control socket: {}", escape_bytes(e.what()));
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    } catch (...) {
+      spdlog::error("control socket: unexpected error");
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
   }
   for (auto& c : clients) ::close(c.fd);
+}
+
+void ControlSocket::serve_once(std::vector<Client>& clients, std::vector<pollfd>& fds,
+                               std::chrono::steady_clock::time_point* accept_paused_until) {
+  const auto now = std::chrono::steady_clock::now();
+  const bool accepting = now >= *accept_paused_until;
+  int timeout_ms = 500;
+  if (!accepting)
+    timeout_ms = static_cast<int>(
+        std::chrono::ceil<std::chrono::milliseconds>(*accept_paused_until - now).count());
+  fds.clear();
+  // A negative fd is ignored by poll(): the listener while accepting is paused.
+  fds.push_back({accepting ? listen_fd_ : -1, POLLIN, 0});
+  fds.push_back({wake_fd_, POLLIN, 0});
+  for (const auto& c : clients)
+    fds.push_back({c.fd, static_cast<short>(POLLIN | (c.out.empty() ? 0 : POLLOUT)), 0});
+  if (::poll(fds.data(), fds.size(), timeout_ms) < 0) {
+    if (errno == EINTR) return;
+    throw std::runtime_error(std::string("poll: ") + std::strerror(errno));
+  }
+  if (fds[1].revents & POLLIN) {
+    std::uint64_t n;
+    (void)!::read(wake_fd_, &n, sizeof n);
+    std::deque<std::string> events;
+    {
+      std::lock_guard lock(events_mutex_);
+      events.swap(events_);
+    }
+    for (auto& c : clients)
+      if (c.subscribed)
+        for (const auto& e : events) c.out += e;
+  }
+  for (std::size_t i = 0; i < clients.size(); ++i) {
+    Client& c = clients[i];
+    bool dead = true;
+    try {
+      dead = serve_client(c, fds[i + 2].revents);
+    } catch (const std::exception& e) {
+      spdlog::error("control socket: dropping a client: {}", escape_bytes(e.what()));
+    } catch (...) {
+      spdlog::error("control socket: dropping a client: unexpected error");
+    }
+    if (dead) {
+      ::close(c.fd);
+      c.fd = -1;
+    }
+  }
+  std::erase_if(clients, [](const Client& c) { return c.fd < 0; });
+  if (accepting && (fds[0].revents & POLLIN) && !accept_clients(clients))
+    *accept_paused_until = std::chrono::steady_clock::now() + kAcceptPause;
+}
+
+bool ControlSocket::serve_client(Client& c, short revents) {
+  if (revents & POLLIN) {
+    char buf[65536];
+    const ssize_t n = ::read(c.fd, buf, sizeof buf);
+    if (n == 0) return true;
+    if (n < 0) {
+      if (errno != EAGAIN && errno != EINTR) return true;
+    } else {
+      c.in.append(buf, static_cast<std::size_t>(n));
+      answer_lines(c);
+    }
+  } else if (revents & (POLLHUP | POLLERR | POLLNVAL)) {
+    return true;
+  }
+  if (!c.out.empty()) {
+    const ssize_t n = ::send(c.fd, c.out.data(), c.out.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+    if (n > 0)
+      c.out.erase(0, static_cast<std::size_t>(n));
+    else if (n < 0 && errno != EAGAIN && errno != EINTR)
+      return true;
+  }
+  if (c.out.size() > kMaxPendingBytes) {
+    spdlog::warn("control socket: dropping a client that does not read");
+    return true;
+  }
+  return c.close_after_write && c.out.empty();
+}
+
+void ControlSocket::answer_lines(Client& c) {
+  // Walk the buffer by offset and erase once: erasing per line would move the rest of a
+  // megabyte buffer for each of thousands of short lines.
+  std::size_t start = 0;
+  std::size_t pos;
+  bool too_long = false;
+  while (!c.close_after_write && c.out.size() <= kMaxPendingBytes &&
+         (pos = c.in.find('\n', start)) != std::string::npos) {
+    if (pos - start > kMaxRequestBytes) {  // answered below, as if its '\n' had not come
+      too_long = true;
+      break;
+    }
+    const std::string_view line(c.in.data() + start, pos - start);
+    start = pos + 1;
+    if (line.find_first_not_of(" \t\r") == std::string_view::npos) continue;
+    bool sub = false;
+    c.out += serialize_reply(handle(line, &sub));
+    if (sub) c.subscribed = true;
+  }
+  c.in.erase(0, start);
+  if (!c.close_after_write && (too_long || c.in.size() > kMaxRequestBytes)) {
+    c.out += serialize_reply(error_reply("request longer than " + std::to_string(kMaxRequestBytes) +
+                                         " bytes: closing the connection"));
+    c.in.clear();
+    c.close_after_write = true;
+  }
+  // Nothing more is read from a connection that is closing or has queued more output than it
+  // may: its remaining input is dropped with it.
+  if (c.close_after_write || c.out.size() > kMaxPendingBytes) c.in.clear();
+}
+
+bool ControlSocket::accept_clients(std::vector<Client>& clients) {
+  // Bounded, so that a flood of connections cannot keep the other clients waiting.
+  for (std::size_t round = 0; round < kMaxConnections; ++round) {
+    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC | SOCK_NONBLOCK);
+    if (fd >= 0) {
+      if (clients.size() >= kMaxConnections) {
+        refuse_connection(fd, "too many connections (" + std::to_string(kMaxConnections) +
+                                  "): the daemon serves at most that many at once; try again "
+                                  "later");
+        continue;
+      }
+      Client c;
+      c.fd = fd;
+      clients.push_back(std::move(c));
+      continue;
+    }
+    const int err = errno;
+    if (err == EAGAIN || err == EWOULDBLOCK) return true;
+    if (err == EINTR || err == ECONNABORTED) continue;
+    if ((err == EMFILE || err == ENFILE) && reserve_fd_ >= 0) {
+      // Give up the reserve for a moment to take the connection off the queue with an answer.
+      ::close(reserve_fd_);
+      const int extra = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC | SOCK_NONBLOCK);
+      const int extra_err = errno;
+      if (extra >= 0)
+        refuse_connection(extra, std::string("out of file descriptors (") + std::strerror(err) +
+                                     "): the daemon cannot serve this connection; try again "
+                                     "later");
+      reserve_fd_ = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
+      if (extra >= 0) continue;
+      // accept() fails with EMFILE before it looks at the queue: with a descriptor to spare
+      // it tells whether anyone is actually waiting.
+      if (extra_err == EAGAIN || extra_err == EWOULDBLOCK) return true;
+    }
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_accept_warning_ > std::chrono::seconds(10)) {
+      spdlog::warn("control socket: accept: {}{}: pausing new connections", std::strerror(err),
+                   reserve_fd_ < 0 ? " (no reserve descriptor)" : "");
+      last_accept_warning_ = now;
+    }
+    // Try to get the reserve back for next time.
+    if (reserve_fd_ < 0) reserve_fd_ = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
+    return false;
+  }
+  return true;
 }
 
 }  // namespace sweepbench::daemon

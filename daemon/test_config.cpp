@@ -1,5 +1,6 @@
 #include "daemon/test_config.h"
 
+#include <cfloat>
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
@@ -32,6 +33,25 @@ std::string fmt(double x) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.6g", x);
   return buf;
+}
+
+// The sweep parameters go to the table as IEEE single floats (config/tables/*.json, type f32):
+// a value must survive that conversion with its meaning, i.e. not become infinite, and not be
+// flushed to 0 or to a denormal that has lost its digits.
+double table_float(const Reader& r, double x, const std::string& path) {
+  if (std::fabs(x) > static_cast<double>(FLT_MAX))
+    r.fail(path, fmt(x) + " does not fit the table's 32-bit float (at most " +
+                     fmt(static_cast<double>(FLT_MAX)) + ")");
+  if (x != 0.0 && std::fabs(x) < static_cast<double>(FLT_MIN))
+    r.fail(path, fmt(x) + " is too small for the table's 32-bit float (at least " +
+                     fmt(static_cast<double>(FLT_MIN)) + ")");
+  return x;
+}
+
+double at_most(const Reader& r, double x, double max, const char* unit, const std::string& path) {
+  if (x > max)
+    r.fail(path, fmt(x) + " " + unit + " is above the limit of " + fmt(max) + " " + unit);
+  return x;
 }
 
 }  // namespace
@@ -68,6 +88,10 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
   t.serial_number = r.string(r.required(unit, "unit", "serial_number"), "unit.serial_number");
   t.part_number = r.string(r.required(unit, "unit", "part_number"), "unit.part_number");
   if (t.serial_number.empty()) r.fail("unit.serial_number", "must not be empty");
+  if (t.serial_number.size() > kMaxSerialNumberBytes)
+    r.fail("unit.serial_number", "longer than " + std::to_string(kMaxSerialNumberBytes) +
+                                     " characters (got " + std::to_string(t.serial_number.size()) +
+                                     ")");
   // The serial number goes into run ids and file names.
   for (char c : t.serial_number)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
@@ -90,9 +114,10 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
     else
       r.fail(key_path(p, "axis"), "must be \"x\", \"y\" or \"z\" (got \"" + axis + "\")");
     if (const Json* sign = Reader::optional(steps[i], "sign")) {
-      if (!sign->is_number_integer() || (sign->get<int>() != 1 && sign->get<int>() != -1))
-        r.fail(key_path(p, "sign"), "must be 1 or -1 (got " + sign->dump() + ")");
-      s.sign = sign->get<int>();
+      // Judged on the exact JSON integer: get<int>() would take 4294967295 for -1.
+      const std::int64_t value = r.integer(*sign, key_path(p, "sign"), -1, 1);
+      if (value == 0) r.fail(key_path(p, "sign"), "must be 1 or -1 (got 0)");
+      s.sign = static_cast<int>(value);
     }
     t.steps.push_back(s);
   }
@@ -110,24 +135,37 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
     s.law = drivers::SweepModeCode::linear;
   else
     r.fail("sweep.law", "must be \"log\" or \"linear\" (got \"" + law + "\")");
-  s.f_start_hz = positive(r, r.required(sweep, "sweep", "f_start_hz"), "sweep.f_start_hz");
-  s.f_end_hz = positive(r, r.required(sweep, "sweep", "f_end_hz"), "sweep.f_end_hz");
-  s.duration_s = positive(r, r.required(sweep, "sweep", "duration_s"), "sweep.duration_s");
+  s.f_start_hz =
+      table_float(r, positive(r, r.required(sweep, "sweep", "f_start_hz"), "sweep.f_start_hz"),
+                  "sweep.f_start_hz");
+  s.f_end_hz = table_float(r, positive(r, r.required(sweep, "sweep", "f_end_hz"), "sweep.f_end_hz"),
+                           "sweep.f_end_hz");
+  s.duration_s =
+      table_float(r, positive(r, r.required(sweep, "sweep", "duration_s"), "sweep.duration_s"),
+                  "sweep.duration_s");
+  at_most(r, s.duration_s, kMaxSweepDurationS, "s", "sweep.duration_s");
   if (const Json* v = Reader::optional(sweep, "preroll_s"))
-    s.preroll_s = non_negative(r, *v, "sweep.preroll_s");
+    s.preroll_s = table_float(r, non_negative(r, *v, "sweep.preroll_s"), "sweep.preroll_s");
   else
     s.preroll_s = 1.0;
+  at_most(r, s.preroll_s, kMaxRollS, "s", "sweep.preroll_s");
   if (const Json* v = Reader::optional(sweep, "postroll_s"))
-    s.postroll_s = non_negative(r, *v, "sweep.postroll_s");
+    s.postroll_s = table_float(r, non_negative(r, *v, "sweep.postroll_s"), "sweep.postroll_s");
   else
     s.postroll_s = 0.5;
+  at_most(r, s.postroll_s, kMaxRollS, "s", "sweep.postroll_s");
   // Up-sweeps only: the analysis and the bandwidth definition read the curve from the low end.
   if (!(s.f_end_hz > s.f_start_hz))
     r.fail("sweep.f_end_hz", "must be above sweep.f_start_hz (" + fmt(s.f_start_hz) + " Hz)");
+  // ... also as the table will see them, or its sweep would have no width.
+  if (!(static_cast<float>(s.f_end_hz) > static_cast<float>(s.f_start_hz)))
+    r.fail("sweep.f_end_hz", "must be above sweep.f_start_hz (" + fmt(s.f_start_hz) +
+                                 " Hz) also as the table's 32-bit floats");
 
   const Json& amp = r.required(j, "", "amplitude");
   r.expect_object(amp, "amplitude", {"value", "unit"});
-  s.amplitude = positive(r, r.required(amp, "amplitude", "value"), "amplitude.value");
+  s.amplitude = table_float(
+      r, positive(r, r.required(amp, "amplitude", "value"), "amplitude.value"), "amplitude.value");
   const std::string& unit_name = r.string(r.required(amp, "amplitude", "unit"), "amplitude.unit");
   if (unit_name == "deg")
     s.amplitude_unit = drivers::AmplitudeUnitCode::deg;
@@ -146,7 +184,7 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
     if (const Json* v = Reader::optional(*an, "f_max_hz"))
       a.f_max_hz = positive(r, *v, "analysis.f_max_hz");
     if (const Json* v = Reader::optional(*an, "points"))
-      a.points = static_cast<int>(r.unsigned_integer(*v, "analysis.points", 100000));
+      a.points = static_cast<int>(r.integer(*v, "analysis.points", 2, kMaxAnalysisPoints));
     if (const Json* v = Reader::optional(*an, "method")) {
       const std::string& m = r.string(*v, "analysis.method");
       if (m == "same_instant")

@@ -2,7 +2,9 @@
 // table runs, how the response is analysed and what it must meet. JSON, read strictly like the
 // bench config (drivers/config_json.h): unknown keys, wrong types and bad values throw
 // std::invalid_argument "test config: <context>: <json.path>: <problem>". Every field is
-// documented in docs/daemon.md.
+// documented in docs/daemon.md. Integers are judged on their exact JSON value (4294967295 is
+// no sign); the sweep's numbers must fit the 32-bit floats the table is sent (finite, at most
+// FLT_MAX, not flushed to 0 or a denormal) and the bounds below.
 //
 // Two stages, because the second needs the bench:
 //   parse_test_config()       shape, types, ranges, internal consistency (f0 < f1, analysis
@@ -13,6 +15,8 @@
 // The daemon runs both before anything moves.
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -22,6 +26,15 @@
 #include "dsp/bode_analyzer.h"
 
 namespace sweepbench::daemon {
+
+// unit.serial_number goes into run ids and directory names.
+inline constexpr std::size_t kMaxSerialNumberBytes = 64;
+// sweep.duration_s: one day. A longer sweep is a typo, and the run would hold the bench.
+inline constexpr double kMaxSweepDurationS = 86400.0;
+// sweep.preroll_s and sweep.postroll_s: dwells at one frequency, minutes at most.
+inline constexpr double kMaxRollS = 600.0;
+// analysis.points: log-spaced analysis frequencies.
+inline constexpr std::int64_t kMaxAnalysisPoints = 100000;
 
 struct AxisStep {
   int axis = 0;  // 0 x, 1 y, 2 z: the IMU axis aligned with the table for this step

@@ -95,6 +95,28 @@ std::uint64_t Reader::unsigned_integer(const Json& value, const std::string& pat
   return result;
 }
 
+std::int64_t Reader::integer(const Json& value, const std::string& path, std::int64_t min_value,
+                             std::int64_t max_value) const {
+  const std::string range =
+      "[" + std::to_string(min_value) + ", " + std::to_string(max_value) + "]";
+  if (!value.is_number_integer())
+    fail(path, "expected an integer in " + range + ", got " +
+                   (value.is_number() ? value.dump() : type_name(value)));
+  bool inside = false;
+  std::int64_t result = 0;
+  if (value.is_number_unsigned()) {
+    const auto u = value.get<std::uint64_t>();
+    inside = max_value >= 0 && u <= static_cast<std::uint64_t>(max_value) &&
+             (min_value <= 0 || u >= static_cast<std::uint64_t>(min_value));
+    result = static_cast<std::int64_t>(inside ? u : 0);
+  } else {
+    result = value.get<std::int64_t>();
+    inside = result >= min_value && result <= max_value;
+  }
+  if (!inside) fail(path, "must be an integer in " + range + " (got " + value.dump() + ")");
+  return result;
+}
+
 double Reader::number(const Json& value, const std::string& path) const {
   if (!value.is_number()) fail(path, "expected a number, got " + type_name(value));
   const double result = value.get<double>();
@@ -146,6 +168,9 @@ Json load_file(const std::string& context, const std::string& file_path) {
   try {
     return Json::parse(text.str());
   } catch (const Json::parse_error& e) {
+    throw std::invalid_argument(context + ": " + file_path + ": invalid JSON: " + e.what());
+  } catch (const Json::exception& e) {
+    // out_of_range 406 (a number beyond the double range) is not a parse_error.
     throw std::invalid_argument(context + ": " + file_path + ": invalid JSON: " + e.what());
   }
 }

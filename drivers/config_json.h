@@ -43,6 +43,10 @@ class Reader {
   // (hex is how CAN ids and sync bytes are written in datasheets).
   std::uint64_t unsigned_integer(const Json& value, const std::string& path,
                                  std::uint64_t max_value) const;
+  // A JSON integer (not a string, not 2.0) in [min_value, max_value], judged on the exact
+  // int64/uint64 value before any conversion, so 4294967295 is not taken for -1.
+  std::int64_t integer(const Json& value, const std::string& path, std::int64_t min_value,
+                       std::int64_t max_value) const;
   // Any finite JSON number.
   double number(const Json& value, const std::string& path) const;
   const std::string& string(const Json& value, const std::string& path) const;
@@ -60,7 +64,7 @@ class Reader {
 };
 
 // Reads and parses a JSON file. Throws std::invalid_argument "<context>: <file>: ..." when it
-// cannot be opened or is not valid JSON.
+// cannot be opened or is not valid JSON (a number beyond the double range, 1e309, included).
 Json load_file(const std::string& context, const std::string& file_path);
 
 // A file read with T::from_json, errors prefixed with the file's path.

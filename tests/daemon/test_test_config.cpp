@@ -2,7 +2,10 @@
 // refuses sweeps beyond the table's limits or above the IMU's Nyquist before anything moves.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <filesystem>
+#include <fstream>
 #include <stdexcept>
 #include <string>
 
@@ -175,6 +178,94 @@ TEST(TestConfig, HashIsStableAndSensitive) {
   b["name"] = "u";
   EXPECT_NE(sweepbench::daemon::config_hash(a), sweepbench::daemon::config_hash(b));
   EXPECT_EQ(sweepbench::daemon::config_hash(a).size(), 16u);
+}
+
+// Integers are judged on their exact JSON value: get<int>() took 4294967295 for -1.
+TEST(TestConfig, IntegersAreCheckedBeforeAnyConversion) {
+  const struct {
+    const char* pointer;
+    Json value;
+    const char* expected;
+  } cases[] = {
+      {"/steps/0/sign", 4294967295u,
+       "steps[0].sign: must be an integer in [-1, 1] (got 4294967295)"},
+      {"/steps/0/sign", -4294967297ll, "steps[0].sign"},
+      {"/steps/0/sign", 18446744073709551615ull, "steps[0].sign"},
+      {"/steps/0/sign", 0, "steps[0].sign: must be 1 or -1"},
+      {"/steps/1/sign", 1.0, "steps[1].sign: expected an integer"},
+      {"/steps/1/sign", "-1", "steps[1].sign: expected an integer"},
+      {"/analysis/points", 4294967298u, "analysis.points: must be an integer in [2, 100000]"},
+      {"/analysis/points", -5, "analysis.points"},
+      {"/analysis/points", 100.5, "analysis.points: expected an integer"},
+  };
+  for (const auto& c : cases) {
+    Json j = valid();
+    j[Json::json_pointer(c.pointer)] = c.value;
+    EXPECT_THAT(error_of(j), HasSubstr(c.expected)) << c.pointer << " = " << c.value.dump();
+  }
+  Json j = valid();
+  j["steps"][0]["sign"] = -1;
+  EXPECT_EQ(parse_test_config(j, "t.json").steps[0].sign, -1);
+}
+
+// The sweep goes to the table as f32: values that become infinite or flush to zero there, and
+// durations beyond the documented bounds, are refused with their path.
+TEST(TestConfig, SweepNumbersMustFitTheTablesFloatsAndBounds) {
+  const struct {
+    const char* pointer;
+    Json value;
+    const char* expected;
+  } cases[] = {
+      {"/sweep/duration_s", 1e30, "sweep.duration_s: 1e+30 s is above the limit of 86400 s"},
+      {"/sweep/duration_s", 1e39, "sweep.duration_s: 1e+39 does not fit the table's 32-bit float"},
+      {"/sweep/duration_s", 86401, "sweep.duration_s: 86401 s is above the limit of 86400 s"},
+      {"/sweep/preroll_s", 601, "sweep.preroll_s: 601 s is above the limit of 600 s"},
+      {"/sweep/postroll_s", 1e6, "sweep.postroll_s"},
+      {"/sweep/preroll_s", 1e-45, "sweep.preroll_s: 1e-45 is too small for the table's 32-bit"},
+      {"/amplitude/value", 3.5e38, "amplitude.value: 3.5e+38 does not fit the table's 32-bit"},
+      {"/amplitude/value", 1e-300, "amplitude.value"},
+      {"/sweep/f_end_hz", 1e39, "sweep.f_end_hz"},
+      {"/sweep/f_start_hz", 1e-39, "sweep.f_start_hz"},
+      {"/sweep/f_end_hz", 2.0000000001,
+       "sweep.f_end_hz: must be above sweep.f_start_hz (2 Hz) also"},
+  };
+  for (const auto& c : cases) {
+    Json j = valid();
+    j[Json::json_pointer(c.pointer)] = c.value;
+    const std::string e = error_of(j);
+    EXPECT_THAT(e, HasSubstr(c.expected)) << c.pointer << " = " << c.value.dump();
+    EXPECT_THAT(e, HasSubstr("t.json")) << c.pointer;
+  }
+  Json j = valid();
+  j["sweep"]["duration_s"] = 86400;
+  j["sweep"]["preroll_s"] = 600;
+  j["sweep"]["postroll_s"] = 0;
+  EXPECT_NO_THROW(parse_test_config(j, "t.json"));
+}
+
+TEST(TestConfig, SerialNumberLengthIsLimited) {
+  Json j = valid();
+  j["unit"]["serial_number"] = std::string(sweepbench::daemon::kMaxSerialNumberBytes, 'A');
+  EXPECT_NO_THROW(parse_test_config(j, "t.json"));
+  j["unit"]["serial_number"] = std::string(200, 'A');
+  EXPECT_THAT(error_of(j), HasSubstr("unit.serial_number: longer than 64 characters (got 200)"));
+}
+
+TEST(TestConfig, NumberBeyondDoubleRangeInAFileIsAClearError) {
+  const std::string file = (std::filesystem::temp_directory_path() /
+                            ("sweepbench-test-config-" + std::to_string(::getpid()) + ".json"))
+                               .string();
+  std::string text = valid().dump();
+  text.replace(text.find("\"duration_s\":4"), 14, "\"duration_s\":1e309");
+  std::ofstream(file) << text;
+  try {
+    sweepbench::daemon::load_test_config(file);
+    ADD_FAILURE() << "accepted 1e309";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr(file));
+    EXPECT_THAT(e.what(), HasSubstr("1e309"));
+  }
+  std::filesystem::remove(file);
 }
 
 }  // namespace
