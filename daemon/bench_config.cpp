@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "drivers/config_json.h"
+#include "drivers/table_driver.h"
 
 namespace sweepbench::daemon {
 
@@ -150,7 +151,7 @@ AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
 }
 
 TableConfig parse_table(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
-  r.expect_object(j, "table", {"modbus_tcp", "register_map"});
+  r.expect_object(j, "table", {"modbus_tcp", "register_map", "keepalive_timeout_ms"});
   TableConfig c;
   static const Json kEmpty = Json::object();
   const Json* m = Reader::optional(j, "modbus_tcp");
@@ -173,6 +174,17 @@ TableConfig parse_table(const Reader& r, const Json& j, const std::string& base,
                                 base);
   if (!fs::exists(c.register_map_file))
     r.fail("table.register_map", "no such file " + c.register_map_file);
+  if (const Json* v = Reader::optional(j, "keepalive_timeout_ms")) {
+    c.keepalive_timeout_ms =
+        static_cast<int>(r.unsigned_integer(*v, "table.keepalive_timeout_ms", 60000));
+    // The driver refuses a timeout one unanswered request could exhaust; say so here, before
+    // the self-check.
+    const int response_ms = drivers::TableDriverConfig{}.response_timeout_ms;
+    if (c.keepalive_timeout_ms != 0 && c.keepalive_timeout_ms <= response_ms)
+      r.fail("table.keepalive_timeout_ms",
+             "must be 0 (off) or above the table driver's response timeout (" +
+                 std::to_string(response_ms) + " ms)");
+  }
   return c;
 }
 
@@ -228,12 +240,20 @@ GpioBenchConfig parse_gpio(const Reader& r, const Json& j, const Json& ep) {
 BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
                                const std::string& context, const std::string& endpoints_file) {
   const Reader r(context);
-  r.expect_object(j, "", {"name", "data_dir", "from_endpoints", "imu", "adc", "table", "gpio"});
+  r.expect_object(j, "",
+                  {"name", "data_dir", "storage", "from_endpoints", "imu", "adc", "table", "gpio"});
   BenchConfig c;
   c.name = r.string(r.required(j, "", "name"), "name");
   c.data_dir = Reader::optional(j, "data_dir")
                    ? resolve(r.string(j["data_dir"], "data_dir"), base_dir)
                    : std::string("/var/lib/sweepbench");
+  if (const Json* st = Reader::optional(j, "storage")) {
+    r.expect_object(*st, "storage", {"min_free_mb", "reserve_mb"});
+    if (const Json* v = Reader::optional(*st, "min_free_mb"))
+      c.storage.min_free_mb = r.unsigned_integer(*v, "storage.min_free_mb", 1 << 20);
+    if (const Json* v = Reader::optional(*st, "reserve_mb"))
+      c.storage.reserve_mb = r.unsigned_integer(*v, "storage.reserve_mb", 4096);
+  }
   Json endpoints = Json::object();
   std::string ep_file = endpoints_file;
   if (ep_file.empty() && Reader::optional(j, "from_endpoints"))
@@ -276,7 +296,11 @@ Json to_json(const BenchConfig& c) {
   } else {
     imu["can"] = {{"kind", "seqpacket"}, {"socket_path", c.imu.can.socket_path}};
   }
-  Json j = {{"name", c.name}, {"data_dir", c.data_dir}, {"imu", imu}};
+  Json j = {{"name", c.name},
+            {"data_dir", c.data_dir},
+            {"storage",
+             {{"min_free_mb", c.storage.min_free_mb}, {"reserve_mb", c.storage.reserve_mb}}},
+            {"imu", imu}};
   if (c.adc) {
     const auto& a = c.adc->iio;
     j["adc"] = {
@@ -292,7 +316,8 @@ Json to_json(const BenchConfig& c) {
   }
   if (c.table) {
     j["table"] = {{"modbus_tcp", {{"host", c.table->host}, {"port", c.table->port}}},
-                  {"register_map", c.table->register_map_file}};
+                  {"register_map", c.table->register_map_file},
+                  {"keepalive_timeout_ms", c.table->keepalive_timeout_ms}};
   }
   if (c.gpio) {
     const auto& g = *c.gpio;

@@ -6,6 +6,10 @@
 //   {
 //     "name": "sim-serial",
 //     "data_dir": "/var/lib/sweepbench",           // runs go to <data_dir>/runs/<run_id>/
+//     "storage": {"min_free_mb": 64, "reserve_mb": 4},  // optional (docs/daemon.md "Disk"):
+//                                                   //   a run starts only with its estimated
+//                                                   //   recording + min_free_mb free; reserve_mb
+//                                                   //   is held back for its report files
 //     "from_endpoints": "/tmp/bench/endpoints.json", // optional: benchsim's endpoints file;
 //                                                   //   fills every address left out below
 //     "imu": {
@@ -27,8 +31,9 @@
 //     },
 //     "table": {                                   // optional: the table over Modbus TCP
 //       "modbus_tcp": {"host": "127.0.0.1", "port": 502},
-//       "register_map": "config/tables/generic.json"
-//     },
+//       "register_map": "config/tables/generic.json",
+//       "keepalive_timeout_ms": 500                // the table stops itself this long after
+//     },                                           //   the daemon's keep-alive stops; 0 = off
 //     "gpio": {                                    // optional: e-stop and IMU strobe inputs
 //       "backend": "libgpiod" | "sim",
 //       "chip": "/dev/gpiochip0",                  // libgpiod
@@ -48,6 +53,7 @@
 // (drivers/strobe_matcher.h).
 #pragma once
 
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -80,6 +86,9 @@ struct TableConfig {
   std::string host = "127.0.0.1";
   int port = 502;
   std::string register_map_file;  // resolved
+  // drivers::TableDriverConfig::keepalive_timeout_ms (its default): 0 off, else above the
+  // driver's response timeout and at most 60000.
+  int keepalive_timeout_ms = 500;
 };
 
 struct GpioBenchConfig {
@@ -91,10 +100,20 @@ struct GpioBenchConfig {
   double strobe_offset_s = 0.0;
 };
 
+// The data disk's margins (docs/daemon.md "Disk").
+struct StorageConfig {
+  // A run is refused unless its estimated recording plus this much is free on data_dir.
+  std::uint64_t min_free_mb = 64;
+  // Held back (a preallocated file in the run directory) for the report files; recording
+  // stops as a fault ("no space left on device ...") when less than this is left free.
+  std::uint64_t reserve_mb = 4;
+};
+
 struct BenchConfig {
   std::string name;
   std::string file;  // where it was read from ("" when parsed from memory)
   std::string data_dir;
+  StorageConfig storage;
   ImuConfig imu;
   std::optional<AdcConfig> adc;
   std::optional<TableConfig> table;

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "daemon/offline_analysis.h"
+#include "daemon/disk.h"
 #include "daemon/run_analysis.h"
 #include "dsp/bode_metrics.h"
 

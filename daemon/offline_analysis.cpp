@@ -68,15 +68,25 @@ GriddedStream grid_stream(const TimedStream& stream) {
 
 OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
                                  const dsp::BodeOptions& options,
-                                 const std::vector<double>& at_hz) {
-  return analyze_gridded(grid_stream(reference), grid_stream(response), options, at_hz);
+                                 const std::vector<double>& at_hz, BandCoverage coverage) {
+  return analyze_gridded(grid_stream(reference), grid_stream(response), options, at_hz, coverage);
 }
 
 namespace {
-// The Bode points of resp against ref, after checking the sweep covers the options' range and
-// the response spans it.
+// The band analysed and the band the sweep spans (BandCoverage).
+struct Coverage {
+  double f_min_hz = 0.0;
+  double f_max_hz = 0.0;
+  double swept_f_min_hz = 0.0;
+  double swept_f_max_hz = 0.0;
+};
+
+// The Bode points of resp against ref, after checking the sweep covers the options' range (or,
+// with BandCoverage::overlap, cutting it to what the sweep covers) and the response spans it.
 std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const GriddedStream& resp,
-                                           const dsp::BodeOptions& options) {
+                                           const dsp::BodeOptions& options,
+                                           BandCoverage coverage = BandCoverage::require,
+                                           Coverage* covered = nullptr) {
   dsp::BodeAnalyzer analyzer(options, ref.grid, resp.grid);
   std::vector<dsp::BodePoint> points;
   // Feed both in time order, as the daemon does live.
@@ -108,33 +118,60 @@ std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const Gridd
   const dsp::SweepTracker& tracker = analyzer.tracker();
   const double f_lo = tracker.knots().empty() ? 0.0 : tracker.f_lowest_hz();
   const double f_hi = tracker.knots().empty() ? 0.0 : tracker.f_highest_hz();
-  if (tracker.knots().empty() || f_lo > options.f_min_hz * (1.0 + kCoverageToleranceLow) ||
-      f_hi < options.f_max_hz * (1.0 - kCoverageTolerance)) {
-    throw InputError(ref.summary.path + ": the sweep in this file covers " +
-                     (tracker.knots().empty() ? std::string("no recognisable sweep")
-                                              : format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz") +
-                     ", not the requested " + format_hz(options.f_min_hz) + "-" +
-                     format_hz(options.f_max_hz) + " Hz");
+  const bool low_covered = f_lo <= options.f_min_hz * (1.0 + kCoverageToleranceLow);
+  const bool high_covered = f_hi >= options.f_max_hz * (1.0 - kCoverageTolerance);
+  const std::string covers = ": the sweep in this file covers " +
+                             (tracker.knots().empty()
+                                  ? std::string("no recognisable sweep")
+                                  : format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz");
+  Coverage band{options.f_min_hz, options.f_max_hz, f_lo, f_hi};
+  if (tracker.knots().empty() ||
+      (coverage == BandCoverage::require && !(low_covered && high_covered)))
+    throw InputError(ref.summary.path + covers + ", not the requested " +
+                     format_hz(options.f_min_hz) + "-" + format_hz(options.f_max_hz) + " Hz");
+  if (!low_covered) band.f_min_hz = f_lo;
+  if (!high_covered) band.f_max_hz = f_hi;
+  if (band.f_min_hz >= band.f_max_hz)
+    throw InputError(ref.summary.path + covers + ": nothing of the requested " +
+                     format_hz(options.f_min_hz) + "-" + format_hz(options.f_max_hz) + " Hz");
+  if (!(low_covered && high_covered)) {
+    const std::string reason = "outside the sweep in this recording (it covers " +
+                               format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz)";
+    for (auto& p : points)
+      if (p.f_hz < band.f_min_hz || p.f_hz > band.f_max_hz) {
+        p.valid = false;
+        p.reason = reason;
+      }
   }
-  const double t_lo = tracker.time_at_frequency_s(options.f_min_hz * (1.0 + kCoverageToleranceLow));
-  const double t_hi = tracker.time_at_frequency_s(options.f_max_hz * (1.0 - kCoverageTolerance));
+  const double t_lo =
+      tracker.time_at_frequency_s(low_covered ? options.f_min_hz * (1.0 + kCoverageToleranceLow)
+                                              : band.f_min_hz);
+  const double t_hi = tracker.time_at_frequency_s(
+      high_covered ? options.f_max_hz * (1.0 - kCoverageTolerance) : band.f_max_hz);
   if (resp.summary.t_first_s > t_lo || resp.summary.t_last_s < t_hi) {
     char msg[256];
     std::snprintf(msg, sizeof msg,
                   ": spans %.6g-%.6g s, but the reference sweeps %s-%s Hz during %.6g-%.6g s",
-                  resp.summary.t_first_s, resp.summary.t_last_s, format_hz(options.f_min_hz).c_str(),
-                  format_hz(options.f_max_hz).c_str(), t_lo, t_hi);
+                  resp.summary.t_first_s, resp.summary.t_last_s, format_hz(band.f_min_hz).c_str(),
+                  format_hz(band.f_max_hz).c_str(), t_lo, t_hi);
     throw InputError(resp.summary.path + msg);
   }
+  if (covered != nullptr) *covered = band;
   return points;
 }
 }  // namespace
 
 OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& resp,
-                              const dsp::BodeOptions& options, const std::vector<double>& at_hz) {
-  std::vector<dsp::BodePoint> points = gridded_points(ref, resp, options);
+                              const dsp::BodeOptions& options, const std::vector<double>& at_hz,
+                              BandCoverage coverage) {
+  Coverage band;
+  std::vector<dsp::BodePoint> points = gridded_points(ref, resp, options, coverage, &band);
   OfflineResult result;
   result.options = options;
+  result.covered_f_min_hz = band.f_min_hz;
+  result.covered_f_max_hz = band.f_max_hz;
+  result.swept_f_min_hz = band.swept_f_min_hz;
+  result.swept_f_max_hz = band.swept_f_max_hz;
   result.summary = dsp::summarise_bode(std::move(points));
   result.reference = ref.summary;
   result.response = resp.summary;
@@ -441,6 +478,9 @@ nlohmann::json result_to_json(const OfflineResult& r) {
           {"low_frequency_gain_db", r.summary.low_frequency_gain_db},
           {"low_frequency_hz", r.summary.low_frequency_hz},
           {"valid_band_hz", {r.summary.valid_f_min_hz, r.summary.valid_f_max_hz}},
+          {"requested_band_hz", {r.options.f_min_hz, r.options.f_max_hz}},
+          {"covered_band_hz", {r.covered_f_min_hz, r.covered_f_max_hz}},
+          {"swept_band_hz", {r.swept_f_min_hz, r.swept_f_max_hz}},
           {"rejected_points", rejected},
           {"at", at},
           {"method", r.options.method == dsp::BodeMethod::paper ? "paper" : "default"},
@@ -462,20 +502,6 @@ std::string bode_csv(const dsp::BodeSummary& summary) {
     out += line;
   }
   return out;
-}
-
-void write_file_atomically(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw InputError(path + ": cannot create file");
-    f << text;
-    f.flush();
-    if (!f) throw InputError(path + ": write failed");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw InputError(path + ": cannot rename into place: " + ec.message());
 }
 
 }  // namespace sweepbench::daemon

@@ -61,6 +61,15 @@ struct OfflineResult {
   // their combined time sigma when the sweep passed f_bw. Statistical only: an arrival time
   // basis also carries the run-to-run change of the least latency (docs/timing.md).
   std::optional<double> timing_phase_sigma_at_bandwidth_deg;
+  // The part of [options.f_min_hz, options.f_max_hz] the sweep in the data covers (the whole
+  // of it unless BandCoverage::overlap cut it), and the band the tracker saw the sweep span.
+  double covered_f_min_hz = 0.0;
+  double covered_f_max_hz = 0.0;
+  double swept_f_min_hz = 0.0;
+  double swept_f_max_hz = 0.0;
+  bool band_cut() const {
+    return covered_f_min_hz > options.f_min_hz || covered_f_max_hz < options.f_max_hz;
+  }
 };
 
 // A stream on its model grid: values[i] at grid.t0_s + i * grid.dt_s, NaN where lost.
@@ -74,12 +83,22 @@ struct GriddedStream {
 // stream's path when its timestamps are not a uniform stream.
 GriddedStream grid_stream(const TimedStream& stream);
 
+// What to do with a sweep in the data that covers only part of [f_min, f_max]:
+//   require  throw InputError naming the file and the band the sweep covers (the daemon: its
+//            test config's band is what a verdict needs);
+//   overlap  analyse the overlap; the points outside it are rejected with the reason "outside
+//            the sweep in this recording (it covers A-B Hz)" and OfflineResult::covered_*_hz say
+//            what was analysed (`sweepbench analyze` without --require-band).
+// No recognisable sweep, or no overlap at all, throws InputError either way.
+enum class BandCoverage { require, overlap };
+
 // Runs the analysis and the response's scalogram. Throws InputError (naming the file) when the
-// reference's sweep does not cover [f_min, f_max] or the response does not span the instants
-// that range was swept.
+// reference's sweep does not cover [f_min, f_max] (see BandCoverage) or the response does not
+// span the instants that range was swept.
 OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream& response,
                                  const dsp::BodeOptions& options,
-                                 const std::vector<double>& at_hz = {});
+                                 const std::vector<double>& at_hz = {},
+                                 BandCoverage coverage = BandCoverage::require);
 
 // The analysis proper, on streams already on their model grids (analyze_recordings grids CSV
 // streams with grid_stream; a run directory grids by device counters, daemon/run_analysis.h).
@@ -87,7 +106,8 @@ OfflineResult analyze_recordings(const TimedStream& reference, const TimedStream
 // samples on the common clock.
 OfflineResult analyze_gridded(const GriddedStream& reference, const GriddedStream& response,
                               const dsp::BodeOptions& options,
-                              const std::vector<double>& at_hz = {});
+                              const std::vector<double>& at_hz = {},
+                              BandCoverage coverage = BandCoverage::require);
 
 // ---- cross-axis coupling: a channel not aligned with the table, against the same reference.
 // ratio = |response of the cross axis| / |table rate| at each Bode point (the same analysis as
@@ -158,8 +178,5 @@ nlohmann::json result_to_json(const OfflineResult& result);
 nlohmann::json scalogram_json(const dsp::Scalogram& scalogram);
 // bode.csv: f_hz,mag_db,phase_deg,snr_db,mag_sigma_db,phase_sigma_deg,t_s,w0
 std::string bode_csv(const dsp::BodeSummary& summary);
-
-// Writes text to path atomically (temporary file + rename): a failed run leaves no output.
-void write_file_atomically(const std::string& path, const std::string& text);
 
 }  // namespace sweepbench::daemon

@@ -1,5 +1,7 @@
 #include "daemon/recorder.h"
 
+#include "daemon/disk.h"
+
 #include <fcntl.h>
 #include <time.h>
 #include <unistd.h>
@@ -58,7 +60,7 @@ void write_all(int fd, const void* data, std::size_t size, const std::string& pa
     const ssize_t n = ::write(fd, p, size);
     if (n < 0) {
       if (errno == EINTR) continue;
-      throw std::runtime_error(path + ": write failed: " + std::strerror(errno));
+      throw DiskWriteError(path, "write failed", errno);
     }
     p += n;
     size -= static_cast<std::size_t>(n);
@@ -147,6 +149,7 @@ StreamWriter::StreamWriter(std::string path, std::uint32_t stream_id, RecordKind
   std::memcpy(header + 28, name.data(), name.size());
   put(header, 60, crc32(header, 60));
   write_all(fd_, header, sizeof header, path_);
+  committed_bytes_ = sizeof header;
   block_.reserve(kBlockHeaderBytes + block_records_ * record_bytes_ + 4);
   block_.resize(kBlockHeaderBytes);
 }
@@ -161,6 +164,7 @@ StreamWriter::~StreamWriter() {
 }
 
 void StreamWriter::add_record(const std::uint8_t* record) {
+  if (failed_) throw DiskWriteError(path_, "stream stopped after an earlier write failure", failed_errno_);
   if (pending_ == 0) block_first_ = records_;
   block_.insert(block_.end(), record, record + record_bytes_);
   ++pending_;
@@ -197,15 +201,29 @@ void StreamWriter::write_block() {
   const auto* c = reinterpret_cast<const std::uint8_t*>(&crc);
   block_.insert(block_.end(), c, c + 4);
   // One write per block: a crash cuts at most the block being written.
-  write_all(fd_, block_.data(), block_.size(), path_);
+  try {
+    write_all(fd_, block_.data(), block_.size(), path_);
+  } catch (const DiskWriteError& e) {
+    // A short write (the disk filled) left part of a block: cut the file back to its last
+    // complete block, so it reads back intact, and refuse further records (their order would
+    // have a hole).
+    (void)!::ftruncate(fd_, static_cast<off_t>(committed_bytes_));
+    failed_ = true;
+    failed_errno_ = e.errnum();
+    records_ = block_first_;  // what the file holds
+    block_.resize(kBlockHeaderBytes);
+    pending_ = 0;
+    throw;
+  }
+  committed_bytes_ += block_.size();
   block_.resize(kBlockHeaderBytes);
   pending_ = 0;
 }
 
 void StreamWriter::flush() {
-  if (fd_ < 0) return;
+  if (fd_ < 0 || failed_) return;
   write_block();
-  if (fdatasync(fd_) != 0) throw std::runtime_error(path_ + ": fdatasync: " + std::strerror(errno));
+  if (fdatasync(fd_) != 0) throw DiskWriteError(path_, "fdatasync", errno);
 }
 
 // ---- Recorder --------------------------------------------------------------------------------
@@ -233,15 +251,8 @@ Recorder::Recorder(std::string run_dir, nlohmann::json config,
     ++id;
   }
   config["streams"] = stream_list;
-  const fs::path config_path = fs::path(run_dir_) / "config.json";
-  {
-    const fs::path tmp = config_path.string() + ".tmp";
-    std::ofstream out(tmp, std::ios::trunc);
-    out << config.dump(2) << '\n';
-    out.close();
-    if (!out) throw std::runtime_error(config_path.string() + ": cannot write");
-    fs::rename(tmp, config_path);
-  }
+  // Compact: its size is linear in what it holds, however deeply a test config nests.
+  write_file_atomically((fs::path(run_dir_) / "config.json").string(), config.dump() + '\n');
   const std::string events = (fs::path(run_dir_) / "events.jsonl").string();
   events_fd_ = ::open(events.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
   if (events_fd_ < 0) throw std::runtime_error(events + ": cannot create: " + std::strerror(errno));
@@ -284,9 +295,22 @@ void Recorder::flush() {
   }
   if (events_fd_ >= 0) {
     const std::string path = run_dir_ + "/events.jsonl";
-    if (!events.empty()) write_all(events_fd_, events.data(), events.size(), path);
-    if (fdatasync(events_fd_) != 0)
-      throw std::runtime_error(path + ": fdatasync: " + std::strerror(errno));
+    try {
+      // Whole lines or none: a short write is cut back so a retry appends cleanly.
+      const off_t before = ::lseek(events_fd_, 0, SEEK_END);
+      try {
+        if (!events.empty()) write_all(events_fd_, events.data(), events.size(), path);
+      } catch (const DiskWriteError&) {
+        if (before >= 0) (void)!::ftruncate(events_fd_, before);
+        throw;
+      }
+      if (fdatasync(events_fd_) != 0) throw DiskWriteError(path, "fdatasync", errno);
+    } catch (const DiskWriteError&) {
+      // Kept for the next flush (after the run has freed its reserve, say).
+      std::lock_guard lock(events_mutex_);
+      events_pending_.insert(0, events);
+      throw;
+    }
   }
   last_flush_ = std::chrono::steady_clock::now();
   ++flushes_;

@@ -9,6 +9,9 @@
 //   block and fdatasync()s streams and events; maybe_flush() does so once flush_interval has
 //   passed (default 0.5 s, so at least once a second). A crash loses at most what came after
 //   the last flush; everything before it reads back intact.
+// - A write the disk refuses (ENOSPC, EIO) throws DiskWriteError (daemon/disk.h). The stream
+//   file is cut back to its last complete block and takes no more records (append throws
+//   again; flush does nothing); events not yet written stay queued for the next flush.
 // - The reader verifies the file header and every block's CRC and stops at the first block
 //   that is truncated or corrupt, keeping everything before it and saying where it stopped.
 // Thread-safety: one thread writes samples and flushes; event() may be called from any thread.
@@ -69,6 +72,9 @@ class StreamWriter {
   std::size_t pending_ = 0;
   std::uint64_t records_ = 0;  // written to the file or pending
   std::uint64_t block_first_ = 0;
+  std::uint64_t committed_bytes_ = 0;  // header + complete blocks on disk
+  bool failed_ = false;                // a write failed: the file ends at committed_bytes_
+  int failed_errno_ = 0;
 };
 
 class Recorder {

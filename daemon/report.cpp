@@ -1,4 +1,5 @@
 #include "daemon/report.h"
+#include "daemon/disk.h"
 
 #include <algorithm>
 #include <array>

@@ -106,6 +106,17 @@ std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_
   return std::make_pair(std::min(a, b), std::max(a, b));
 }
 
+std::optional<AnalysisPlan> run_test_analysis(const std::string& run_dir) {
+  const nlohmann::json config = read_config(run_dir);
+  if (!config.contains("test") || !config["test"].is_object()) return std::nullopt;
+  try {
+    return parse_test_config(config["test"], (fs::path(run_dir) / "config.json").string())
+        .analysis;
+  } catch (const std::invalid_argument& e) {
+    throw InputError(e.what());
+  }
+}
+
 RunStreams load_run_streams(const std::string& run_dir, int response_axis) {
   const nlohmann::json config = read_config(run_dir);
   RunStreams out;
@@ -120,6 +131,8 @@ RunStreams load_run_streams(const std::string& run_dir, int response_axis) {
                      : axis_name == "z"                       ? 2
                                                               : 0;
     const double imu_latency_s = imu_desc.value("latency_s", 0.0);
+    if (const auto it = imu_desc.find("sign"); it != imu_desc.end() && it->is_number_integer())
+      out.response_sign = it->get<std::int64_t>() < 0 ? -1 : 1;
     const double adc_latency_s = adc_desc.value("latency_s", 0.0);
 
     RateStream imu;

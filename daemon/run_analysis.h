@@ -19,6 +19,7 @@
 
 #include "daemon/offline_analysis.h"
 #include "daemon/recorder.h"
+#include "daemon/test_config.h"
 
 namespace sweepbench::daemon {
 
@@ -30,6 +31,9 @@ struct RunStreams {
   std::string time_source_response;   // "strobe", "kernel" or "host_arrival"
   std::string time_source_reference;  // "iio_timestamp" or "host_arrival"
   std::vector<std::string> notes;
+  // The step's mounting sign as recorded (+1 or -1; +1 when the run did not record one). Not
+  // applied to `response`: the caller multiplies by it (the daemon does, with its own step).
+  int response_sign = 1;
 };
 
 // Throws InputError naming the run directory or file on a missing/bad config.json, a missing
@@ -40,5 +44,10 @@ RunStreams load_run_streams(const std::string& run_dir, int response_axis = -1);
 
 // Sweep range stored by `capture --sweep`, if any (for --f-min/--f-max defaults).
 std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir);
+
+// The analysis the daemon ran on this run (the test config it recorded in config.json), so that
+// `sweepbench analyze --run` repeats it; nullopt for a run recorded by `capture`. Throws
+// InputError when config.json cannot be read or its test config does not parse.
+std::optional<AnalysisPlan> run_test_analysis(const std::string& run_dir);
 
 }  // namespace sweepbench::daemon

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -13,6 +14,7 @@
 #include <utility>
 
 #include "daemon/bench_devices.h"
+#include "daemon/disk.h"
 #include "daemon/imu_timing.h"
 #include "daemon/recorder.h"
 #include "daemon/report.h"
@@ -52,12 +54,45 @@ void check(const drivers::DeviceStatus& s) {
   if (!s.ok) throw std::runtime_error(s.message);
 }
 
+// A table in fault comm_loss stopped itself because its host went silent (a daemon that died,
+// a link that broke during a run): a fault of the host, not of the table, so the daemon that
+// has the link now clears it. Every other fault and an e-stop stay for the operator.
+void clear_comm_loss(drivers::TableDriver& table, const char* when) {
+  drivers::TableSnapshot snap;
+  if (table.read_status(snap) != drivers::IoStatus::ok) return;
+  if (snap.state != drivers::TableState::fault ||
+      drivers::table_fault_from_register(snap.fault_code) != drivers::TableFault::comm_loss)
+    return;
+  const auto s = table.reset_fault();
+  spdlog::warn("{}: the table was in fault comm_loss (its keep-alive had gone silent): {}", when,
+               s.ok ? "reset" : "reset failed: " + s.message);
+}
+
+// "fault_code 8 (comm_loss)": a table fault register in words.
+std::string fault_text(std::uint16_t code) {
+  const auto f = drivers::table_fault_from_register(code);
+  return "fault_code " + std::to_string(code) + (f ? std::string(" (") + drivers::to_string(*f) + ")" : "");
+}
+
 // Samples lost on the way, whatever the device calls them.
 std::uint64_t drops(const std::vector<std::pair<std::string, std::uint64_t>>& counters) {
   std::uint64_t n = 0;
   for (const auto& [name, value] : counters)
     if (name == "lost_samples" || name == "overruns") n += value;
   return n;
+}
+
+// The ADC's rate from sysfs without configuring it (the kernel's names, most specific first);
+// nullopt when none reads. Only for estimating a run's size before it starts.
+std::optional<double> sysfs_sampling_frequency_hz(const drivers::IioAdcOptions& iio) {
+  for (const std::string& name : {"in_" + iio.channel + "_sampling_frequency",
+                                 std::string("in_voltage_sampling_frequency"),
+                                 std::string("sampling_frequency")}) {
+    std::ifstream in(fs::path(iio.sysfs_dir) / name);
+    double hz = 0;
+    if (in >> hz && std::isfinite(hz) && hz > 0) return hz;
+  }
+  return std::nullopt;
 }
 
 nlohmann::json counters_object(const std::vector<std::pair<std::string, std::uint64_t>>& c) {
@@ -124,6 +159,9 @@ class LiveBode {
     } catch (const std::exception& e) {
       failed_ = true;
       problem_ = std::string("live analysis stopped: ") + e.what();
+    } catch (...) {
+      failed_ = true;
+      problem_ = "live analysis stopped: unknown exception";
     }
   }
   double to_s(std::int64_t ns, double latency_s) const {
@@ -317,6 +355,52 @@ class LiveWorker {
   std::thread thread_;
 };
 
+// Modbus errors the table driver absorbed (an exception, a timeout, a dropped link and its
+// reconnect): each is recorded in the step's events.jsonl as
+// {"event":"table_io","kind","what","detail","count"} and logged, the first kLoggedPerKind of
+// each kind and then every kLogEvery-th (a table that times out on every poll must not flood
+// the journal). Called from any driver thread; the recorder may come and go between steps.
+class TableIoLog {
+ public:
+  static constexpr std::uint64_t kLoggedPerKind = 5;
+  static constexpr std::uint64_t kLogEvery = 100;
+  static constexpr std::size_t kMaxPending = 1000;
+
+  explicit TableIoLog(std::string run_id) : run_id_(std::move(run_id)) {}
+
+  void record(const drivers::TableIoEvent& e) {
+    if (e.count <= kLoggedPerKind || e.count % kLogEvery == 0)
+      spdlog::warn("run {}: table: {} #{} {}: {}", run_id_, drivers::to_string(e.kind), e.count,
+                   e.what, e.detail);
+    nlohmann::json fields = {{"kind", drivers::to_string(e.kind)},
+                             {"what", e.what},
+                             {"detail", e.detail},
+                             {"count", e.count}};
+    std::lock_guard lock(mutex_);
+    if (recorder_ != nullptr)
+      recorder_->event("table_io", std::move(fields));
+    else if (pending_.size() < kMaxPending)
+      pending_.push_back(std::move(fields));
+  }
+  // Events from now on (and those that came while none was attached) go to `recorder`.
+  void attach(Recorder* recorder) {
+    std::lock_guard lock(mutex_);
+    recorder_ = recorder;
+    for (auto& f : pending_) recorder_->event("table_io", std::move(f));
+    pending_.clear();
+  }
+  void detach() {
+    std::lock_guard lock(mutex_);
+    recorder_ = nullptr;
+  }
+
+ private:
+  std::string run_id_;
+  std::mutex mutex_;
+  Recorder* recorder_ = nullptr;
+  std::vector<nlohmann::json> pending_;
+};
+
 dsp::BodeOptions bode_options(const AnalysisPlan& a) {
   dsp::BodeOptions o;
   o.method = a.method;
@@ -380,6 +464,7 @@ void RunController::self_check() {
     check(table.configure());
     // A daemon that died mid-sweep (kill -9, power) left the table moving: stop it first.
     check(table.stop());
+    clear_comm_loss(table, "start-up");
     capabilities_.table_limits = table.effective_limits();
   }
   if (bench_.gpio) {
@@ -406,9 +491,13 @@ void RunController::self_check() {
       static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
   const double n = static_cast<double>(got.back().counter - got.front().counter);
   if (dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
+  adc_rate_hz_ = sysfs_sampling_frequency_hz(bench_.adc->iio).value_or(kAssumedAdcRateHz);
   std::error_code ec;
   fs::create_directories(runs_dir(), ec);
   if (ec) throw std::runtime_error(runs_dir() + ": cannot create: " + ec.message());
+  // Reserves of runs a dead daemon left behind (the files would hold their space forever).
+  for (const auto& e : fs::directory_iterator(runs_dir(), ec))
+    if (e.path().filename().string().rfind(".reserve-", 0) == 0) fs::remove(e.path(), ec);
   spdlog::info(
       "self-check: table limits angle {} deg, rate {} deg/s, accel {} deg/s^2, f_max {} Hz; "
       "IMU {:.1f} Hz",
@@ -429,6 +518,7 @@ std::string RunController::start(const nlohmann::json& test_json, const std::str
   std::unique_lock lock(mutex_);
   if (active_)
     throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
+  if (const std::string why = disk_refusal(test); !why.empty()) throw std::runtime_error(why);
   if (thread_.joinable()) thread_.join();
   std::string run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number;
   for (int k = 2; fs::exists(fs::path(runs_dir()) / run_id); ++k)
@@ -473,7 +563,50 @@ nlohmann::json RunController::status() const {
   nlohmann::json s = status_;
   s["active"] = active_;
   s["awaiting_confirm"] = awaiting_confirm_;
+  s["disk"] = disk_status();
   return s;
+}
+
+std::string RunController::reserve_path(const std::string& run_id) const {
+  return (fs::path(runs_dir()) / (".reserve-" + run_id)).string();
+}
+
+std::uint64_t RunController::estimated_run_bytes(const TestConfig& test) const {
+  const double seconds = test.sweep.total_s() * static_cast<double>(test.steps.size()) +
+                         kSettleBudgetS * static_cast<double>(test.steps.size());
+  const double bytes_per_s = capabilities_.imu_rate_hz.value_or(kAssumedImuRateHz) *
+                                 static_cast<double>(kRateRecordBytes) +
+                             adc_rate_hz_ * static_cast<double>(kAngleRecordBytes);
+  // Block headers, events, config and report files: a few percent plus a fixed part.
+  return static_cast<std::uint64_t>(seconds * bytes_per_s * 1.05) + (1u << 20);
+}
+
+std::string RunController::disk_refusal(const TestConfig& test) const {
+  const auto space = disk_space(bench_.data_dir);
+  if (!space) return "";  // a data_dir that cannot be stat'ed fails at arming, naming itself
+  const std::uint64_t need = estimated_run_bytes(test);
+  const std::uint64_t margin = bench_.storage.min_free_mb << 20;
+  const std::uint64_t reserve = bench_.storage.reserve_mb << 20;
+  if (space->free_bytes >= need + margin + reserve) return "";
+  auto mb = [](std::uint64_t b) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%.1f MB", static_cast<double>(b) / (1 << 20));
+    return std::string(text);
+  };
+  return "not enough free space on data_dir " + bench_.data_dir + ": " + mb(space->free_bytes) +
+         " free (" + std::to_string(space->free_bytes) + " bytes), the run needs " +
+         mb(need + margin + reserve) + " (recording about " + mb(need) + " + storage.min_free_mb " +
+         mb(margin) + " + storage.reserve_mb " + mb(reserve) + ")";
+}
+
+nlohmann::json RunController::disk_status() const {
+  const auto space = disk_space(bench_.data_dir);
+  if (!space) return {{"data_dir", bench_.data_dir}, {"free_bytes", nullptr}, {"low", true}};
+  const std::uint64_t low = (bench_.storage.min_free_mb + bench_.storage.reserve_mb) << 20;
+  return {{"data_dir", bench_.data_dir},
+          {"free_bytes", space->free_bytes},
+          {"total_bytes", space->total_bytes},
+          {"low", space->free_bytes < low}};
 }
 
 void RunController::wait_idle() {
@@ -482,6 +615,85 @@ void RunController::wait_idle() {
 }
 
 void RunController::run_thread(TestConfig test, std::string run_id, std::string run_dir) {
+  try {
+    run_body(test, run_id, run_dir);
+  } catch (const std::exception& e) {
+    last_resort(run_id, run_dir, e.what());
+  } catch (...) {
+    last_resort(run_id, run_dir, "unknown exception");
+  }
+}
+
+void RunController::last_resort(const std::string& run_id, const std::string& run_dir,
+                                const std::string& what) {
+  {
+    std::lock_guard lock(mutex_);
+    if (!active_) {
+      // The run had ended (its report written, the controller idle) when this escaped: the
+      // table may belong to the next run by now, so leave it alone.
+      spdlog::error("run {}: after the run ended: {}", run_id, what);
+      return;
+    }
+  }
+  const std::string reason = "internal error: " + what;
+  spdlog::critical("run {}: {}; stopping the table", run_id, reason);
+  // The step's drivers stopped the table as they unwound; say it again on a link of our own in
+  // case the escape came from where nothing had.
+  try {
+    drivers::TableDriver table(table_driver_config(*bench_.table));
+    if (table.configure().ok) (void)table.stop();
+  } catch (...) {
+  }
+  std::error_code ec;
+  fs::remove(reserve_path(run_id), ec);
+  try {
+    if (fs::is_directory(run_dir)) {
+      std::ofstream(fs::path(run_dir) / "events.jsonl", std::ios::app)
+          << nlohmann::json({{"t_ns", 0}, {"event", "state"}, {"to", "fault"}, {"reason", reason}})
+                 .dump()
+          << "\n";
+      if (!fs::exists(fs::path(run_dir) / "report.json"))
+        write_file_atomically((fs::path(run_dir) / "report.json").string(),
+                              nlohmann::json({{"run_id", run_id},
+                                              {"state", "fault"},
+                                              {"verdict", "error"},
+                                              {"reason", reason},
+                                              {"software_version", SWEEPBENCH_VERSION},
+                                              {"steps", nlohmann::json::array()}})
+                                      .dump() +
+                                  "\n");
+    }
+  } catch (const std::exception& e) {
+    spdlog::error("run {}: {}", run_id, e.what());
+  }
+  {
+    std::lock_guard lock(mutex_);
+    status_ = {{"state", "idle"},
+               {"run_id", nullptr},
+               {"last_run",
+                {{"run_id", run_id},
+                 {"state", "fault"},
+                 {"reason", reason},
+                 {"verdict", "error"},
+                 {"run_dir", run_dir}}}};
+    active_ = false;
+  }
+  cv_.notify_all();
+  try {
+    if (sink_)
+      sink_({{"event", "finished"},
+             {"run_id", run_id},
+             {"state", "fault"},
+             {"reason", reason},
+             {"verdict", "error"},
+             {"run_dir", run_dir},
+             {"summary", nlohmann::json::object()}});
+  } catch (...) {
+  }
+}
+
+void RunController::run_body(const TestConfig& test, const std::string& run_id,
+                             const std::string& run_dir) {
   const std::string thread_warning = drivers::apply_thread_spec(drivers::thread_spec("recorder"));
   const auto wall0 = Clock::now();
   const std::string started_utc = utc_now("%Y-%m-%dT%H:%M:%SZ");
@@ -533,6 +745,9 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
   set_status(
       {{"total_s", total_s}, {"steps", test.steps.size()}, {"serial_number", test.serial_number}});
 
+  // Space for the report files, held from now until they are written (daemon/disk.h).
+  SpaceReserve reserve(reserve_path(run_id), bench_.storage.reserve_mb << 20);
+  TableIoLog table_io(run_id);
   try {
     if (multi) fs::create_directories(run_dir);
     for (step_index = 0; step_index < test.steps.size(); ++step_index) {
@@ -573,9 +788,11 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       auto imu = make_imu_driver(bench_.imu);
       auto adc = std::make_unique<drivers::IioAdcDriver>("adc", bench_.adc->iio);
       auto table = std::make_unique<drivers::TableDriver>(table_driver_config(*bench_.table));
+      table->set_io_event_callback([&](const drivers::TableIoEvent& e) { table_io.record(e); });
       check(imu->configure());
       check(adc->configure());
       check(table->configure());
+      clear_comm_loss(*table, ("run " + run_id).c_str());
       std::unique_ptr<drivers::GpioLines> gpio;
       if (bench_.gpio) {
         gpio = make_gpio(*bench_.gpio);
@@ -624,9 +841,10 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
           streams);
       for (auto& e : pending_events) recorder->event("state", e);
       pending_events.clear();
+      table_io.attach(recorder.get());
       if (!multi || step_index == 0)
         write_file_atomically((fs::path(run_dir) / "test.json").string(),
-                              test.source.dump(1) + "\n");
+                              test.source.dump() + "\n");
 
       std::mutex fault_mutex;
       std::string fault_reason;  // set from driver threads
@@ -659,19 +877,41 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
       ImuSampleSource imu_source(*imu, gpio.get(), strobed, bench_.imu.latency_s);
       std::vector<RateSample> rate_buf;
       std::vector<AngleSample> angle_buf(8192);
+      // The disk: a write it refuses, or less than the reserve left free, ends the step as a
+      // fault (disk_problem); the rings are still drained so the drivers lose nothing they
+      // would report as overruns, but nothing more is recorded.
+      std::string disk_problem;
+      const std::uint64_t reserve_bytes = bench_.storage.reserve_mb << 20;
+      auto on_disk = [&](auto&& write) {
+        if (!disk_problem.empty()) return;
+        try {
+          write();
+        } catch (const DiskWriteError& e) {
+          disk_problem = e.disk_full() ? no_space_reason(bench_.data_dir) : e.what();
+          spdlog::error("run {}: {}", run_id, e.what());
+        }
+      };
+      auto watch_disk = [&] {
+        on_disk([&] {
+          if (!recorder->maybe_flush()) return;
+          const auto space = disk_space(bench_.data_dir);
+          if (space && space->free_bytes < reserve_bytes)
+            disk_problem = no_space_reason(bench_.data_dir);
+        });
+      };
       auto drain = [&](bool final = false) {
         if (final)
           imu_source.finish(rate_buf);
         else
           imu_source.pop(rate_buf);
         if (!rate_buf.empty()) {
-          recorder->stream("imu").append(rate_buf.data(), rate_buf.size());
+          on_disk([&] { recorder->stream("imu").append(rate_buf.data(), rate_buf.size()); });
           live.add(rate_buf.data(), rate_buf.size());
           report.imu_samples += rate_buf.size();
         }
         std::size_t n;
         while ((n = adc->samples().pop_bulk(angle_buf.data(), angle_buf.size())) > 0) {
-          recorder->stream("adc").append(angle_buf.data(), n);
+          on_disk([&] { recorder->stream("adc").append(angle_buf.data(), n); });
           live.add(angle_buf.data(), n);
           report.adc_samples += n;
         }
@@ -734,7 +974,14 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
         while (true) {
           std::this_thread::sleep_for(std::chrono::milliseconds(5));
           drain();
-          recorder->maybe_flush();
+          watch_disk();
+          if (!disk_problem.empty()) {
+            const auto s = table->stop();
+            recorder->event("table_stopped",
+                            {{"reason", disk_problem}, {"ok", s.ok}, {"message", s.message}});
+            end = {RunState::fault, disk_problem};
+            break;
+          }
           if (aborted(reason)) {
             const auto s = table->stop();
             recorder->event("table_stopped",
@@ -766,8 +1013,8 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
           if (snap.state == drivers::TableState::fault ||
               snap.state == drivers::TableState::estopped) {
             const auto s = table->stop();
-            const std::string f = std::string("table ") + drivers::to_string(*snap.state) +
-                                  " (fault_code " + std::to_string(snap.fault_code) + ")";
+            const std::string f = std::string("table ") + drivers::to_string(*snap.state) + " (" +
+                                  fault_text(snap.fault_code) + ")";
             recorder->event("table_stopped", {{"reason", f}, {"ok", s.ok}, {"message", s.message}});
             end = {RunState::fault, f};
             break;
@@ -837,12 +1084,20 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
                                    {"imu_samples", report.imu_samples},
                                    {"adc_samples", report.adc_samples},
                                    {"counters", report.counters}});
-      recorder->flush();
+      on_disk([&] { recorder->flush(); });
+      if (!disk_problem.empty() && end.state == RunState::done) end = {RunState::fault, disk_problem};
       reports.push_back(std::move(report));
       if (end.state != RunState::done) break;
       // The recorder of a finished step stays open only until the next one starts.
-      if (step_index + 1 < test.steps.size()) recorder.reset();
+      if (step_index + 1 < test.steps.size()) {
+        table_io.detach();
+        recorder.reset();
+      }
     }
+  } catch (const DiskWriteError& e) {
+    // The run directory could not be written (at arming, or between steps): nothing moved, or
+    // the drivers' destructors stopped it.
+    end = {RunState::fault, e.disk_full() ? no_space_reason(bench_.data_dir) : e.what()};
   } catch (const std::exception& e) {
     // Arming failed (a device, the run directory): nothing moved, or the drivers' destructors
     // stopped it.
@@ -905,17 +1160,38 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
                  bench_.name,
                  hash};
   nlohmann::json report;
+  // The space held back for this moment is the report's now.
+  reserve.release();
   try {
     report = report_json(facts, test, reports);
     if (fs::exists(run_dir)) write_report_files(run_dir, report, reports);
   } catch (const std::exception& e) {
     spdlog::error("run {}: cannot write the report: {}", run_id, e.what());
-    end = {RunState::fault, std::string("report: ") + e.what()};
-    report["state"] = "fault";
+    const auto* disk = dynamic_cast<const DiskWriteError*>(&e);
+    const std::string why = disk && disk->disk_full() ? no_space_reason(bench_.data_dir) : e.what();
+    if (end.state == RunState::done || end.reason.empty())
+      end = {RunState::fault, std::string("report: ") + why};
+    report["state"] = to_string(end.state);
+    report["reason"] = end.reason;
     report["verdict"] = "error";
+    // At least the verdict-free facts under the run's name: without a report.json the next
+    // daemon would call this run interrupted.
+    try {
+      if (fs::exists(run_dir))
+        write_file_atomically((fs::path(run_dir) / "report.json").string(), report.dump() + "\n");
+    } catch (const std::exception& e2) {
+      spdlog::error("run {}: cannot write even the short report: {}", run_id, e2.what());
+    }
   }
   transition(end.state, end.reason);
-  if (recorder) recorder->flush();
+  if (recorder) {
+    try {
+      recorder->flush();
+    } catch (const std::exception& e) {
+      spdlog::error("run {}: events.jsonl: {}", run_id, e.what());
+    }
+  }
+  table_io.detach();
   recorder.reset();
   if (!pending_events.empty()) {
     // Arming failed before any recorder existed: keep the story in the run directory anyway.
@@ -929,7 +1205,7 @@ void RunController::run_thread(TestConfig test, std::string run_id, std::string 
     }
     try {
       write_file_atomically((fs::path(run_dir) / "events.jsonl").string(), text);
-      write_file_atomically((fs::path(run_dir) / "test.json").string(), test.source.dump(1) + "\n");
+      write_file_atomically((fs::path(run_dir) / "test.json").string(), test.source.dump() + "\n");
       if (!report.is_null()) write_report_files(run_dir, report, reports);
     } catch (const std::exception& e) {
       spdlog::error("run {}: {}", run_id, e.what());

@@ -70,13 +70,33 @@ class RunController {
 
   std::string runs_dir() const;
 
+  // Recording rates when the bench does not tell (bytes of a run, for the disk check).
+  static constexpr double kAssumedImuRateHz = 2000.0;
+  static constexpr double kAssumedAdcRateHz = 10000.0;
+  // Per step, the streams recorded beyond the sweep (settle, stream start-up): at most 5 s.
+  static constexpr double kSettleBudgetS = 5.0;
+  // The bytes a run records (its streams at the bench's rates, with headroom).
+  std::uint64_t estimated_run_bytes(const TestConfig& test) const;
+
  private:
-  struct Shared;
+  // Why the data disk cannot take this run ("" when it can): free space below the estimated
+  // recording + storage.min_free_mb + storage.reserve_mb, with the numbers.
+  std::string disk_refusal(const TestConfig& test) const;
+  // {"data_dir", "free_bytes", "total_bytes", "low"} for status.
+  nlohmann::json disk_status() const;
+  // <runs>/.reserve-<run_id>: the run's SpaceReserve (daemon/disk.h).
+  std::string reserve_path(const std::string& run_id) const;
+  // The run thread: run_body() inside a last-resort handler. Whatever escapes the body (an
+  // exception from a report writer, an event sink, anything) ends the run as a fault with the
+  // table stopped first, the reason recorded, and the controller idle for the next run.
   void run_thread(TestConfig test, std::string run_id, std::string run_dir);
+  void run_body(const TestConfig& test, const std::string& run_id, const std::string& run_dir);
+  void last_resort(const std::string& run_id, const std::string& run_dir, const std::string& what);
 
   BenchConfig bench_;
   EventSink sink_;
   BenchCapabilities capabilities_;
+  double adc_rate_hz_ = kAssumedAdcRateHz;
 
   mutable std::mutex mutex_;
   std::condition_variable cv_;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "daemon/bench_config.h"
+#include "daemon/disk.h"
 #include "daemon/calibration.h"
 #include "daemon/capture.h"
 #include "daemon/report.h"
@@ -34,7 +35,9 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path, const s
                 const std::string& quantity, double f_min, double f_max,
                 const std::string& json_path, const std::string& csv_path,
                 const std::string& method, int points, double w0,
-                const std::vector<double>& at_hz) {
+                const std::vector<double>& at_hz, bool require_band) {
+  const auto coverage =
+      require_band ? daemon::BandCoverage::require : daemon::BandCoverage::overlap;
   try {
     dsp::BodeOptions options;
     options.f_min_hz = f_min;
@@ -46,8 +49,11 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path, const s
     nlohmann::json run_fields;
     daemon::OfflineResult result;
     if (!run_dir.empty()) {
-      const daemon::RunStreams streams = daemon::load_run_streams(run_dir);
-      result = daemon::analyze_gridded(streams.reference, streams.response, options, at_hz);
+      daemon::RunStreams streams = daemon::load_run_streams(run_dir);
+      // As the daemon did: the response times the step's mounting sign.
+      for (double& v : streams.response.values) v *= streams.response_sign;
+      result = daemon::analyze_gridded(streams.reference, streams.response, options, at_hz,
+                                       coverage);
       for (const auto& note : streams.notes) std::fprintf(stderr, "sweepbench analyze: %s\n", note.c_str());
       run_fields = {{"run_dir", run_dir},
                     {"time_source", {{"reference", streams.time_source_reference},
@@ -56,14 +62,21 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path, const s
     } else {
       const daemon::TimedStream ref = daemon::read_stream_csv(ref_path);
       const daemon::TimedStream resp = daemon::read_stream_csv(resp_path);
-      result = daemon::analyze_recordings(ref, resp, options, at_hz);
+      result = daemon::analyze_recordings(ref, resp, options, at_hz, coverage);
     }
     nlohmann::json out = result_to_json(result);
     if (!run_dir.empty()) out["run"] = run_fields;
     // Arrays of numbers on one line each (the scalogram is 12 000 of them).
     const std::string json = daemon::report_json_text(out);
     if (!csv_path.empty()) daemon::write_file_atomically(csv_path, daemon::bode_csv(result.summary));
-    daemon::write_file_atomically(json_path, json);
+    if (!json_path.empty()) daemon::write_file_atomically(json_path, json);
+    if (result.band_cut())
+      std::fprintf(stderr,
+                   "sweepbench analyze: warning: the sweep in the data covers %.4g-%.4g Hz: "
+                   "analysed %.4g-%.4g Hz of the requested %.4g-%.4g Hz (points outside are "
+                   "rejected; --require-band makes this an error)\n",
+                   result.swept_f_min_hz, result.swept_f_max_hz, result.covered_f_min_hz,
+                   result.covered_f_max_hz, f_min, f_max);
     const auto& s = result.summary;
     std::printf("%zu points over %.4g-%.4g Hz (%zu rejected); ", s.points.size(), s.valid_f_min_hz,
                 s.valid_f_max_hz, s.rejected.size());
@@ -76,6 +89,8 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path, const s
   } catch (const daemon::InputError& e) {
     std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
   } catch (const std::invalid_argument& e) {
+    std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
+  } catch (const daemon::DiskWriteError& e) {
     std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
   }
   return kExitError;
@@ -197,9 +212,11 @@ int main(int argc, char** argv) {
   int points = 400;
   std::vector<double> at_hz;
   // With --run the streams come from a run directory: --reference/--response/
-  // --reference-quantity are not used, --f-min/--f-max default to the captured sweep and
-  // --json/--csv to <run>/report.json and <run>/bode.csv. Without --run all are required
-  // as before (checked below, so the messages stay CLI11's).
+  // --reference-quantity are not used; --f-min/--f-max/--points/--method default to the
+  // analysis the daemon ran (the test config in the run's config.json), else to the captured
+  // sweep; nothing is written unless --json/--csv say where (never into the run directory
+  // unasked: its report.json is the daemon's). Without --run all are required as before
+  // (checked below, so the messages stay CLI11's).
   std::string run_dir;
   auto* run_opt = analyze->add_option("--run", run_dir, "a run directory written by `capture`");
   auto* ref_opt = analyze->add_option("--reference", ref_path, "reference CSV (t_s,value)");
@@ -211,11 +228,15 @@ int main(int argc, char** argv) {
   auto* json_opt = analyze->add_option("--json", json_path, "output JSON");
   run_opt->excludes(ref_opt)->excludes(resp_opt)->excludes(quantity_opt);
   analyze->add_option("--csv", csv_path, "also write the Bode table as CSV");
-  analyze->add_option("--method", method, "default (same-instant) or paper (own maxima)")
+  auto* method_opt = analyze->add_option("--method", method, "default (same-instant) or paper (own maxima)")
       ->check(CLI::IsMember({"default", "paper"}));
-  analyze->add_option("--points", points, "number of log-spaced analysis frequencies")->check(CLI::Range(2, 100000));
+  auto* points_opt = analyze->add_option("--points", points, "number of log-spaced analysis frequencies")->check(CLI::Range(2, 100000));
   analyze->add_option("--w0", w0, "force a constant Morlet w0 (default: chirp-matched; paper: 5)");
   analyze->add_option("--at-hz", at_hz, "also report gain and phase at these frequencies");
+  bool require_band = false;
+  analyze->add_flag("--require-band", require_band,
+                    "fail (exit 2) when the sweep in the data does not cover --f-min..--f-max "
+                    "(default: analyse the overlap, warn, list the rest as rejected)");
 
   auto* simulate = app.add_subcommand("simulate", "write reference.csv, response.csv and truth.json from a scenario");
   std::string scenario, out_dir;
@@ -264,7 +285,12 @@ int main(int argc, char** argv) {
   }
   if (*analyze && !run_dir.empty()) {
     try {
-      if (fmin_opt->count() == 0 || fmax_opt->count() == 0) {
+      if (const auto plan = daemon::run_test_analysis(run_dir)) {
+        if (fmin_opt->count() == 0) f_min = plan->f_min_hz;
+        if (fmax_opt->count() == 0) f_max = plan->f_max_hz;
+        if (points_opt->count() == 0) points = plan->points;
+        if (method_opt->count() == 0 && plan->method == dsp::BodeMethod::paper) method = "paper";
+      } else if (fmin_opt->count() == 0 || fmax_opt->count() == 0) {
         const auto range = daemon::run_sweep_range(run_dir);
         if (!range) throw daemon::InputError(run_dir + ": no sweep recorded: give --f-min and --f-max");
         if (fmin_opt->count() == 0) f_min = range->first;
@@ -274,14 +300,12 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
       return kExitError;
     }
-    if (json_path.empty()) json_path = (fs::path(run_dir) / "report.json").string();
-    if (csv_path.empty()) csv_path = (fs::path(run_dir) / "bode.csv").string();
     return run_analyze(run_dir, "", "", "angle", f_min, f_max, json_path, csv_path, method,
-                       points, w0, at_hz);
+                       points, w0, at_hz, require_band);
   }
   if (*analyze)
     return run_analyze("", ref_path, resp_path, quantity, f_min, f_max, json_path, csv_path, method,
-                       points, w0, at_hz);
+                       points, w0, at_hz, require_band);
   if (*capture)
     return run_capture_command(bench_path, endpoints_path, seconds, capture_out, sweep_text,
                                amplitude_dps, preroll_s, postroll_s);

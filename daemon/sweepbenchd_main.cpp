@@ -3,25 +3,35 @@
 // Start-up: read the bench config, self-check the bench (table limits, IMU rate), mark runs a
 // previous daemon left unfinished as interrupted, listen on the control socket, READY=1.
 // SIGTERM/SIGINT: abort the active run (the table is stopped, the recorder flushed), exit 0.
-// Exit status: 0 after SIGTERM, 1 when the bench self-check fails, 2 on a bad config/usage.
+// One daemon per bench: a second one on the same data_dir (or socket) refuses to start, naming
+// the first one's pid, before it touches the table.
+// Exit status: 0 after SIGTERM, 1 when start-up fails (self-check, another daemon), 2 on a bad
+// config/usage.
+#include <fcntl.h>
 #include <poll.h>
+#include <sys/file.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <signal.h>
 #include <spdlog/spdlog.h>
 #include <sys/signalfd.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "daemon/bench_config.h"
 #include "daemon/control_socket.h"
-#include "daemon/offline_analysis.h"
+#include "daemon/disk.h"
 #include "daemon/run_controller.h"
 #include "daemon/sd_notify.h"
 
@@ -30,35 +40,138 @@ using namespace sweepbench;
 
 namespace {
 
+// The last state transition a run recorded in its events.jsonl files (the run's own and its
+// steps'), if it was a terminal one: the run ended, but its report could not be written.
+std::optional<std::pair<std::string, std::string>> recorded_end(const fs::path& run_dir) {
+  std::optional<std::pair<std::string, std::string>> end;
+  std::vector<fs::path> files = {run_dir / "events.jsonl"};
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(run_dir, ec))
+    if (e.is_directory()) files.push_back(e.path() / "events.jsonl");
+  for (const auto& f : files) {
+    std::ifstream in(f);
+    std::string line;
+    while (std::getline(in, line)) {
+      const auto j = nlohmann::json::parse(line, nullptr, false);
+      if (!j.is_object() || j.value("event", "") != "state" || !j.contains("to") ||
+          !j["to"].is_string())
+        continue;
+      const std::string to = j["to"];
+      if (to == "done" || to == "fault" || to == "aborted")
+        end = {{to, j.contains("reason") && j["reason"].is_string() ? j["reason"].get<std::string>()
+                                                                    : std::string()}};
+    }
+  }
+  return end;
+}
+
+// The directories `sweepbench analyze --run` takes for this run: the run itself, or each of
+// its step directories.
+std::vector<fs::path> recorded_streams(const fs::path& run_dir) {
+  if (fs::exists(run_dir / "config.json")) return {run_dir};
+  std::vector<fs::path> steps;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(run_dir, ec))
+    if (e.is_directory() && fs::exists(e.path() / "config.json")) steps.push_back(e.path());
+  std::sort(steps.begin(), steps.end());
+  return steps;
+}
+
 // A run directory without report.json that no daemon is running: the previous daemon died
-// during it. Its streams are intact up to the last flush; say so in the run itself.
+// during it. Its streams are intact up to the last flush; say so in the run itself. A run
+// that cannot be marked (a full disk) is left as it is and logged: the daemon starts anyway.
 int mark_interrupted_runs(const std::string& runs_dir) {
   int marked = 0;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(runs_dir, ec)) {
     if (!e.is_directory() || fs::exists(e.path() / "report.json")) continue;
     const std::string id = e.path().filename().string();
-    const std::string reason =
-        "the daemon stopped during the run (found at start-up); the data "
-        "up to its last flush is intact: re-analyse with "
-        "`sweepbench analyze --run " +
-        e.path().string() + "`";
-    std::ofstream(e.path() / "events.jsonl", std::ios::app)
-        << nlohmann::json({{"t_ns", 0}, {"event", "interrupted"}, {"reason", reason}}).dump()
-        << "\n";
-    daemon::write_file_atomically((e.path() / "report.json").string(),
-                                  nlohmann::json({{"run_id", id},
-                                                  {"state", "interrupted"},
-                                                  {"verdict", "error"},
-                                                  {"reason", reason},
-                                                  {"software_version", SWEEPBENCH_VERSION},
-                                                  {"steps", nlohmann::json::array()}})
-                                          .dump(1) +
-                                      "\n");
-    spdlog::warn("run {}: interrupted (no report): marked", id);
-    ++marked;
+    try {
+      std::string state = "interrupted";
+      std::string reason;
+      if (const auto end = recorded_end(e.path())) {
+        // It ended (a fault, say) but its report could not be written: keep what it was.
+        state = end->first == "done" ? "interrupted" : end->first;
+        reason = end->second + (end->second.empty() ? "" : "; ") +
+                 "its report could not be written (found at start-up)";
+      } else {
+        reason =
+            "the daemon stopped during the run (found at start-up); the data up to its last "
+            "flush is intact";
+      }
+      const auto dirs = recorded_streams(e.path());
+      for (std::size_t k = 0; k < dirs.size(); ++k)
+        reason += std::string(k == 0 ? ": re-analyse with " : ", ") + "`sweepbench analyze --run " +
+                  dirs[k].string() + " --json " + (dirs[k] / "reanalysis.json").string() + "`";
+      std::ofstream(e.path() / "events.jsonl", std::ios::app)
+          << nlohmann::json({{"t_ns", 0}, {"event", "interrupted"}, {"reason", reason}}).dump()
+          << "\n";
+      daemon::write_file_atomically((e.path() / "report.json").string(),
+                                    nlohmann::json({{"run_id", id},
+                                                    {"state", state},
+                                                    {"verdict", "error"},
+                                                    {"reason", reason},
+                                                    {"software_version", SWEEPBENCH_VERSION},
+                                                    {"steps", nlohmann::json::array()}})
+                                            .dump() +
+                                        "\n");
+      spdlog::warn("run {}: {} (no report): marked", id, state);
+      ++marked;
+    } catch (const std::exception& ex) {
+      spdlog::error("run {}: has no report and cannot be marked: {}", id, ex.what());
+    }
   }
   return marked;
+}
+
+// One daemon per bench: an exclusive flock on <data_dir>/sweepbenchd.lock, held for the
+// daemon's life (the kernel drops it when the process dies, however it dies). The file holds
+// the owner's pid for the message. Returns the fd, or throws naming the other daemon's pid.
+int lock_data_dir(const std::string& data_dir) {
+  std::error_code ec;
+  fs::create_directories(data_dir, ec);
+  const std::string path = (fs::path(data_dir) / "sweepbenchd.lock").string();
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error(path + ": cannot open: " + std::strerror(errno));
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    char buf[32] = {};
+    const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+    ::close(fd);
+    if (e == EWOULDBLOCK) {
+      std::string pid = n > 0 ? std::string(buf, static_cast<std::size_t>(n)) : "unknown";
+      while (!pid.empty() && (pid.back() == '\n' || pid.back() == ' ')) pid.pop_back();
+      throw std::runtime_error("another sweepbenchd (pid " + pid + ") owns data_dir " + data_dir +
+                               " (" + path + " is locked): refusing to start");
+    }
+    throw std::runtime_error(path + ": flock: " + std::strerror(e));
+  }
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  // A full disk must not keep the daemon from starting: the pid is only for messages.
+  if (::ftruncate(fd, 0) != 0 || ::pwrite(fd, pid.data(), pid.size(), 0) < 0)
+    spdlog::warn("{}: cannot write the pid: {}", path, std::strerror(errno));
+  return fd;
+}
+
+// A control socket that answers belongs to a live daemon (perhaps with another data_dir):
+// never take it over. Throws naming its owner's pid (SO_PEERCRED).
+void refuse_live_socket(const std::string& path) {
+  sockaddr_un addr{};
+  if (path.size() >= sizeof(addr.sun_path)) return;  // ControlSocket names that error
+  const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return;
+  addr.sun_family = AF_UNIX;
+  std::strncpy(addr.sun_path, path.c_str(), sizeof(addr.sun_path) - 1);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0) {
+    ucred cred{};
+    socklen_t len = sizeof cred;
+    const bool known = ::getsockopt(fd, SOL_SOCKET, SO_PEERCRED, &cred, &len) == 0;
+    ::close(fd);
+    throw std::runtime_error("control socket " + path + " is served by another process (pid " +
+                             (known ? std::to_string(cred.pid) : std::string("unknown")) +
+                             "): refusing to start");
+  }
+  ::close(fd);
 }
 
 std::string status_line(const nlohmann::json& s) {
@@ -109,6 +222,17 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (socket_path.empty()) socket_path = (fs::path(bench.data_dir) / "sweepbenchd.sock").string();
+
+  // Before anything touches the bench (the self-check stops the table): is it someone else's?
+  int lock_fd = -1;
+  try {
+    lock_fd = lock_data_dir(bench.data_dir);
+    refuse_live_socket(socket_path);
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    daemon::notify_status(std::string("start-up refused: ") + e.what());
+    return 1;
+  }
 
   std::unique_ptr<daemon::ControlSocket> control;
   std::mutex control_mutex;
@@ -167,5 +291,6 @@ int main(int argc, char** argv) {
   if (const auto n = daemon::notify_dropped(); n > 0)
     spdlog::warn("{} systemd notifications dropped (the manager was not reading)", n);
   spdlog::info("sweepbenchd stopped");
+  ::close(lock_fd);
   return 0;
 }

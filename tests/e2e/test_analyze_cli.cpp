@@ -57,10 +57,12 @@ std::string Write(const std::string& name, const std::string& text) {
 }
 
 // Bad input: exit 2, one line on stderr naming `names`, and no output file.
-void ExpectRejected(const std::string& ref, const std::string& resp, const std::string& names) {
+void ExpectRejected(const std::string& ref, const std::string& resp, const std::string& names,
+                    const std::string& extra = "") {
   const fs::path out = fs::temp_directory_path() / "sweepbench-cli-rejected.json";
   fs::remove(out);
-  const CommandResult r = Shell(Analyze(ref, resp, out.string(), "--csv " + out.string() + ".csv"));
+  const CommandResult r =
+      Shell(Analyze(ref, resp, out.string(), "--csv " + out.string() + ".csv " + extra));
   EXPECT_EQ(r.status, 2) << r.output;
   EXPECT_NE(r.output.find(names), std::string::npos) << r.output;
   EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
@@ -111,15 +113,50 @@ TEST(AnalyzeCli, BadInputIsRejectedWithFileAndLineAndNoOutput) {
   ExpectRejected(shortf, resp, shortf + ": too short");
 }
 
-TEST(AnalyzeCli, ASweepNotCoveringTheRangeIsRejected) {
-  // A reference that only sweeps up to ~40 Hz: cut the CI recording.
+TEST(AnalyzeCli, ASweepCoveringPartOfTheRangeIsAnalysedOverTheOverlapOrRejectedOnRequest) {
+  // A reference that only sweeps up to ~12 Hz: the CI recording cut at 16 s.
   std::ifstream in(Recording() / "reference.csv");
   std::string line, text;
   std::getline(in, line);
   text = line + "\n";
   while (std::getline(in, line) && std::stod(line.substr(0, line.find(','))) < 16.0) text += line + "\n";
   const std::string cut = Write("cut-ref.csv", text);
-  ExpectRejected(cut, (Recording() / "response.csv").string(), cut + ": the sweep in this file covers");
+  const std::string resp = (Recording() / "response.csv").string();
+  // By default: the overlap, a warning naming the covered band, exit 0.
+  const std::string out = (fs::temp_directory_path() / "sweepbench-cli-cut.json").string();
+  fs::remove(out);
+  const CommandResult r = Shell(Analyze(cut, resp, out));
+  ASSERT_EQ(r.status, 0) << r.output;
+  EXPECT_NE(r.output.find("warning: the sweep in the data covers"), std::string::npos) << r.output;
+  const auto j = nlohmann::json::parse(std::ifstream(out));
+  const double hi = j["covered_band_hz"][1];
+  EXPECT_EQ(j["covered_band_hz"][0], 1.0);
+  EXPECT_EQ(hi, j["swept_band_hz"][1].get<double>());  // cut where the sweep stops
+  EXPECT_LT(hi, 60.0);
+  EXPECT_GT(hi, 5.0);
+  EXPECT_GT(j["points"].size(), 20u);
+  EXPECT_EQ(j["requested_band_hz"][1], 180.0);
+  for (const auto& p : j["points"]) EXPECT_LE(p["f_hz"].get<double>(), hi);
+  bool outside = false;
+  for (const auto& p : j["rejected_points"])
+    outside = outside || p["reason"].get<std::string>().rfind("outside the sweep", 0) == 0;
+  EXPECT_TRUE(outside) << j["rejected_points"].dump();
+  // --require-band: the strict rule.
+  ExpectRejected(cut, resp, cut + ": the sweep in this file covers", "--require-band");
+  // No overlap at all, and no recognisable sweep: bad input either way.
+  const CommandResult none = Shell(kSweepbench + " analyze --reference " + cut + " --response " +
+                                   resp + " --reference-quantity rate --f-min 100 --f-max 180" +
+                                   " --json " + out + ".none");
+  EXPECT_EQ(none.status, 2) << none.output;
+  EXPECT_NE(none.output.find(cut + ": the sweep in this file covers"), std::string::npos)
+      << none.output;
+  EXPECT_NE(none.output.find("nothing of the requested 100-180 Hz"), std::string::npos)
+      << none.output;
+  EXPECT_FALSE(fs::exists(out + ".none"));
+  std::string flat = "t_s,value\n";
+  for (int i = 0; i < 20000; ++i) flat += std::to_string(i * 0.0005) + ",1.0\n";
+  const std::string flat_ref = Write("flat-ref.csv", flat);
+  ExpectRejected(flat_ref, resp, flat_ref + ": the sweep in this file covers no recognisable sweep");
   // And a response that stops early.
   std::ifstream rin(Recording() / "response.csv");
   std::getline(rin, line);

@@ -88,7 +88,9 @@ TEST(Calibration, IdealImuRunCalibratesTheLatencyAndTheNextRunReadsTheImuAlone) 
   LiveBenchsim sim(scenario("paper", 5).dump(), dir2);
   const std::string run_dir = (dir2.path() / "run").string();
   capture(dir2, bench, run_dir);
-  ASSERT_EQ(run(kSweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
+  ASSERT_EQ(run(kSweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35 --json " +
+                run_dir + "/report.json"),
+            0);
   const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
   const auto truth =
       nlohmann::json::parse(std::ifstream(sim.endpoints()["truth"].get<std::string>()));

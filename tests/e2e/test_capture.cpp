@@ -82,7 +82,13 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
     EXPECT_EQ(c["matched"].get<int>() + c["unmatched"].get<int>(), cap["imu_samples"].get<int>());
   }
 
+  // Nothing is written into the run directory unless asked; --json/--csv say where.
   ASSERT_EQ(run(sweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35"), 0);
+  EXPECT_FALSE(std::filesystem::exists(run_dir + "/report.json"));
+  EXPECT_FALSE(std::filesystem::exists(run_dir + "/bode.csv"));
+  ASSERT_EQ(run(sweepbench + " analyze --run " + run_dir + " --f-min 3 --f-max 35 --json " +
+                run_dir + "/report.json --csv " + run_dir + "/bode.csv"),
+            0);
   const auto report = nlohmann::json::parse(std::ifstream(run_dir + "/report.json"));
   EXPECT_TRUE(std::filesystem::exists(run_dir + "/bode.csv"));
   const auto truth =

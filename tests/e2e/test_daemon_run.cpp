@@ -35,215 +35,17 @@
 #include "sim/scenario.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/truth_table.h"
+#include "tests/support/daemon_fixture.h"
 #include "tests/support/modbus_test_client.h"
 
 namespace {
 
+using namespace sweepbench::testing::daemon_e2e;
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 using sweepbench::sim::testing::LiveBenchsim;
 using sweepbench::sim::testing::ModbusClient;
 using sweepbench::sim::testing::ScratchDir;
-
-const std::string kBin = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/";
-
-Json scenario() {
-  return Json::parse(R"({
-    "name": "daemon-e2e", "seed": 7,
-    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
-              "preroll_s": 1.0, "postroll_s": 0.5},
-    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
-              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
-                         "f_max_hz": 100}},
-    "reference": {"quantity": "angle", "rate_hz": 2000,
-                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
-    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
-            "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
-    "transports": {"iio": {}}
-  })");
-}
-
-Json shipped_test() {
-  return Json::parse(
-      std::ifstream(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-short-x.json"));
-}
-
-std::string slurp(const fs::path& p) {
-  std::stringstream s;
-  s << std::ifstream(p).rdbuf();
-  return s.str();
-}
-
-struct Cmd {
-  int code = -1;
-  std::string out;
-  std::string err;
-};
-
-// The datagram socket systemd would listen on. Read continuously, as systemd does: a unix
-// datagram queue holds only a few messages, and a full one blocks the sender's sd_notify.
-class NotifySocket {
- public:
-  explicit NotifySocket(const fs::path& path) : path_(path) {
-    fd_ = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-    sockaddr_un a{};
-    a.sun_family = AF_UNIX;
-    std::strncpy(a.sun_path, path.c_str(), sizeof a.sun_path - 1);
-    if (bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0)
-      throw std::runtime_error("bind notify socket");
-    reader_ = std::thread([this] {
-      while (!stop_) {
-        pollfd p{fd_, POLLIN, 0};
-        if (poll(&p, 1, 50) <= 0) continue;
-        char buf[4096];
-        const ssize_t n = recv(fd_, buf, sizeof buf, 0);
-        if (n <= 0) continue;
-        std::lock_guard lock(mutex_);
-        seen_.append(buf, static_cast<std::size_t>(n)).append("\n");
-      }
-    });
-  }
-  ~NotifySocket() {
-    stop_ = true;
-    reader_.join();
-    close(fd_);
-  }
-  // Waits until a message containing `what` has arrived, at most timeout_ms.
-  bool wait_for(const std::string& what, int timeout_ms) {
-    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
-    do {
-      if (seen().find(what) != std::string::npos) return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    } while (std::chrono::steady_clock::now() < end);
-    return false;
-  }
-  std::string seen() const {
-    std::lock_guard lock(mutex_);
-    return seen_;
-  }
-  const fs::path& path() const { return path_; }
-  void clear() {
-    std::lock_guard lock(mutex_);
-    seen_.clear();
-  }
-
- private:
-  fs::path path_;
-  int fd_ = -1;
-  std::atomic<bool> stop_{false};
-  mutable std::mutex mutex_;
-  std::string seen_;
-  std::thread reader_;
-};
-
-class DaemonTest : public ::testing::Test {
- protected:
-  // The CAN variant overrides these two.
-  virtual const char* bench_file() const { return "sim-serial.json"; }
-  virtual Json transports() const { return Json::parse(R"({"iio": {}})"); }
-  virtual Json gpio() const { return nullptr; }  // the scenario's "gpio" section, if any
-  virtual Json base_scenario() const { return scenario(); }
-  virtual void adjust_bench(Json& /*bench*/) const {}
-
-  void SetUp() override {
-    Json sc = base_scenario();
-    sc["transports"] = transports();
-    if (!gpio().is_null()) sc["gpio"] = gpio();
-    bench_ = std::make_unique<LiveBenchsim>(sc.dump(), dir_);
-    const std::string src = SWEEPBENCH_SOURCE_DIR;
-    Json b = Json::parse(std::ifstream(src + "/config/benches/" + bench_file()));
-    b["data_dir"] = (dir_.path() / "data").string();
-    b["from_endpoints"] = (dir_.path() / "endpoints.json").string();
-    b["imu"]["layout"] =
-        src + "/config/imus/" +
-        (b["imu"]["transport"] == "can" ? "default-can.json" : "default-serial.json");
-    b["table"]["register_map"] = src + "/config/tables/generic.json";
-    adjust_bench(b);
-    dir_.write("bench.json", b.dump());
-    socket_ = (dir_.path() / "d.sock").string();
-    notify_ = std::make_unique<NotifySocket>(dir_.path() / "notify.sock");
-    start_daemon();
-  }
-  void TearDown() override {
-    stop_daemon(SIGTERM);
-    notify_.reset();
-  }
-
-  void start_daemon() {
-    const std::string log = (dir_.path() / "daemon.log").string();
-    notify_->clear();  // READY=1 of a previous daemon must not count
-    pid_ = fork();
-    if (pid_ == 0) {
-      const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      dup2(fd, 1);
-      dup2(fd, 2);
-      setenv("NOTIFY_SOCKET", notify_->path().c_str(), 1);
-      setenv("WATCHDOG_USEC", "400000", 1);
-      setenv("WATCHDOG_PID", std::to_string(getpid()).c_str(), 1);
-      const std::string bench = (dir_.path() / "bench.json").string();
-      execl((kBin + "sweepbenchd").c_str(), "sweepbenchd", "--bench", bench.c_str(), "--socket",
-            socket_.c_str(), static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    ASSERT_TRUE(notify_->wait_for("READY=1", 15000)) << slurp(dir_.path() / "daemon.log");
-  }
-  // Returns the exit code.
-  int stop_daemon(int sig) {
-    if (pid_ <= 0) return exit_code_;
-    kill(pid_, sig);
-    int status = 0;
-    for (int i = 0; i < 200; ++i) {  // 20 s bound, then kill so the suite cannot hang
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-        return exit_code_;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    ADD_FAILURE() << "sweepbenchd did not exit after signal " << sig << ":\n"
-                  << slurp(dir_.path() / "daemon.log");
-    kill(pid_, SIGKILL);
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return exit_code_ = -2;
-  }
-
-  Cmd cli(const std::string& args) {
-    const auto out = dir_.path() / "cli.out", err = dir_.path() / "cli.err";
-    const std::string cmd = "timeout 60 " + kBin + "sweepbench " + args + " --socket " + socket_ +
-                            " > " + out.string() + " 2> " + err.string();
-    const int rc = std::system(cmd.c_str());
-    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out), slurp(err)};
-  }
-  std::string write_test(const Json& t) { return dir_.write("test.json", t.dump()).string(); }
-
-  Json status() {
-    const Cmd c = cli("status --json");
-    return Json::parse(c.out)["status"];
-  }
-  // Polls status until pred or timeout; bounded.
-  template <typename P>
-  bool wait_status(P pred, int timeout_ms) {
-    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
-    while (std::chrono::steady_clock::now() < end) {
-      if (pred(status())) return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    return false;
-  }
-  fs::path runs() const { return dir_.path() / "data" / "runs"; }
-  double table(const char* point) {
-    ModbusClient m(bench_->endpoints());
-    return m.input(point);
-  }
-
-  ScratchDir dir_;
-  std::unique_ptr<LiveBenchsim> bench_;
-  std::unique_ptr<NotifySocket> notify_;
-  std::string socket_;
-  pid_t pid_ = -1;
-  int exit_code_ = -1;
-};
 
 TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
   struct stat st {};
@@ -392,6 +194,18 @@ TEST_F(DaemonTest, KillNineMidSweepKeepsIntactDataAndRestartReportsInterrupted) 
       [](const Json& s) { return s["state"] == "sweeping" && s.value("elapsed_s", 0.0) > 1.5; },
       10000));
   EXPECT_EQ(stop_daemon(SIGKILL), -1);  // killed, no exit status
+  // Nobody feeds the table's keep-alive now: it stops itself (table.keepalive_timeout_ms,
+  // 500 ms by default, then its ramped stop). A loose bound: timers jitter here.
+  const auto killed = std::chrono::steady_clock::now();
+  while (table("state") == 1.0 &&
+         std::chrono::steady_clock::now() - killed < std::chrono::seconds(5))
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  const double to_rest_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+  std::printf("kill -9 -> table at rest: %.3f s (state %g, fault_code %g)\n", to_rest_s,
+              table("state"), table("fault_code"));
+  EXPECT_NE(table("state"), 1.0) << "the table still runs " << to_rest_s << " s after kill -9";
+  EXPECT_LT(to_rest_s, 0.5 + 0.2 + 1.5);
   // What was flushed reads back with every block's CRC intact.
   const fs::path run = runs() / run_id;
   const auto imu = sweepbench::daemon::read_rate_stream((run / "streams" / "imu.sbs").string());
