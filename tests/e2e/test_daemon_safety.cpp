@@ -16,6 +16,8 @@
 
 #include <map>
 #include <regex>
+#include <iterator>
+#include <sstream>
 
 #include "daemon/bench_config.h"
 #include "daemon/disk.h"
@@ -115,6 +117,70 @@ TEST_F(DaemonSafetyTest, HostileLinesMidSweepGetErrorsAndTheRunGoesOnToPass) {
   EXPECT_EQ(report["verdict"], "pass");
   // Configs are written compactly: the run's config.json stays small.
   EXPECT_LT(fs::file_size(runs() / run_id / "config.json"), 64u * 1024);
+  expect_next_run_passes();
+}
+
+// CPU time (user + system) of a process so far, in seconds (/proc/<pid>/stat).
+double cpu_seconds(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::istringstream rest(text.substr(text.rfind(')') + 2));
+  std::string field;
+  double utime = 0, stime = 0;
+  for (int i = 3; i <= 15 && rest >> field; ++i) {
+    if (i == 14) utime = std::stod(field);
+    if (i == 15) stime = std::stod(field);
+  }
+  return (utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+// Out of file descriptors mid-sweep (`prlimit --nofile=64` and 80 idle clients): the clients
+// past the limit get a refusal, the control thread does not spin, and once they are gone the
+// daemon answers status and the run goes on to pass.
+class DaemonFdTest : public DaemonSafetyTest {
+ protected:
+  void SetUp() override {
+    nofile_limit_ = 64;
+    DaemonSafetyTest::SetUp();
+  }
+};
+
+TEST_F(DaemonFdTest, OutOfDescriptorsMidSweepRefusesClientsWithoutSpinningAndTheRunPasses) {
+  const std::string run_id = start_sweeping_run();
+  std::vector<int> idle;
+  std::size_t refused = 0;
+  for (int i = 0; i < 80; ++i) {
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::strncpy(a.sun_path, socket_.c_str(), sizeof a.sun_path - 1);
+    ASSERT_EQ(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0) << i;
+    idle.push_back(fd);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  for (const int fd : idle) {  // a refused client got one line and was closed
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 0) > 0) {
+      char buf[512];
+      const ssize_t n = ::read(fd, buf, sizeof buf);
+      if (n > 0 && std::string(buf, static_cast<std::size_t>(n)).find("\"ok\":false") !=
+                       std::string::npos)
+        ++refused;
+    }
+  }
+  EXPECT_GT(refused, 0u);
+  // The whole daemon (its run is sweeping too) well below a core while the clients wait.
+  const double cpu0 = cpu_seconds(pid_);
+  std::this_thread::sleep_for(std::chrono::seconds(1));
+  const double busy = cpu_seconds(pid_) - cpu0;
+  EXPECT_LT(busy, 0.6) << "the daemon used " << busy << " s of CPU in 1 s";
+  for (const int fd : idle) ::close(fd);
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  const Json s = status();  // answered (the run may be sweeping or settling by now)
+  EXPECT_TRUE(s["state"].is_string()) << s.dump();
+  const Json report = wait_report(run_id);
+  EXPECT_EQ(report["state"], "done") << report.dump();
+  EXPECT_EQ(report["verdict"], "pass");
   expect_next_run_passes();
 }
 

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -172,6 +173,10 @@ class DaemonTest : public ::testing::Test {
       setenv("NOTIFY_SOCKET", notify_->path().c_str(), 1);
       setenv("WATCHDOG_USEC", "400000", 1);
       setenv("WATCHDOG_PID", std::to_string(getpid()).c_str(), 1);
+      if (nofile_limit_ > 0) {  // as `prlimit --nofile=N` would
+        const rlimit lim{static_cast<rlim_t>(nofile_limit_), static_cast<rlim_t>(nofile_limit_)};
+        setrlimit(RLIMIT_NOFILE, &lim);
+      }
       const std::string bench = (dir_.path() / "bench.json").string();
       execl((kBin + "sweepbenchd").c_str(), "sweepbenchd", "--bench", bench.c_str(), "--socket",
             socket_.c_str(), static_cast<char*>(nullptr));
@@ -235,6 +240,7 @@ class DaemonTest : public ::testing::Test {
   std::string socket_;
   pid_t pid_ = -1;
   int exit_code_ = -1;
+  int nofile_limit_ = 0;  // > 0: the daemon's RLIMIT_NOFILE (set before start_daemon())
 };
 
 }  // namespace sweepbench::testing::daemon_e2e
