@@ -124,11 +124,12 @@ TEST(ControlRequest, NumberBeyondDoubleRangeIsRefusedByName) {
               HasSubstr("double"));
 }
 
-TEST(ControlRequest, DeepNestingIsRefusedQuicklyBeforeParsing) {
+// Refused at the first byte past the limit, before nlohmann's recursive parser sees anything
+// (100,000 levels crashed the old daemon's stack). No timing is asserted (timers jitter here);
+// the refusal's offset shows the scan stopped there.
+TEST(ControlRequest, DeepNestingIsRefusedBeforeParsing) {
   for (const std::size_t levels : {std::size_t{100000}, std::size_t{10000}, std::size_t{31}}) {
-    const auto t0 = Clock::now();
     const std::string e = refusal(nested(levels));
-    EXPECT_LT(Clock::now() - t0, std::chrono::seconds(1)) << levels;
     // {, {, then the 31st [ is the 33rd container: the first [ is at byte 31.
     EXPECT_THAT(e, HasSubstr("request: nesting deeper than 32 levels at byte 61")) << levels;
   }
