@@ -50,7 +50,8 @@ function(sweepbench_layer_library name)
   endif()
 endfunction()
 
-# Layers (DESIGN.md): daemon -> drivers, dsp; sim -> drivers, dsp; drivers, dsp -> nothing of ours.
+# Layers (DESIGN.md): daemon -> drivers, dsp; sim -> drivers' wire layer (sweepbench_wire), dsp;
+# drivers, dsp -> nothing of ours.
 add_subdirectory(dsp)
 add_subdirectory(drivers)
 add_subdirectory(sim)

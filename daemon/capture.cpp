@@ -1,7 +1,6 @@
 #include "daemon/capture.h"
 
 #include <sys/resource.h>
-#include <time.h>
 
 #include <atomic>
 #include <chrono>
@@ -14,6 +13,7 @@
 #include "daemon/imu_timing.h"
 #include "drivers/gpio_estop_guard.h"
 #include "drivers/imu_can_driver.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/table_driver.h"
 
 namespace sweepbench::daemon {
@@ -27,11 +27,7 @@ double cpu_seconds(const timeval& tv) {
   return static_cast<double>(tv.tv_sec) + static_cast<double>(tv.tv_usec) * 1e-6;
 }
 
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
+using drivers::monotonic_ns;
 
 }  // namespace
 
@@ -119,7 +115,7 @@ CaptureResult run_capture(const BenchConfig& bench, const CaptureOptions& option
       recorder.event("table_abort", {{"reason", reason}});
     });
 
-  const std::string recorder_warning = drivers::apply_thread_spec(drivers::thread_spec("recorder"));
+  const std::string recorder_warning = drivers::apply_thread_spec(drivers::ThreadId::recorder);
   if (!recorder_warning.empty()) log(recorder_warning);
 
   // From here on, every exit path stops the table (the drivers' destructors do too).

@@ -20,6 +20,7 @@
 #include <thread>
 
 #include "daemon/run_controller.h"
+#include "drivers/threads.h"
 
 namespace sweepbench::daemon {
 
@@ -108,7 +109,11 @@ ControlSocket::~ControlSocket() {
 }
 
 void ControlSocket::start() {
-  thread_ = std::thread(&ControlSocket::serve, this);
+  thread_ = std::thread([this] {
+    // Normal scheduling: this only names the thread, so there is no warning to report.
+    (void)drivers::apply_thread_spec(drivers::ThreadId::control);
+    serve();
+  });
 }
 
 void ControlSocket::stop() {

@@ -134,14 +134,4 @@ TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
   return out;
 }
 
-void write_stream_csv(const std::string& path, const std::vector<double>& t_s,
-                      const std::vector<double>& value) {
-  std::FILE* f = std::fopen(path.c_str(), "w");
-  if (!f) throw InputError(path + ": cannot create file");
-  std::fputs("t_s,value\n", f);
-  for (std::size_t i = 0; i < t_s.size() && i < value.size(); ++i)
-    std::fprintf(f, "%.9f,%.10g\n", t_s[i], value[i]);
-  if (std::fclose(f) != 0) throw InputError(path + ": write failed");
-}
-
 }  // namespace sweepbench::daemon

@@ -1,5 +1,6 @@
 // The two-column stream CSV that `sweepbench analyze` reads and `simulate`/`capture` write
 // (DESIGN.md): header `t_s,value`, then one sample per line, time in seconds on a common clock.
+// The one writer is drivers/stream_csv.h (benchsim writes these files too).
 #pragma once
 
 #include <stdexcept>
@@ -26,9 +27,5 @@ struct TimedStream {
 // that is not a finite number, time that does not strictly increase, and fewer than
 // min_samples samples. Throws InputError.
 TimedStream read_stream_csv(const std::string& path, std::size_t min_samples = 16);
-
-// Writes `t_s,value` with full precision (time %.9f, value %.10g). Throws InputError on I/O.
-void write_stream_csv(const std::string& path, const std::vector<double>& t_s,
-                      const std::vector<double>& value);
 
 }  // namespace sweepbench::daemon

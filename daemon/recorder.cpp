@@ -1,12 +1,12 @@
 #include "daemon/recorder.h"
 
 #include "daemon/disk.h"
+#include "drivers/crc32.h"
+#include "drivers/monotonic_clock.h"
 
 #include <fcntl.h>
-#include <time.h>
 #include <unistd.h>
 
-#include <array>
 #include <bit>
 #include <cerrno>
 #include <cstring>
@@ -26,16 +26,8 @@ namespace {
 namespace fs = std::filesystem;
 constexpr char kFileMagic[8] = {'S', 'W', 'B', 'S', 'T', 'R', 'M', '1'};
 constexpr std::uint32_t kFormatVersion = 1;
-
-std::array<std::uint32_t, 256> make_crc_table() {
-  std::array<std::uint32_t, 256> t{};
-  for (std::uint32_t i = 0; i < 256; ++i) {
-    std::uint32_t c = i;
-    for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    t[i] = c;
-  }
-  return t;
-}
+using drivers::crc32_ieee;
+using drivers::monotonic_ns;
 
 template <typename T>
 void put(std::uint8_t* p, std::size_t offset, T v) {
@@ -46,12 +38,6 @@ T get(const std::uint8_t* p, std::size_t offset) {
   T v;
   std::memcpy(&v, p + offset, sizeof v);
   return v;
-}
-
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
 void write_all(int fd, const void* data, std::size_t size, const std::string& path) {
@@ -117,14 +103,6 @@ std::size_t record_bytes_of(RecordKind kind) {
 
 }  // namespace
 
-std::uint32_t crc32(const void* data, std::size_t size, std::uint32_t crc) noexcept {
-  static const std::array<std::uint32_t, 256> table = make_crc_table();
-  const auto* p = static_cast<const std::uint8_t*>(data);
-  crc = ~crc;
-  for (std::size_t i = 0; i < size; ++i) crc = table[(crc ^ p[i]) & 0xFF] ^ (crc >> 8);
-  return ~crc;
-}
-
 // ---- StreamWriter ----------------------------------------------------------------------------
 
 StreamWriter::StreamWriter(std::string path, std::uint32_t stream_id, RecordKind kind,
@@ -147,7 +125,7 @@ StreamWriter::StreamWriter(std::string path, std::uint32_t stream_id, RecordKind
   put(header, 20, static_cast<std::uint32_t>(record_bytes_));
   put(header, 24, static_cast<std::uint32_t>(block_records_));
   std::memcpy(header + 28, name.data(), name.size());
-  put(header, 60, crc32(header, 60));
+  put(header, 60, crc32_ieee(header, 60));
   write_all(fd_, header, sizeof header, path_);
   committed_bytes_ = sizeof header;
   block_.reserve(kBlockHeaderBytes + block_records_ * record_bytes_ + 4);
@@ -197,7 +175,7 @@ void StreamWriter::write_block() {
   put(block_.data(), 8, static_cast<std::uint32_t>(pending_));
   put(block_.data(), 12, std::uint32_t{0});
   put(block_.data(), 16, block_first_);
-  const std::uint32_t crc = crc32(block_.data(), block_.size());
+  const std::uint32_t crc = crc32_ieee(block_.data(), block_.size());
   const auto* c = reinterpret_cast<const std::uint8_t*>(&crc);
   block_.insert(block_.end(), c, c + 4);
   // One write per block: a crash cuts at most the block being written.
@@ -333,7 +311,7 @@ void read_stream(const std::string& path, RecordKind want, StreamFileReport& rep
   report.file_bytes = data.size();
   if (data.size() < kStreamHeaderBytes || std::memcmp(p, kFileMagic, 8) != 0)
     throw std::runtime_error(path + ": not a sweepbench stream file (bad magic)");
-  if (get<std::uint32_t>(p, 60) != crc32(p, 60))
+  if (get<std::uint32_t>(p, 60) != crc32_ieee(p, 60))
     throw std::runtime_error(path + ": stream file header CRC mismatch");
   if (get<std::uint32_t>(p, 8) != kFormatVersion)
     throw std::runtime_error(path + ": format version " + std::to_string(get<std::uint32_t>(p, 8)) +
@@ -376,7 +354,7 @@ void read_stream(const std::string& path, RecordKind want, StreamFileReport& rep
            std::to_string(block_bytes) + " bytes)");
       break;
     }
-    if (get<std::uint32_t>(b, block_bytes - 4) != crc32(b, block_bytes - 4)) {
+    if (get<std::uint32_t>(b, block_bytes - 4) != crc32_ieee(b, block_bytes - 4)) {
       stop("CRC mismatch");
       break;
     }

@@ -37,10 +37,6 @@ inline constexpr std::size_t kStreamHeaderBytes = 64;
 inline constexpr std::size_t kBlockHeaderBytes = 24;
 inline constexpr std::uint32_t kBlockMagic = 0x4B4C4253;  // "SBLK" little-endian
 
-// CRC-32 (IEEE 802.3, reflected 0xEDB88320, init and xorout 0xFFFFFFFF; "123456789" ->
-// 0xCBF43926), continuing from `crc` (0 to start).
-std::uint32_t crc32(const void* data, std::size_t size, std::uint32_t crc = 0) noexcept;
-
 // One stream file. Not thread-safe: one writer thread.
 class StreamWriter {
  public:

@@ -1,5 +1,6 @@
 #include "daemon/report.h"
 #include "daemon/disk.h"
+#include "drivers/crc32.h"
 
 #include <algorithm>
 #include <array>
@@ -174,15 +175,6 @@ std::string svg_panel(const Json& report, const char* key, const char* y_label,
 // ---- the scalogram picture: a PNG (8-bit RGB, stored deflate blocks: no compression library)
 // in a data: URI, inside an SVG with the axes and a colour bar.
 
-std::uint32_t crc32(const std::uint8_t* data, std::size_t n, std::uint32_t crc = 0) {
-  crc = ~crc;
-  for (std::size_t i = 0; i < n; ++i) {
-    crc ^= data[i];
-    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
-  }
-  return ~crc;
-}
-
 void put_u32_be(std::string& out, std::uint32_t v) {
   for (int shift = 24; shift >= 0; shift -= 8) out += static_cast<char>((v >> shift) & 0xFF);
 }
@@ -191,7 +183,8 @@ void png_chunk(std::string& out, const char* type, const std::string& data) {
   put_u32_be(out, static_cast<std::uint32_t>(data.size()));
   std::string body = std::string(type, 4) + data;
   out += body;
-  put_u32_be(out, crc32(reinterpret_cast<const std::uint8_t*>(body.data()), body.size()));
+  put_u32_be(out,
+             drivers::crc32_ieee(reinterpret_cast<const std::uint8_t*>(body.data()), body.size()));
 }
 
 // rgb: height rows of width * 3 bytes, top row first.

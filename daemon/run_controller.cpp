@@ -22,6 +22,7 @@
 #include "drivers/gpio_estop_guard.h"
 #include "drivers/imu_can_driver.h"
 #include "drivers/imu_serial_driver.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/table_driver.h"
 #include "dsp/bode_metrics.h"
 #include "dsp/clock_model.h"
@@ -35,11 +36,7 @@ using drivers::AngleSample;
 using drivers::RateSample;
 using Clock = std::chrono::steady_clock;
 
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
+using drivers::monotonic_ns;
 
 std::string utc_now(const char* format) {
   const std::time_t now = std::time(nullptr);
@@ -311,7 +308,7 @@ class LiveWorker {
 
  private:
   void loop() {
-    (void)drivers::apply_thread_spec(drivers::thread_spec("analysis"));
+    (void)drivers::apply_thread_spec(drivers::ThreadId::analysis);
     std::vector<RateSample> imu;
     std::vector<AngleSample> adc;
     while (true) {
@@ -694,7 +691,7 @@ void RunController::last_resort(const std::string& run_id, const std::string& ru
 
 void RunController::run_body(const TestConfig& test, const std::string& run_id,
                              const std::string& run_dir) {
-  const std::string thread_warning = drivers::apply_thread_spec(drivers::thread_spec("recorder"));
+  const std::string thread_warning = drivers::apply_thread_spec(drivers::ThreadId::recorder);
   const auto wall0 = Clock::now();
   const std::string started_utc = utc_now("%Y-%m-%dT%H:%M:%SZ");
   const std::string hash = config_hash(test.source);

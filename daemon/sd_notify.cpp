@@ -8,6 +8,8 @@
 #include <mutex>
 #include <thread>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::daemon {
 
 namespace {
@@ -28,7 +30,10 @@ class Sender {
     {
       std::lock_guard lock(mutex_);
       if (!thread_started_) {
-        std::thread([this] { run(); }).detach();
+        std::thread([this] {
+          (void)drivers::apply_thread_spec(drivers::ThreadId::sd_notify);  // names it only
+          run();
+        }).detach();
         thread_started_ = true;
       }
       if (queue_.size() >= kCapacity) {

@@ -1,4 +1,5 @@
-// What every driver is (CONVENTIONS.md: ros2_control lifecycle, PX4 counters, one thread table).
+// What every driver is (CONVENTIONS.md: ros2_control lifecycle, PX4 counters, one thread table:
+// drivers/threads.h).
 //
 // Lifecycle (documented states, one owner thread drives the transitions):
 //   unconfigured --configure()--> inactive --activate()--> active --deactivate()--> inactive
@@ -20,6 +21,8 @@
 #include <string_view>
 #include <utility>
 #include <vector>
+
+#include "drivers/threads.h"
 
 namespace sweepbench::drivers {
 
@@ -67,20 +70,9 @@ class Device {
 };
 
 // ---- threads ------------------------------------------------------------------------------
-// Every thread of the system is declared once, in drivers/threads.cpp (name, SCHED_FIFO
-// priority or 0 for normal scheduling, CPU or -1 for any).
-struct ThreadSpec {
-  const char* name;
-  int fifo_priority;
-  int cpu;
-};
-// Throws std::out_of_range for a name not in the table (a programming error).
-const ThreadSpec& thread_spec(std::string_view name);
-const std::vector<ThreadSpec>& thread_table();
-// Applies the spec to the calling thread: name, SCHED_FIFO priority, CPU affinity. Where the
-// process may not (no CAP_SYS_NICE, no such CPU) it keeps normal scheduling and returns a
-// warning naming what was not applied ("" when all was applied). Never fails the caller.
-std::string apply_thread_spec(const ThreadSpec& spec);
+// The thread table (ThreadId, ThreadSpec, apply_thread_spec) is drivers/threads.h, a pure header
+// that benchsim shares; included here because every driver starts a thread.
+
 // mlockall(MCL_CURRENT | MCL_FUTURE); "" or a warning.
 std::string lock_memory();
 

@@ -1,15 +1,8 @@
 #include "drivers/gpio_estop_guard.h"
 
-#include <time.h>
+#include "drivers/monotonic_clock.h"
 
 namespace sweepbench::drivers {
-namespace {
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-}  // namespace
 
 EstopGuard::EstopGuard(GpioLines& gpio, TableDriver& table) : table_(table) {
   gpio.set_estop_callback([this](const GpioEdge& edge) { on_edge(edge); });

@@ -19,7 +19,7 @@ namespace {
 std::string errno_text(int e) { return std::strerror(e); }
 
 void apply_gpio_thread_spec() {
-  const std::string warning = apply_thread_spec(thread_spec("gpio-events"));
+  const std::string warning = apply_thread_spec(ThreadId::gpio_events);
   if (!warning.empty()) std::fprintf(stderr, "sweepbench: %s\n", warning.c_str());
 }
 

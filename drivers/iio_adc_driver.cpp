@@ -13,17 +13,13 @@
 #include <stdexcept>
 #include <vector>
 
+#include "drivers/monotonic_clock.h"
+
 namespace sweepbench::drivers {
 
 namespace {
 
 namespace fs = std::filesystem;
-
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 // Reads a sysfs attribute (first line, trailing newline stripped); nullopt if it is absent.
 std::optional<std::string> read_attr(const std::string& path) {
@@ -65,9 +61,7 @@ IioAdcDriver::IioAdcDriver(std::string name, IioAdcOptions options)
       options_(std::move(options)),
       counters_({"scans", "overruns", "short_reads", "read_errors", "disconnects", "ring_overruns",
                  "timeouts"}),
-      ring_(options_.ring_capacity) {
-  (void)thread_spec("adc-iio");
-}
+      ring_(options_.ring_capacity) {}
 
 IioAdcDriver::~IioAdcDriver() {
   deactivate();
@@ -227,7 +221,7 @@ void IioAdcDriver::handle_scan(const std::uint8_t* scan, std::int64_t before, st
 }
 
 void IioAdcDriver::run() {
-  (void)apply_thread_spec(thread_spec("adc-iio"));
+  (void)apply_thread_spec(ThreadId::adc_iio);
   const std::size_t scan_bytes = layout_->scan_bytes();
   std::vector<std::uint8_t> buffer(std::max<std::size_t>(65536 / scan_bytes, 1) * scan_bytes);
   std::size_t held = 0;  // bytes of an incomplete scan kept from the previous read

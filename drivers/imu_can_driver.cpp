@@ -4,7 +4,7 @@ namespace sweepbench::drivers {
 
 ImuCanDriver::ImuCanDriver(std::string name, std::unique_ptr<CanTransport> transport,
                            CanImuLayout layout, ImuStreamOptions options)
-    : ImuStreamDriver(std::move(name), "imu-can", options,
+    : ImuStreamDriver(std::move(name), ThreadId::imu_can, options,
                       {"unknown_ids", "bad_dlc", "non_data_frames", "duplicate_frames",
                        "late_frames", "incomplete_samples", "counter_resets", "bad_packets"}),
       transport_(std::move(transport)),
@@ -49,9 +49,9 @@ IoStatus ImuCanDriver::read_available() {
   for (int i = 0; i < 256; ++i) {
     can_frame frame{};
     std::int64_t t_kernel_ns = -1;
-    const std::int64_t before = now_ns();
+    const std::int64_t before = monotonic_ns();
     const IoStatus io = transport_->receive(frame, t_kernel_ns);
-    const std::int64_t after = now_ns();
+    const std::int64_t after = monotonic_ns();
     if (io == IoStatus::would_block) break;
     if (io == IoStatus::bad_data) {
       counters_ref().add(kBadPackets);

@@ -52,7 +52,7 @@ speed_t termios_speed(int baud) {
 
 ImuSerialDriver::ImuSerialDriver(std::string name, SerialPortOptions port, ImuFrameLayout layout,
                                  ImuStreamOptions options)
-    : ImuStreamDriver(std::move(name), "imu-serial", options,
+    : ImuStreamDriver(std::move(name), ThreadId::imu_serial, options,
                       {"bad_crc", "bad_length", "garbage_bytes", "counter_resets"}),
       port_(std::move(port)),
       speed_(termios_speed(port_.baud)),
@@ -127,9 +127,9 @@ void ImuSerialDriver::publish_decoder_stats() {
 
 IoStatus ImuSerialDriver::read_available() {
   std::uint8_t buffer[4096];
-  const std::int64_t before = now_ns();
+  const std::int64_t before = monotonic_ns();
   const ssize_t n = ::read(fd_, buffer, sizeof buffer);
-  const std::int64_t after = now_ns();
+  const std::int64_t after = monotonic_ns();
   if (n == 0) return IoStatus::disconnected;  // EOF: the other end is gone
   if (n < 0) {
     if (errno == EAGAIN || errno == EINTR) return IoStatus::would_block;

@@ -11,17 +11,13 @@ namespace {
 constexpr int kPollMs = 50;  // bounds how long deactivate() waits for the thread
 }
 
-ImuStreamDriver::ImuStreamDriver(std::string name, const char* thread_name,
-                                 ImuStreamOptions options,
+ImuStreamDriver::ImuStreamDriver(std::string name, ThreadId thread_id, ImuStreamOptions options,
                                  std::vector<std::string> transport_counter_names)
     : name_(std::move(name)),
-      thread_name_(thread_name),
+      thread_id_(thread_id),
       options_(options),
       counters_(counter_names(std::move(transport_counter_names))),
-      ring_(options.ring_capacity) {
-  // Fail at construction, not in the hot path: a bad name is a programming error.
-  (void)thread_spec(thread_name_);
-}
+      ring_(options.ring_capacity) {}
 
 ImuStreamDriver::~ImuStreamDriver() {
   // Subclasses call deactivate() in their destructors (the virtual transport must still exist);
@@ -35,12 +31,6 @@ std::vector<std::string> ImuStreamDriver::counter_names(std::vector<std::string>
                                     "reconnects", "timeouts", "disconnects",  "read_errors"};
   names.insert(names.end(), transport.begin(), transport.end());
   return names;
-}
-
-std::int64_t ImuStreamDriver::now_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
 std::string ImuStreamDriver::thread_warning() const {
@@ -61,7 +51,7 @@ DeviceStatus ImuStreamDriver::activate() {
     return DeviceStatus::failure(name_ + ": activate in state " + to_string(state_.load()));
   stopping_ = false;
   link_status_ = IoStatus::ok;
-  last_frame_ns_ = now_ns();
+  last_frame_ns_ = monotonic_ns();
   thread_ = std::thread([this] { run(); });
   state_ = LifecycleState::active;
   return DeviceStatus::success();
@@ -103,7 +93,7 @@ bool ImuStreamDriver::reopen_with_backoff() {
     if (open_transport().ok) {
       reset_decoder();
       counters_.add(kReconnects);
-      last_frame_ns_ = now_ns();
+      last_frame_ns_ = monotonic_ns();
       return true;
     }
     wait_ms = std::min(wait_ms * 2, options_.reopen_max_ms);
@@ -113,7 +103,7 @@ bool ImuStreamDriver::reopen_with_backoff() {
 
 void ImuStreamDriver::run() {
   {
-    const std::string warning = apply_thread_spec(thread_spec(thread_name_));
+    const std::string warning = apply_thread_spec(thread_id_);
     std::lock_guard lock(warning_mutex_);
     thread_warning_ = warning;
   }
@@ -130,7 +120,7 @@ void ImuStreamDriver::run() {
     } else if (rc < 0 && errno != EINTR) {
       io = IoStatus::error;
     }
-    const std::int64_t now = now_ns();
+    const std::int64_t now = monotonic_ns();
     const std::int64_t stall_ns = std::int64_t{options_.stall_timeout_ms} * 1'000'000;
     if (io == IoStatus::ok) {
       // Recovered only once a frame came (bytes of garbage do not make a stream).

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "drivers/device.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/samples.h"
 #include "drivers/spsc_ring.h"
 
@@ -82,7 +83,7 @@ class ImuStreamDriver : public Device {
   std::string thread_warning() const;
 
  protected:
-  ImuStreamDriver(std::string name, const char* thread_name, ImuStreamOptions options,
+  ImuStreamDriver(std::string name, ThreadId thread_id, ImuStreamOptions options,
                   std::vector<std::string> transport_counter_names);
 
   // Opens the transport; on failure returns a message naming it. Called from configure() and
@@ -100,9 +101,8 @@ class ImuStreamDriver : public Device {
   void deliver(const RateSample& sample, std::uint32_t lost_before);
   // For read_available(): a transport frame arrived (keeps the stall watch quiet even when a
   // frame does not complete a sample).
-  void note_frame() { last_frame_ns_ = now_ns(); }
+  void note_frame() { last_frame_ns_ = monotonic_ns(); }
   Counters& counters_ref() { return counters_; }
-  static std::int64_t now_ns();
 
  private:
   static std::vector<std::string> counter_names(std::vector<std::string> transport_names);
@@ -111,7 +111,7 @@ class ImuStreamDriver : public Device {
   bool reopen_with_backoff();
 
   std::string name_;
-  const char* thread_name_;
+  ThreadId thread_id_;
   ImuStreamOptions options_;
   Counters counters_;
   SpscRing<RateSample> ring_;

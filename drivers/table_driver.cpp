@@ -1,7 +1,6 @@
 #include "drivers/table_driver.h"
 
 #include <modbus/modbus.h>
-#include <time.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -11,17 +10,12 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "drivers/monotonic_clock.h"
+
 namespace sweepbench::drivers {
 namespace {
 
 namespace tp = table_points;
-constexpr double kTwoPi = 6.283185307179586;
-
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 std::string number(double v) {
   char buf[32];
@@ -86,61 +80,6 @@ class TableDriver::IoLock {
   std::unique_lock<std::mutex> lock_;
   std::vector<TableIoEvent> events_;
 };
-
-MotionLimits MotionLimits::stricter(const MotionLimits& a, const MotionLimits& b) {
-  return {std::min(a.max_angle_deg, b.max_angle_deg), std::min(a.max_rate_dps, b.max_rate_dps),
-          std::min(a.max_accel_dps2, b.max_accel_dps2), std::min(a.f_max_hz, b.f_max_hz)};
-}
-
-SweepPeaks sweep_peaks(const SweepCommand& s) {
-  const double f_lo = std::min(s.f_start_hz, s.f_end_hz);
-  const double f_hi = std::max(s.f_start_hz, s.f_end_hz);
-  const double w_lo = kTwoPi * f_lo;
-  const double w_hi = kTwoPi * f_hi;
-  SweepPeaks p;
-  p.f_max_hz = f_hi;
-  if (s.amplitude_unit == AmplitudeUnitCode::deg) {
-    p.angle_deg = s.amplitude;
-    p.rate_dps = s.amplitude * w_hi;
-    p.accel_dps2 = s.amplitude * w_hi * w_hi;
-  } else {
-    p.angle_deg = s.amplitude / w_lo;
-    p.rate_dps = s.amplitude;
-    p.accel_dps2 = s.amplitude * w_hi;
-  }
-  return p;
-}
-
-std::string check_sweep(const SweepCommand& s, const MotionLimits& lim) {
-  const auto finite_positive = [](double v) { return std::isfinite(v) && v > 0; };
-  const auto finite_non_negative = [](double v) { return std::isfinite(v) && v >= 0; };
-  if (!finite_positive(s.f_start_hz)) return "f_start_hz " + number(s.f_start_hz) + " must be > 0";
-  if (!finite_positive(s.f_end_hz)) return "f_end_hz " + number(s.f_end_hz) + " must be > 0";
-  if (!finite_positive(s.duration_s)) return "duration_s " + number(s.duration_s) + " must be > 0";
-  if (!finite_positive(s.amplitude)) return "amplitude " + number(s.amplitude) + " must be > 0";
-  if (!finite_non_negative(s.preroll_s)) return "preroll_s " + number(s.preroll_s) + " must be >= 0";
-  if (!finite_non_negative(s.postroll_s))
-    return "postroll_s " + number(s.postroll_s) + " must be >= 0";
-  if (s.mode != SweepModeCode::logarithmic && s.mode != SweepModeCode::linear)
-    return "unknown sweep mode " + std::to_string(static_cast<int>(s.mode));
-  if (s.amplitude_unit != AmplitudeUnitCode::deg && s.amplitude_unit != AmplitudeUnitCode::dps)
-    return "unknown amplitude unit " + std::to_string(static_cast<int>(s.amplitude_unit));
-  const SweepPeaks p = sweep_peaks(s);
-  const double f_lo = std::min(s.f_start_hz, s.f_end_hz);
-  const bool deg = s.amplitude_unit == AmplitudeUnitCode::deg;
-  if (p.f_max_hz > lim.f_max_hz)
-    return "frequency " + number(p.f_max_hz) + " Hz exceeds f_max_hz " + number(lim.f_max_hz);
-  if (p.angle_deg > lim.max_angle_deg)
-    return "peak angle " + number(p.angle_deg) + " deg (at " + number(deg ? p.f_max_hz : f_lo) +
-           " Hz) exceeds max_angle_deg " + number(lim.max_angle_deg);
-  if (p.rate_dps > lim.max_rate_dps)
-    return "peak rate " + number(p.rate_dps) + " deg/s (at " + number(p.f_max_hz) +
-           " Hz) exceeds max_rate_dps " + number(lim.max_rate_dps);
-  if (p.accel_dps2 > lim.max_accel_dps2)
-    return "peak acceleration " + number(p.accel_dps2) + " deg/s^2 (at " + number(p.f_max_hz) +
-           " Hz) exceeds max_accel_dps2 " + number(lim.max_accel_dps2);
-  return "";
-}
 
 // ---- errors ----------------------------------------------------------------------------------
 
@@ -519,7 +458,7 @@ void TableDriver::publish(const TableSnapshot& s) {
 }
 
 void TableDriver::poll_loop() {
-  const std::string warning = apply_thread_spec(thread_spec("table-modbus"));
+  const std::string warning = apply_thread_spec(ThreadId::table_modbus);
   if (!warning.empty()) std::fprintf(stderr, "sweepbench: %s\n", warning.c_str());
   std::uint16_t last_heartbeat = 0;
   bool have_heartbeat = false;

@@ -42,13 +42,8 @@
 // the table stalls). A serial line has one master, so a second connection is not an option.
 //
 // Sweep limits (start_sweep refuses before writing anything): the effective limit of each
-// quantity is the stricter of the table's input registers and the bench config. For a sine
-// of amplitude A at frequency f (w = 2 pi f), swept over [f_min, f_max] (log or linear, the
-// law does not matter for the extremes, pre/post-roll dwell at the end frequencies):
-//   amplitude in deg:   angle = A,        rate = A w,   accel = A w^2   -> rate, accel at f_max
-//   amplitude in deg/s: angle = A / w,    rate = A,     accel = A w     -> angle at f_min,
-//                                                                          accel at f_max
-// and f_max must not exceed f_max_hz. (sweep_peaks() computes these.)
+// quantity is the stricter of the table's input registers and the bench config; the peaks and
+// the check are drivers/motion_limits.h (sweep_peaks, check_sweep).
 #pragma once
 
 #include <atomic>
@@ -64,23 +59,12 @@
 #include <vector>
 
 #include "drivers/device.h"
+#include "drivers/motion_limits.h"
 #include "drivers/register_map.h"
 
 typedef struct _modbus modbus_t;
 
 namespace sweepbench::drivers {
-
-inline constexpr double kNoLimit = std::numeric_limits<double>::infinity();
-
-// The four motion limits of a table; kNoLimit where a source says nothing.
-struct MotionLimits {
-  double max_angle_deg = kNoLimit;
-  double max_rate_dps = kNoLimit;
-  double max_accel_dps2 = kNoLimit;
-  double f_max_hz = kNoLimit;
-  // Per field, the smaller of the two.
-  static MotionLimits stricter(const MotionLimits& a, const MotionLimits& b);
-};
 
 struct TableDriverConfig {
   enum class Transport { tcp, rtu };
@@ -133,31 +117,6 @@ struct TableIoEvent {
 };
 // "exception", "timeout", "bad_data", "disconnect", "error", "connect_failed", "reconnect".
 const char* to_string(TableIoEvent::Kind kind) noexcept;
-
-// What start_sweep sends.
-struct SweepCommand {
-  SweepModeCode mode = SweepModeCode::logarithmic;
-  AmplitudeUnitCode amplitude_unit = AmplitudeUnitCode::deg;
-  double f_start_hz = 0;
-  double f_end_hz = 0;
-  double duration_s = 0;
-  double amplitude = 0;  // deg or deg/s per amplitude_unit
-  double preroll_s = 0;
-  double postroll_s = 0;
-};
-
-// Worst-case motion of a sweep (formulas in the header comment).
-struct SweepPeaks {
-  double angle_deg = 0;
-  double rate_dps = 0;
-  double accel_dps2 = 0;
-  double f_max_hz = 0;
-};
-SweepPeaks sweep_peaks(const SweepCommand& sweep);
-// "" when the sweep is within `limits`, else why not, naming the quantity, the value, the
-// frequency where it peaks and the limit, e.g. "peak rate 628.3 deg/s (at 10 Hz) exceeds
-// max_rate_dps 300". Also rejects non-finite or non-positive parameters.
-std::string check_sweep(const SweepCommand& sweep, const MotionLimits& limits);
 
 // The table as last read by the poll thread (or by read_status()).
 struct TableSnapshot {

@@ -10,8 +10,10 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/out}
 "$root/scripts/deps.sh"
-"$root/scripts/build.sh"
-bin=$root/build
+# Only the binaries this script runs (a fresh 2-core machine builds them in a fraction of the
+# time of the whole tree with its tests); scripts/test.sh builds everything.
+TARGETS="benchsim sweepbenchd sweepbench accuracy_report" "$root/scripts/build.sh"
+bin=${BUILD_DIR:-$root/build}
 mkdir -p "$out"
 
 echo "== 1. acceptance test on the simulated bench (sim/scenarios/acceptance-demo.json, config/tests/sim-short-x.json)"

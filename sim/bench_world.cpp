@@ -11,13 +11,7 @@
 
 namespace sweepbench::sim {
 
-std::int64_t monotonic_now_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-
-BenchWorld::BenchWorld() : epoch_ns_(monotonic_now_ns()) {}
+BenchWorld::BenchWorld() : epoch_ns_(drivers::monotonic_ns()) {}
 
 std::shared_ptr<const BenchWorld::Episodes> BenchWorld::snapshot() const {
   std::lock_guard<std::mutex> lock(mutex_);
@@ -91,7 +85,7 @@ double BenchWorld::stop_motion(double ramp_s) {
 }
 
 SteadyTicker::SteadyTicker(std::int64_t period_ns)
-    : period_ns_(period_ns), next_ns_(monotonic_now_ns() + period_ns) {}
+    : period_ns_(period_ns), next_ns_(drivers::monotonic_ns() + period_ns) {}
 
 void SteadyTicker::wait() {
   timespec ts{};
@@ -99,7 +93,7 @@ void SteadyTicker::wait() {
   ts.tv_nsec = static_cast<long>(next_ns_ % 1'000'000'000);
   while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
   }
-  const std::int64_t now = monotonic_now_ns();
+  const std::int64_t now = drivers::monotonic_ns();
   const std::int64_t late = now - next_ns_;
   ++lateness_.ticks;
   late_sum_ns_ += static_cast<double>(late);

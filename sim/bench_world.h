@@ -22,14 +22,13 @@
 #include <string>
 #include <vector>
 
+#include "drivers/monotonic_clock.h"
 #include "sim/scenario.h"
 #include "sim/table_model.h"
 
 namespace sweepbench::sim {
 
 inline constexpr double kControlLead_s = 0.02;
-
-std::int64_t monotonic_now_ns();
 
 class BenchWorld {
  public:
@@ -38,7 +37,7 @@ class BenchWorld {
   explicit BenchWorld(std::int64_t epoch_monotonic_ns) : epoch_ns_(epoch_monotonic_ns) {}
 
   std::int64_t epoch_ns() const { return epoch_ns_; }
-  double now_s() const { return to_world_s(monotonic_now_ns()); }
+  double now_s() const { return to_world_s(drivers::monotonic_ns()); }
   double to_world_s(std::int64_t monotonic_ns) const {
     return static_cast<double>(monotonic_ns - epoch_ns_) * 1e-9;
   }

@@ -1,15 +1,11 @@
 #include "sim/recording.h"
 
-#include <cerrno>
-#include <charconv>
 #include <cmath>
-#include <cstdio>
-#include <cstring>
 #include <fstream>
-#include <memory>
 #include <numbers>
 #include <stdexcept>
-#include <string_view>
+
+#include "drivers/stream_csv.h"
 
 namespace sweepbench::sim {
 namespace {
@@ -22,10 +18,6 @@ nlohmann::json points_json(const std::vector<TruthPoint>& pts) {
   for (const auto& p : pts)
     arr.push_back({{"f_hz", p.f_hz}, {"mag_db", p.mag_db}, {"phase_deg", p.phase_deg}});
   return arr;
-}
-
-[[noreturn]] void write_error(const std::filesystem::path& file, int err) {
-  throw std::runtime_error("recording: cannot write " + file.string() + ": " + std::strerror(err));
 }
 
 }  // namespace
@@ -119,35 +111,9 @@ nlohmann::json truth_to_json(const Truth& t) {
 }
 
 void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesystem::path& file) {
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(file.c_str(), "wb"), &std::fclose);
-  if (!f) write_error(file, errno);
-  // Formatting is the cost, not the I/O: std::to_chars with a precision formats exactly as
-  // printf's %.9f / %.9g in the C locale, several times faster.
-  std::vector<char> buf(1 << 16);
-  std::size_t used = 0;
-  auto flush = [&]() {
-    if (used && std::fwrite(buf.data(), 1, used, f.get()) != used) write_error(file, errno);
-    used = 0;
-  };
-  constexpr std::string_view kHeader = "t_s,value\n";
-  std::memcpy(buf.data(), kHeader.data(), kHeader.size());
-  used = kHeader.size();
-  for (const auto& s : samples) {
-    if (buf.size() - used < 128) flush();
-    char* p = buf.data() + used;
-    char* const end = buf.data() + buf.size();
-    auto r = std::to_chars(p, end, s.t_s, std::chars_format::fixed, 9);
-    if (r.ec != std::errc{} || r.ptr == end) write_error(file, EOVERFLOW);
-    *r.ptr++ = ',';
-    r = std::to_chars(r.ptr, end, s.value, std::chars_format::general, 9);
-    if (r.ec != std::errc{} || r.ptr == end) write_error(file, EOVERFLOW);
-    *r.ptr++ = '\n';
-    used = static_cast<std::size_t>(r.ptr - buf.data());
-  }
-  flush();
-  if (std::fflush(f.get()) != 0) write_error(file, errno);
-  std::FILE* raw = f.release();
-  if (std::fclose(raw) != 0) write_error(file, errno);
+  drivers::StreamCsvWriter out(file);
+  for (const auto& s : samples) out.append(s.t_s, s.value);
+  out.close();
 }
 
 void write_recording_csv(const Recording& rec, const std::filesystem::path& dir) {

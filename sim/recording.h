@@ -6,7 +6,8 @@
 //   response:  (IMU output stamp + imu latency_s + uniform[-jitter_s, +jitter_s], deg/s of the
 //               sensitive axis); outputs whose stamp lies in the window.
 // write_recording_csv() writes them in the format `sweepbench analyze` reads (DESIGN.md):
-//   reference.csv, response.csv: header "t_s,value", then "%.9f,%.9g" per sample;
+//   reference.csv, response.csv: header "t_s,value", then one line per sample, every double
+//   exact (drivers/stream_csv.h);
 //   truth.json (see truth_to_json).
 //
 // Truth. What the two files imply, i.e. what an exact analysis of them must report:
@@ -99,8 +100,8 @@ Recording simulate_recording(const Scenario& scenario);
 // Callers may add fields (e.g. a bandwidth) before writing.
 nlohmann::json truth_to_json(const Truth& truth);
 
-// Writes "t_s,value" then one "%.9f,%.9g" line per sample. Throws std::runtime_error naming
-// the file if it cannot be written.
+// Writes the samples as a stream CSV (drivers::StreamCsvWriter). Throws std::runtime_error
+// naming the file if it cannot be written.
 void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesystem::path& file);
 // Creates `dir` if needed and writes reference.csv, response.csv and truth.json (plus the
 // scenario's name in truth.json's "scenario").

@@ -179,8 +179,9 @@ void read_table(const json& v, const std::string& path, TableSpec& t) {
   read_object(
       v, path,
       {number_field("amplitude", t.motion.amplitude, NumberRange::positive()),
-       choice_field<AmplitudeUnit>("amplitude_unit", t.motion.amplitude_unit,
-                                   {{"deg", AmplitudeUnit::deg}, {"deg/s", AmplitudeUnit::dps}}),
+       choice_field<drivers::AmplitudeUnitCode>(
+           "amplitude_unit", t.motion.amplitude_unit,
+           {{"deg", drivers::AmplitudeUnitCode::deg}, {"deg/s", drivers::AmplitudeUnitCode::dps}}),
        number_field("ramp_s", t.motion.ramp_s, NumberRange::positive()),
        number_field("servo_bandwidth_hz", t.motion.servo_bandwidth_hz, NumberRange::non_negative()),
        number_field("feedback_noise_deg", t.feedback_noise_deg, NumberRange::non_negative()),
@@ -269,7 +270,7 @@ void check_consistency(const Scenario& sc) {
   if (sc.table.motion.ramp_s > 0.5 * total_s)
     fail_at("table.ramp_s", "must be <= half the motion's duration (" + fmt(0.5 * total_s) + " s)");
   const TableMotion motion = sc.table_motion();
-  const MotionPeaks peaks = motion.nominal_peaks();
+  const drivers::SweepPeaks peaks = motion.nominal_peaks();
   const TableLimits& lim = sc.table.limits;
   auto limit = [](double need, double have, const char* key, const char* unit) {
     if (need > have)

@@ -10,6 +10,8 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::sim {
 namespace {
 constexpr std::size_t kMaxPendingBytes = 1 << 20;
@@ -35,7 +37,12 @@ SimGpio::~SimGpio() {
   unlink(path_.c_str());
 }
 
-void SimGpio::start() { thread_ = std::thread([this] { run(); }); }
+void SimGpio::start() {
+  thread_ = std::thread([this] {
+    (void)drivers::apply_thread_spec(drivers::ThreadId::sim_gpio);
+    run();
+  });
+}
 
 void SimGpio::stop() {
   stopping_ = true;
@@ -64,7 +71,7 @@ std::string SimGpio::handle_request(const std::string& line) {
     const std::string cmd = req.at("cmd").get<std::string>();
     const std::string name = req.at("line").get<std::string>();
     if (cmd == "press" && name == "estop") {
-      press_estop(monotonic_now_ns());
+      press_estop(drivers::monotonic_ns());
       return {};
     }
     if (name != "table_enable") throw std::invalid_argument("no output line '" + name + "'");

@@ -13,6 +13,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::sim {
 namespace {
 namespace fs = std::filesystem;
@@ -71,7 +73,12 @@ SimIioDevice::~SimIioDevice() {
   unlink(device_path_.c_str());
 }
 
-void SimIioDevice::start() { thread_ = std::thread([this] { run(); }); }
+void SimIioDevice::start() {
+  thread_ = std::thread([this] {
+    (void)drivers::apply_thread_spec(drivers::ThreadId::sim_iio);
+    run();
+  });
+}
 
 void SimIioDevice::stop() {
   stopping_ = true;

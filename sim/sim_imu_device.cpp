@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::sim {
 
 SimImuDevice::SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSerial* serial,
@@ -18,7 +20,12 @@ SimImuDevice::SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSe
 
 SimImuDevice::~SimImuDevice() { stop(); }
 
-void SimImuDevice::start() { thread_ = std::thread([this] { run(); }); }
+void SimImuDevice::start() {
+  thread_ = std::thread([this] {
+    (void)drivers::apply_thread_spec(drivers::ThreadId::sim_imu);
+    run();
+  });
+}
 
 void SimImuDevice::stop() {
   stopping_ = true;

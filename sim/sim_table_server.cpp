@@ -17,6 +17,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::sim {
 namespace {
 
@@ -115,7 +117,12 @@ SimTableServer::~SimTableServer() {
   if (mapping_ != nullptr) modbus_mapping_free(mapping_);
 }
 
-void SimTableServer::start() { thread_ = std::thread([this] { run(); }); }
+void SimTableServer::start() {
+  thread_ = std::thread([this] {
+    (void)drivers::apply_thread_spec(drivers::ThreadId::sim_table);
+    run();
+  });
+}
 
 void SimTableServer::stop() {
   stopping_ = true;
@@ -172,11 +179,12 @@ void SimTableServer::start_sweep(double t_s) {
                                   : dsp::SweepLaw::linear(f0, f1, duration, pre, post);
     TableMotionSpec spec = scenario_.table.motion;
     spec.amplitude = amplitude;
-    spec.amplitude_unit = unit == 0 ? AmplitudeUnit::deg : AmplitudeUnit::dps;
+    spec.amplitude_unit =
+        unit == 0 ? drivers::AmplitudeUnitCode::deg : drivers::AmplitudeUnitCode::dps;
     // The fade must fit the commanded motion; a short command gets a shorter fade.
     spec.ramp_s = std::min(spec.ramp_s, 0.25 * law.total_duration_s());
     TableMotion motion(law, spec);
-    const MotionPeaks peaks = motion.nominal_peaks();
+    const drivers::SweepPeaks peaks = motion.nominal_peaks();
     TableFault limit = TableFault::none;
     if (peaks.angle_deg > lim.max_angle_deg) limit = TableFault::amplitude_limit;
     else if (peaks.rate_dps > lim.max_rate_dps) limit = TableFault::rate_limit;
@@ -308,7 +316,7 @@ void SimTableServer::run() {
   const ModbusFaults& mf = devices_.faults.modbus;
   std::uint8_t query[MODBUS_TCP_MAX_ADU_LENGTH];
   const int command_addr = map_.at(tp::command).address;
-  std::int64_t next_refresh_ns = monotonic_now_ns();
+  std::int64_t next_refresh_ns = drivers::monotonic_ns();
   std::int64_t refreshes = 0;
   double late_sum_ns = 0;
 
@@ -366,7 +374,7 @@ void SimTableServer::run() {
                                    ? mf.stall_s
                                    : mapping_->tab_registers[kMagicStallMsRegister] * 1e-3;
         deferred[fd] = Deferred{ctx, std::vector<std::uint8_t>(query, query + rc), rc,
-                                monotonic_now_ns() + static_cast<std::int64_t>(stall_s * 1e9)};
+                                drivers::monotonic_ns() + static_cast<std::int64_t>(stall_s * 1e9)};
         break;
       }
       case Pending::drop:
@@ -380,7 +388,7 @@ void SimTableServer::run() {
   };
 
   while (!stopping_) {
-    std::int64_t now_ns = monotonic_now_ns();
+    std::int64_t now_ns = drivers::monotonic_ns();
     if (now_ns >= next_refresh_ns) {
       const std::int64_t late = now_ns - next_refresh_ns;
       ++refreshes;

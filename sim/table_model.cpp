@@ -82,7 +82,7 @@ TableMotion::State TableMotion::state(double t_s) const {
 
   // Amplitude factor c(f) and dc/df.
   const double a = spec_.amplitude;
-  const bool in_dps = spec_.amplitude_unit == AmplitudeUnit::dps;
+  const bool in_dps = spec_.amplitude_unit == drivers::AmplitudeUnitCode::dps;
   const double c = in_dps ? a / (kTwoPi * f) : a;
   const double dc = in_dps ? -a / (kTwoPi * f * f) : 0.0;
 
@@ -106,22 +106,9 @@ AnalyticSignal TableMotion::angle_signal() const {
   return {[self = *this](double t) { return self.state(t).angle_deg; }, breakpoints_s_, 0.0};
 }
 
-MotionPeaks TableMotion::nominal_peaks() const {
-  const double a = spec_.amplitude;
-  const double w_max = kTwoPi * sweep_.f_max_hz();
-  const double w_min = kTwoPi * sweep_.f_min_hz();
-  MotionPeaks p;
-  p.f_max_hz = sweep_.f_max_hz();
-  if (spec_.amplitude_unit == AmplitudeUnit::dps) {
-    p.angle_deg = a / w_min;
-    p.rate_dps = a;
-    p.accel_dps2 = a * w_max;
-  } else {
-    p.angle_deg = a;
-    p.rate_dps = a * w_max;
-    p.accel_dps2 = a * w_max * w_max;
-  }
-  return p;
+drivers::SweepPeaks TableMotion::nominal_peaks() const {
+  return drivers::sweep_peaks(spec_.amplitude_unit, spec_.amplitude, sweep_.f_min_hz(),
+                              sweep_.f_max_hz());
 }
 
 }  // namespace sweepbench::sim

@@ -27,28 +27,19 @@
 #include <complex>
 #include <vector>
 
+#include "drivers/motion_limits.h"
 #include "dsp/sweep_law.h"
 #include "sim/channel_model.h"
 
 namespace sweepbench::sim {
 
-enum class AmplitudeUnit { deg, dps };
-
 struct TableMotionSpec {
   double amplitude = 10.0;  // deg or deg/s, per amplitude_unit; > 0
-  AmplitudeUnit amplitude_unit = AmplitudeUnit::dps;
+  drivers::AmplitudeUnitCode amplitude_unit = drivers::AmplitudeUnitCode::dps;
   // Raised-cosine fade in and out, s; > 0 (a table never steps) and <= half the motion.
   double ramp_s = 1.0;
   // First-order tracking bandwidth of the table's servo, Hz; 0 = perfect tracking.
   double servo_bandwidth_hz = 0.0;
-};
-
-// Upper bounds of the commanded motion (servo attenuation ignored), for limit checks.
-struct MotionPeaks {
-  double angle_deg = 0.0;
-  double rate_dps = 0.0;
-  double accel_dps2 = 0.0;
-  double f_max_hz = 0.0;
 };
 
 class TableMotion {
@@ -76,7 +67,9 @@ class TableMotion {
   AnalyticSignal rate_signal() const;
   AnalyticSignal angle_signal() const;
 
-  MotionPeaks nominal_peaks() const;
+  // Upper bounds of the commanded motion (servo attenuation ignored), for limit checks: the
+  // same drivers::sweep_peaks the table driver checks a sweep command with.
+  drivers::SweepPeaks nominal_peaks() const;
   double start_s() const { return 0.0; }
   double end_s() const { return end_s_; }
   const dsp::SweepLaw& sweep() const { return sweep_; }

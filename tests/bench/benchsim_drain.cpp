@@ -18,7 +18,6 @@
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <termios.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <cstdint>
@@ -32,15 +31,10 @@
 
 #include "drivers/iio_scan.h"
 #include "drivers/imu_frame_codec.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/register_map.h"
 
 namespace {
-
-std::int64_t now_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 std::string read_attr(const std::string& dir, const std::string& rel) {
   std::ifstream in(dir + "/" + rel);
@@ -161,9 +155,10 @@ int main(int argc, char** argv) {
   std::optional<std::uint16_t> pty_prev;
   std::optional<std::uint16_t> can_prev[3];
   std::optional<std::int64_t> iio_prev;
-  const std::int64_t end = now_ns() + static_cast<std::int64_t>(seconds * 1e9);
+  const std::int64_t end =
+      sweepbench::drivers::monotonic_ns() + static_cast<std::int64_t>(seconds * 1e9);
   std::uint8_t buf[16384];
-  while (now_ns() < end) {
+  while (sweepbench::drivers::monotonic_ns() < end) {
     pollfd p[3] = {{pty, POLLIN, 0}, {can, POLLIN, 0}, {iio, POLLIN, 0}};
     if (poll(p, 3, 50) <= 0) continue;
     if (pty >= 0 && (p[0].revents & POLLIN)) {

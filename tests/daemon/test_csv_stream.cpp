@@ -1,4 +1,5 @@
 #include "daemon/csv_stream.h"
+#include "drivers/stream_csv.h"
 
 #include <gtest/gtest.h>
 
@@ -69,17 +70,21 @@ TEST(CsvStream, BadInputNamesFileAndLine) {
   ExpectError(Write("blank.csv", "t_s,value\n" + Body(5) + "\n" + "1,1\n"), ":7: blank line inside the data");
 }
 
-TEST(CsvStream, WriterRoundTripsFullPrecision) {
+TEST(CsvStream, WriterRoundTripsEveryDoubleExactly) {
   const fs::path p = fs::temp_directory_path() / "sweepbench-csv-roundtrip.csv";
   std::vector<double> t, v;
   for (int i = 0; i < 100; ++i) {
-    t.push_back(1e6 + i * 0.0025);  // large times keep their microseconds
+    t.push_back(1e6 + i * 0.0025);  // large times keep their last bit
     v.push_back(std::sin(i) * 1e-5);
   }
-  sweepbench::daemon::write_stream_csv(p.string(), t, v);
+  sweepbench::drivers::StreamCsvWriter out(p);
+  for (int i = 0; i < 100; ++i) out.append(t[i], v[i]);
+  out.close();
   const auto s = read_stream_csv(p.string());
+  ASSERT_EQ(s.t_s.size(), t.size());
   for (int i = 0; i < 100; ++i) {
-    EXPECT_NEAR(s.t_s[i], t[i], 1e-9);
-    EXPECT_NEAR(s.value[i], v[i], 1e-15);
+    EXPECT_EQ(s.t_s[i], t[i]) << i;
+    EXPECT_EQ(s.value[i], v[i]) << i;
   }
+  fs::remove(p);
 }

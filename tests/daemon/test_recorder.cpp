@@ -32,11 +32,6 @@ std::vector<Recorder::StreamInfo> streams() {
   return {{"imu", RecordKind::rate, {{"sensitive_axis", "x"}}}, {"adc", RecordKind::angle, {}}};
 }
 
-TEST(Crc32, MatchesTheStandardCheckValue) {
-  EXPECT_EQ(crc32("123456789", 9), 0xCBF43926u);
-  EXPECT_EQ(crc32("6789", 4, crc32("12345", 5)), 0xCBF43926u);  // continues across calls
-}
-
 TEST(Recorder, RoundTripsEveryFieldThroughCheckedBlocks) {
   ScratchDir dir;
   const std::string run = (dir.path() / "run").string();

@@ -18,6 +18,7 @@
 #include <sstream>
 
 #include "daemon/report.h"
+#include "drivers/crc32.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
 
@@ -193,12 +194,7 @@ std::string Base64Decode(const std::string& in) {
 }
 
 std::uint32_t Crc32(const std::string& s) {
-  std::uint32_t crc = 0xFFFFFFFFu;
-  for (unsigned char c : s) {
-    crc ^= c;
-    for (int k = 0; k < 8; ++k) crc = crc & 1u ? (crc >> 1) ^ 0xEDB88320u : crc >> 1;
-  }
-  return ~crc;
+  return sweepbench::drivers::crc32_ieee(reinterpret_cast<const std::uint8_t*>(s.data()), s.size());
 }
 
 std::uint32_t BigEndian32(const std::string& s, std::size_t at) {

@@ -6,7 +6,6 @@
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/un.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -18,6 +17,7 @@
 #include <vector>
 
 #include "drivers/gpio_estop_guard.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/table_driver.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
@@ -30,12 +30,6 @@ using sim::testing::LiveBenchsim;
 using sim::testing::ModbusClient;
 using sim::testing::ScratchDir;
 namespace tp = table_points;
-
-std::int64_t monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 std::string gpio_scenario(bool strobe) {
   nlohmann::json s = sim::testing::short_scenario();

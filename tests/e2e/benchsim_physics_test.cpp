@@ -36,6 +36,7 @@
 
 #include "drivers/iio_scan.h"
 #include "drivers/imu_frame_codec.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/register_map.h"
 #include "dsp/bode_metrics.h"
 #include "sim/imu_model.h"
@@ -57,12 +58,6 @@ constexpr double kPhaseBound_deg = 0.1;
 
 const std::string kScenario =
     std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/physics-short.json";
-
-std::int64_t now_monotonic_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 std::string read_attr(const std::string& dir, const std::string& rel) {
   std::ifstream in(dir + "/" + rel);
@@ -113,7 +108,7 @@ class PtyReader {
         read_error_ = r < 0 ? errno : 0;
         break;
       }
-      const std::int64_t t = now_monotonic_ns();
+      const std::int64_t t = drivers::monotonic_ns();
       bytes.insert(bytes.end(), buf, buf + r);
       std::size_t i = 0;
       while (i + 20 <= bytes.size()) {

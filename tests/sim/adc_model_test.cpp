@@ -13,7 +13,7 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
 TableMotion test_motion() {
   return TableMotion(dsp::SweepLaw::logarithmic(1.0, 180.0, 8.0, 1.0, 0.5),
-                     {10.0, AmplitudeUnit::dps, 0.5, 0.0});
+                     {10.0, drivers::AmplitudeUnitCode::dps, 0.5, 0.0});
 }
 
 std::vector<ReferenceSample> run(ReferenceSensor& s, double t_end) {

@@ -22,6 +22,7 @@
 #include "drivers/can_codec.h"
 #include "drivers/iio_scan.h"
 #include "drivers/imu_frame_codec.h"
+#include "drivers/monotonic_clock.h"
 #include "drivers/register_map.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
@@ -427,9 +428,7 @@ TEST(BenchsimIio, DirectoryDescribesTheAdcAndTheFifoStreamsTimestampedScans) {
   ASSERT_GT(c.t_ns.size(), 500u);
   for (std::size_t i = 1; i < c.t_ns.size(); ++i)
     ASSERT_EQ(c.t_ns[i] - c.t_ns[i - 1], 500'000) << "2 kHz, no gaps, at scan " << i;
-  timespec now{};
-  clock_gettime(CLOCK_MONOTONIC, &now);
-  const std::int64_t now_ns = now.tv_sec * 1'000'000'000LL + now.tv_nsec;
+  const std::int64_t now_ns = drivers::monotonic_ns();
   EXPECT_LT(c.t_ns.back(), now_ns);
   EXPECT_GT(c.t_ns.back(), now_ns - 5'000'000'000LL) << "CLOCK_MONOTONIC timestamps";
 }

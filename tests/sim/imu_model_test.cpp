@@ -217,7 +217,7 @@ TEST(ImuSimulator, DrivenByTheTableTheSweepIsExactToo) {
   // is the truth times the table's actual rate phasor.
   const double f = 123.0;
   const TableMotion m(dsp::SweepLaw::logarithmic(f, f, 3.0),
-                      {10.0, AmplitudeUnit::dps, 0.5, 200.0});
+                      {10.0, drivers::AmplitudeUnitCode::dps, 0.5, 200.0});
   ImuSpec spec;
   ImuSimulator imu(spec, m.rate_signal(), 1);
   const std::complex<double> h = imu.truth_response(f) * m.servo_response(f);

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <ctime>
@@ -119,7 +120,7 @@ TEST(Recording, CsvAndTruthJsonHaveTheAnalyzeFormat) {
   const fs::path dir = fs::temp_directory_path() / "sweepbench_recording_test";
   fs::remove_all(dir);
   write_recording_csv(rec, dir);
-  const std::regex line_re(R"(^-?[0-9]+\.[0-9]{9},[-+0-9.eE]+$)");
+  const std::regex line_re(R"(^[-+0-9.eE]+,[-+0-9.eE]+$)");
   for (const auto& [name, samples] :
        {std::pair{"reference.csv", &rec.reference}, std::pair{"response.csv", &rec.response}}) {
     std::ifstream in(dir / name);
@@ -133,8 +134,8 @@ TEST(Recording, CsvAndTruthJsonHaveTheAnalyzeFormat) {
       const double t = std::stod(line.substr(0, comma));
       const double v = std::stod(line.substr(comma + 1));
       ASSERT_LT(n, samples->size());
-      EXPECT_NEAR(t, (*samples)[n].t_s, 0.5e-9 + 1e-15);
-      EXPECT_NEAR(v, (*samples)[n].value, 1e-8 * std::abs((*samples)[n].value) + 1e-300);
+      EXPECT_EQ(t, (*samples)[n].t_s);  // shortest round-trip form: exact
+      EXPECT_EQ(v, (*samples)[n].value);
       ++n;
     }
     EXPECT_EQ(n, samples->size()) << name;
@@ -154,8 +155,8 @@ TEST(Recording, CsvAndTruthJsonHaveTheAnalyzeFormat) {
   fs::remove_all(dir);
 }
 
-TEST(Recording, CsvLinesAreExactlyPrintfFormatted) {
-  // The writer's fast formatting must equal "%.9f,%.9g" byte for byte.
+TEST(Recording, CsvLinesReadBackToTheSameDoubles) {
+  // Shortest round-trip form (drivers/stream_csv.h): every line parses back bit for bit.
   std::vector<TimedValue> samples = {{0.0, 0.0},
                                      {0.0005, -0.0},
                                      {1e-10, 1e-300},
@@ -174,10 +175,17 @@ TEST(Recording, CsvLinesAreExactlyPrintfFormatted) {
   ASSERT_TRUE(std::getline(in, line));
   EXPECT_EQ(line, "t_s,value");
   for (const auto& s : samples) {
-    char expect[128];
-    std::snprintf(expect, sizeof expect, "%.9f,%.9g", s.t_s, s.value);
     ASSERT_TRUE(std::getline(in, line));
-    ASSERT_EQ(line, expect);
+    const std::size_t comma = line.find(',');
+    ASSERT_NE(comma, std::string::npos) << line;
+    double t_s = 0.0, value = 0.0;
+    const auto rt = std::from_chars(line.data(), line.data() + comma, t_s);
+    const auto rv = std::from_chars(line.data() + comma + 1, line.data() + line.size(), value);
+    ASSERT_TRUE(rt.ec == std::errc{} && rt.ptr == line.data() + comma) << line;
+    ASSERT_TRUE(rv.ec == std::errc{} && rv.ptr == line.data() + line.size()) << line;
+    ASSERT_EQ(t_s, s.t_s) << line;
+    ASSERT_EQ(value, s.value) << line;
+    ASSERT_EQ(std::signbit(value), std::signbit(s.value)) << line;  // -0.0 stays -0.0
   }
   EXPECT_FALSE(std::getline(in, line));
   fs::remove(file);

@@ -51,7 +51,7 @@ TEST(Scenario, PaperScenarioIsThePapersCase) {
   EXPECT_EQ(sc.sweep.f_end_hz(), 180.0);
   EXPECT_EQ(sc.sweep.sweep_end_s() - sc.sweep.sweep_start_s(), 240.0);
   EXPECT_EQ(sc.table.motion.amplitude, 10.0);
-  EXPECT_EQ(sc.table.motion.amplitude_unit, AmplitudeUnit::dps);
+  EXPECT_EQ(sc.table.motion.amplitude_unit, drivers::AmplitudeUnitCode::dps);
   EXPECT_EQ(sc.reference.quantity, ReferenceQuantity::rate);
   EXPECT_EQ(sc.reference.rate_hz, 2000.0);
   EXPECT_EQ(sc.reference.noise_rms, 2e-4);

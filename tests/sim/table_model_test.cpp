@@ -51,13 +51,13 @@ TEST(TableMotion, RateIsTheExactDerivativeOfAngleInDegPerSecondUnit) {
   const SweepLaw law(
       {{SweepKind::logarithmic, 1.0, 40.0, 20.0}, {SweepKind::linear, 40.0, 180.0, 10.0}}, 2.0,
       1.0);
-  const TableMotion m(law, {10.0, AmplitudeUnit::dps, 1.0, 150.0});
+  const TableMotion m(law, {10.0, drivers::AmplitudeUnitCode::dps, 1.0, 150.0});
   EXPECT_LT(worst_derivative_error(m, 10.0), 1e-8);
 }
 
 TEST(TableMotion, RateIsTheExactDerivativeOfAngleInDegUnit) {
   const SweepLaw law = SweepLaw::logarithmic(1.0, 180.0, 30.0, 2.0, 1.0);
-  const TableMotion m(law, {0.05, AmplitudeUnit::deg, 1.0, 300.0});
+  const TableMotion m(law, {0.05, drivers::AmplitudeUnitCode::deg, 1.0, 300.0});
   EXPECT_LT(worst_derivative_error(m, 0.05 * kTwoPi * 180.0), 1e-8);
 }
 
@@ -65,7 +65,8 @@ TEST(TableMotion, ToneHasTheCommandedAmplitudeTimesTheServoResponse) {
   // A constant-frequency "sweep" after the ramp: rate = A g sin(phi + theta) exactly.
   const double f = 37.0;
   const double fb = 100.0;
-  const TableMotion m(SweepLaw::logarithmic(f, f, 5.0), {10.0, AmplitudeUnit::dps, 0.5, fb});
+  const TableMotion m(SweepLaw::logarithmic(f, f, 5.0),
+                      {10.0, drivers::AmplitudeUnitCode::dps, 0.5, fb});
   const std::complex<double> g = m.servo_response(f);
   EXPECT_NEAR(std::abs(g), 1.0 / std::sqrt(1.0 + (f / fb) * (f / fb)), 1e-15);
   for (double t = 1.0; t < 4.0; t += 0.0123) {
@@ -73,7 +74,8 @@ TEST(TableMotion, ToneHasTheCommandedAmplitudeTimesTheServoResponse) {
     EXPECT_NEAR(m.rate_dps(t), 10.0 * std::abs(g) * std::sin(psi), 1e-11);
     EXPECT_NEAR(m.angle_deg(t), -10.0 * std::abs(g) / (kTwoPi * f) * std::cos(psi), 1e-13);
   }
-  const TableMotion d(SweepLaw::logarithmic(f, f, 5.0), {2.0, AmplitudeUnit::deg, 0.5, 0.0});
+  const TableMotion d(SweepLaw::logarithmic(f, f, 5.0),
+                      {2.0, drivers::AmplitudeUnitCode::deg, 0.5, 0.0});
   for (double t = 1.0; t < 4.0; t += 0.0123) {
     EXPECT_NEAR(d.angle_deg(t), 2.0 * std::sin(kTwoPi * f * t), 1e-12);
     EXPECT_NEAR(d.rate_dps(t), 2.0 * kTwoPi * f * std::cos(kTwoPi * f * t), 1e-9);
@@ -82,7 +84,7 @@ TEST(TableMotion, ToneHasTheCommandedAmplitudeTimesTheServoResponse) {
 
 TEST(TableMotion, AtRestOutsideTheMotionAndContinuousAtItsEnds) {
   const TableMotion m(SweepLaw::logarithmic(1.0, 180.0, 10.0, 1.0, 1.0),
-                      {10.0, AmplitudeUnit::dps, 0.5, 0.0});
+                      {10.0, drivers::AmplitudeUnitCode::dps, 0.5, 0.0});
   EXPECT_EQ(m.end_s(), 12.0);
   for (double t : {-1.0, -1e-9, 0.0, 12.0, 12.5, 100.0}) {
     EXPECT_EQ(m.angle_deg(t), 0.0);
@@ -97,15 +99,20 @@ TEST(TableMotion, AtRestOutsideTheMotionAndContinuousAtItsEnds) {
 
 TEST(TableMotion, NominalPeaksAndValidation) {
   const SweepLaw law = SweepLaw::logarithmic(1.0, 180.0, 10.0, 1.0, 1.0);
-  const MotionPeaks p = TableMotion(law, {10.0, AmplitudeUnit::dps, 0.5, 0.0}).nominal_peaks();
+  const drivers::SweepPeaks p =
+      TableMotion(law, {10.0, drivers::AmplitudeUnitCode::dps, 0.5, 0.0}).nominal_peaks();
   EXPECT_NEAR(p.angle_deg, 10.0 / kTwoPi, 1e-12);
   EXPECT_NEAR(p.accel_dps2, 10.0 * kTwoPi * 180.0, 1e-9);
   EXPECT_EQ(p.rate_dps, 10.0);
   EXPECT_EQ(p.f_max_hz, 180.0);
-  EXPECT_THROW(TableMotion(law, {0.0, AmplitudeUnit::dps, 0.5, 0.0}), std::invalid_argument);
-  EXPECT_THROW(TableMotion(law, {1.0, AmplitudeUnit::dps, 0.0, 0.0}), std::invalid_argument);
-  EXPECT_THROW(TableMotion(law, {1.0, AmplitudeUnit::dps, 7.0, 0.0}), std::invalid_argument);
-  EXPECT_THROW(TableMotion(law, {1.0, AmplitudeUnit::dps, 0.5, -1.0}), std::invalid_argument);
+  EXPECT_THROW(TableMotion(law, {0.0, drivers::AmplitudeUnitCode::dps, 0.5, 0.0}),
+               std::invalid_argument);
+  EXPECT_THROW(TableMotion(law, {1.0, drivers::AmplitudeUnitCode::dps, 0.0, 0.0}),
+               std::invalid_argument);
+  EXPECT_THROW(TableMotion(law, {1.0, drivers::AmplitudeUnitCode::dps, 7.0, 0.0}),
+               std::invalid_argument);
+  EXPECT_THROW(TableMotion(law, {1.0, drivers::AmplitudeUnitCode::dps, 0.5, -1.0}),
+               std::invalid_argument);
 }
 
 }  // namespace
