@@ -757,6 +757,19 @@ std::string report_json_text(const Json& report) {
   return out + "\n";
 }
 
+void write_short_report(const std::string& run_dir, const std::string& run_id,
+                        const std::string& state, const std::string& reason) {
+  write_file_atomically((fs::path(run_dir) / "report.json").string(),
+                        Json({{"run_id", run_id},
+                              {"state", state},
+                              {"verdict", "error"},
+                              {"reason", reason},
+                              {"software_version", SWEEPBENCH_VERSION},
+                              {"steps", Json::array()}})
+                                .dump() +
+                            "\n");
+}
+
 void write_report_files(const std::string& run_dir, const Json& report,
                         const std::vector<StepReport>& steps) {
   bool first = true;

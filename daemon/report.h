@@ -67,6 +67,12 @@ std::string report_html(const nlohmann::json& report);
 // valid band) on one line.
 std::string report_json_text(const nlohmann::json& report);
 
+// <run_dir>/report.json for a run that ended without its analysis (interrupted, or an escape
+// the last-resort handler caught): {"run_id", "state", "verdict": "error", "reason",
+// "software_version", "steps": []}. Throws DiskWriteError (daemon/disk.h).
+void write_short_report(const std::string& run_dir, const std::string& run_id,
+                        const std::string& state, const std::string& reason);
+
 // Writes report.json, report.html and bode.csv (of the first analysed step; every step's
 // bode.csv also in its own directory when there are several) into run_dir, atomically.
 void write_report_files(const std::string& run_dir, const nlohmann::json& report,

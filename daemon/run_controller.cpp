@@ -408,6 +408,10 @@ dsp::BodeOptions bode_options(const AnalysisPlan& a) {
   return o;
 }
 
+// Settling after the stop: the streams' tails, and the table's ramp down to rest.
+constexpr std::chrono::milliseconds kSettleMin{200};
+constexpr std::chrono::milliseconds kSettleMax{5000};
+
 // How a step ended.
 struct StepEnd {
   RunState state = RunState::done;  // done (recorded), aborted or fault
@@ -650,15 +654,7 @@ void RunController::last_resort(const std::string& run_id, const std::string& ru
                  .dump()
           << "\n";
       if (!fs::exists(fs::path(run_dir) / "report.json"))
-        write_file_atomically((fs::path(run_dir) / "report.json").string(),
-                              nlohmann::json({{"run_id", run_id},
-                                              {"state", "fault"},
-                                              {"verdict", "error"},
-                                              {"reason", reason},
-                                              {"software_version", SWEEPBENCH_VERSION},
-                                              {"steps", nlohmann::json::array()}})
-                                      .dump() +
-                                  "\n");
+        write_short_report(run_dir, run_id, "fault", reason);
     }
   } catch (const std::exception& e) {
     spdlog::error("run {}: {}", run_id, e.what());
@@ -1054,13 +1050,24 @@ void RunController::run_body(const TestConfig& test, const std::string& run_id,
           end = {RunState::fault, e.what()};
       }
 
-      // ---- settling: the table is stopped whatever happened; the streams' tails recorded.
+      // ---- settling: the table is stopped whatever happened; the streams' tails recorded
+      // until it is at rest (a stop ramps down: the run is not over while the table moves),
+      // at least kSettleMin, at most kSettleMax (a table that never says so is logged).
       transition(RunState::settling, end.state == RunState::done ? "" : end.reason);
       (void)table->stop();
-      const auto settle_end = Clock::now() + std::chrono::milliseconds(200);
-      while (Clock::now() < settle_end) {
+      const auto settle_start = Clock::now();
+      while (true) {
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
         drain();
+        const auto settled = Clock::now() - settle_start;
+        const bool moving = table->snapshot().state == drivers::TableState::running;
+        if (settled >= kSettleMin && !moving) break;
+        if (settled >= kSettleMax) {
+          spdlog::warn("run {}: the table still reports running {} s after the stop", run_id,
+                       std::chrono::duration<double>(settled).count());
+          recorder->event("table_not_at_rest", {{"after_s", std::chrono::duration<double>(settled).count()}});
+          break;
+        }
       }
       imu->deactivate();
       adc->deactivate();

@@ -32,6 +32,7 @@
 #include "daemon/bench_config.h"
 #include "daemon/control_socket.h"
 #include "daemon/disk.h"
+#include "daemon/report.h"
 #include "daemon/run_controller.h"
 #include "daemon/sd_notify.h"
 
@@ -106,15 +107,7 @@ int mark_interrupted_runs(const std::string& runs_dir) {
       std::ofstream(e.path() / "events.jsonl", std::ios::app)
           << nlohmann::json({{"t_ns", 0}, {"event", "interrupted"}, {"reason", reason}}).dump()
           << "\n";
-      daemon::write_file_atomically((e.path() / "report.json").string(),
-                                    nlohmann::json({{"run_id", id},
-                                                    {"state", state},
-                                                    {"verdict", "error"},
-                                                    {"reason", reason},
-                                                    {"software_version", SWEEPBENCH_VERSION},
-                                                    {"steps", nlohmann::json::array()}})
-                                            .dump() +
-                                        "\n");
+      daemon::write_short_report(e.path().string(), id, state, reason);
       spdlog::warn("run {}: {} (no report): marked", id, state);
       ++marked;
     } catch (const std::exception& ex) {
