@@ -13,8 +13,17 @@ endif()
 set(SWEEPBENCH_SANITIZE "" CACHE STRING "Sanitizers to build with")
 option(SWEEPBENCH_FUZZ "Build libFuzzer targets (clang only)" OFF)
 option(SWEEPBENCH_BENCHMARKS "Build Google Benchmark targets" ON)
+# The project's own code (every target below: libraries, binaries, tests, benchmarks, fuzzers)
+# builds without warnings under these flags, with g++ and clang++; a warning fails the build.
+# Third-party headers come in as system includes (imported targets), which compilers do not
+# warn about. -DSWEEPBENCH_WERROR=OFF keeps the warnings but lets the build go on (a newer
+# compiler with new warnings, say).
+option(SWEEPBENCH_WERROR "Treat warnings in the project's own code as errors" ON)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+if(SWEEPBENCH_WERROR)
+  add_compile_options(-Werror)
+endif()
 if(SWEEPBENCH_SANITIZE)
   add_compile_options(-fsanitize=${SWEEPBENCH_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=${SWEEPBENCH_SANITIZE})

@@ -1,12 +1,41 @@
-# daemon/: config, run state machine, recorder, analysis orchestration, reports, socket, CLI.
-file(GLOB daemon_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-list(FILTER daemon_sources EXCLUDE REGEX ".*/(sweepbenchd_main|sweepbench_main)\\.cpp$")
-sweepbench_layer_library(sweepbench_daemon SOURCES ${daemon_sources}
-  LINKS sweepbench_dsp sweepbench_drivers nlohmann_json::nlohmann_json spdlog::spdlog
-        PkgConfig::SYSTEMD Threads::Threads)
-add_executable(sweepbench sweepbench_main.cpp)
-target_link_libraries(sweepbench PRIVATE sweepbench_daemon CLI11::CLI11)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/sweepbenchd_main.cpp)
-  add_executable(sweepbenchd sweepbenchd_main.cpp)
-  target_link_libraries(sweepbenchd PRIVATE sweepbench_daemon CLI11::CLI11)
-endif()
+# daemon/: the service and the CLI, in rooms (docs/architecture.md "Folders and targets").
+# Each room is one library; the arrows run one way:
+#   cli, service -> run -> session, analysis, report -> record, config -> drivers, dsp
+# sweepbench_daemon is all of them, for tests and tools that use several.
+function(sweepbench_room name dir)
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
+  list(FILTER srcs EXCLUDE REGEX ".*/(.*_main|control_request)\\.cpp$")
+  sweepbench_layer_library(${name} SOURCES ${srcs} LINKS ${ARGN})
+endfunction()
+
+# config/: the bench config and the test config (parse, check, hash).
+sweepbench_room(sweepbench_config config sweepbench_drivers sweepbench_dsp nlohmann_json::nlohmann_json)
+# record/: the run directory's writer (recorder, CSV streams), the disk (atomic writes, space).
+sweepbench_room(sweepbench_record record sweepbench_drivers nlohmann_json::nlohmann_json spdlog::spdlog)
+# analysis/: a recorded run analysed offline (streams -> Bode -> summary), calibration.
+sweepbench_room(sweepbench_analysis analysis sweepbench_record sweepbench_config sweepbench_dsp)
+# report/: verdicts against the limits, report.json, the HTML report and its plots.
+sweepbench_room(sweepbench_report report sweepbench_analysis sweepbench_record sweepbench_config)
+# session/: one bench's device set (build, configure, activate, settle, drain, teardown), capture.
+sweepbench_room(sweepbench_session session sweepbench_record sweepbench_config sweepbench_drivers
+                spdlog::spdlog Threads::Threads)
+# run/: the daemon's run state machine, its live Bode worker.
+sweepbench_room(sweepbench_run run sweepbench_session sweepbench_analysis sweepbench_report
+                spdlog::spdlog Threads::Threads)
+# service/: the control protocol (requests, replies: its own target, the CLI speaks it too),
+# the socket, sd_notify.
+sweepbench_layer_library(sweepbench_protocol SOURCES service/control_request.cpp
+  LINKS nlohmann_json::nlohmann_json)
+sweepbench_room(sweepbench_service service sweepbench_protocol sweepbench_run PkgConfig::SYSTEMD)
+# cli/: the sweepbench command's client of the socket.
+sweepbench_room(sweepbench_cli cli sweepbench_protocol CLI11::CLI11)
+
+add_library(sweepbench_daemon INTERFACE)
+target_link_libraries(sweepbench_daemon INTERFACE sweepbench_cli sweepbench_service sweepbench_protocol sweepbench_run
+  sweepbench_session sweepbench_report sweepbench_analysis sweepbench_record sweepbench_config)
+
+add_executable(sweepbench cli/sweepbench_main.cpp)
+target_link_libraries(sweepbench PRIVATE sweepbench_cli sweepbench_session sweepbench_analysis
+  sweepbench_report CLI11::CLI11)
+add_executable(sweepbenchd service/sweepbenchd_main.cpp)
+target_link_libraries(sweepbenchd PRIVATE sweepbench_service CLI11::CLI11)

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -30,11 +31,62 @@ std::string type_name(const Json& value) {
   return value.type_name();
 }
 
+std::string format_number(double v) {
+  std::ostringstream out;
+  out << v;
+  return out.str();
+}
+
+// "in [2, 31]", ">= 1", "<= -1": an end at the type's limit is left open.
+template <typename T>
+std::string integer_range(T min_value, T max_value) {
+  using Limits = std::numeric_limits<T>;
+  const bool open_min = Limits::is_signed && min_value == Limits::min();
+  const bool open_max = max_value == Limits::max();
+  if (open_max && !open_min) return ">= " + std::to_string(min_value);
+  if (open_min && !open_max) return "<= " + std::to_string(max_value);
+  return "in [" + std::to_string(min_value) + ", " + std::to_string(max_value) + "]";
+}
+
+// What a wrong-typed number was: "2.5" for a number, "string" for anything else.
+std::string got(const Json& value) {
+  return value.is_number() ? value.dump() : type_name(value);
+}
+
 }  // namespace
+
+bool NumberRange::contains(double v) const {
+  if (!std::isfinite(v)) return false;
+  if (nonzero && v == 0.0) return false;
+  if (min_open ? !(v > min) : !(v >= min)) return false;
+  if (max_open ? !(v < max) : !(v <= max)) return false;
+  return true;
+}
+
+std::string NumberRange::describe() const {
+  const bool has_min = std::isfinite(min);
+  const bool has_max = std::isfinite(max);
+  std::string s = "a number";
+  if (has_min && has_max) {
+    s += std::string(" in ") + (min_open ? "(" : "[") + format_number(min) + ", " +
+         format_number(max) + (max_open ? ")" : "]");
+  } else if (has_min) {
+    s += (min_open ? " > " : " >= ") + format_number(min);
+  } else if (has_max) {
+    s += (max_open ? " < " : " <= ") + format_number(max);
+  }
+  if (nonzero) s += has_min || has_max ? ", non-zero" : " other than 0";
+  return s;
+}
 
 void Reader::expect_object(const Json& value, const std::string& path,
                            std::initializer_list<std::string_view> allowed) const {
-  if (!value.is_object()) fail(path, "expected an object, got " + type_name(value));
+  check_keys(value, path, std::span<const std::string_view>(allowed.begin(), allowed.size()));
+}
+
+void Reader::check_keys(const Json& value, const std::string& path,
+                        std::span<const std::string_view> allowed) const {
+  expect_any_object(value, path);
   for (const auto& item : value.items()) {
     const std::string& key = item.key();
     if (key == "description" || key == "comment") continue;
@@ -51,6 +103,27 @@ void Reader::expect_object(const Json& value, const std::string& path,
 const Json& Reader::expect_array(const Json& value, const std::string& path) const {
   if (!value.is_array()) fail(path, "expected an array, got " + type_name(value));
   return value;
+}
+
+const Json& Reader::expect_any_object(const Json& value, const std::string& path) const {
+  if (!value.is_object()) fail(path, "expected an object, got " + type_name(value));
+  return value;
+}
+
+void Reader::read_object(const Json& value, const std::string& path,
+                         const std::vector<Field>& fields) const {
+  std::vector<std::string_view> keys;
+  keys.reserve(fields.size());
+  for (const Field& f : fields) keys.push_back(f.key);
+  check_keys(value, path, keys);
+  for (const Field& f : fields) {
+    const auto it = value.find(f.key);
+    if (it == value.end()) {
+      if (f.required) fail(key_path(path, f.key), "missing");
+      continue;
+    }
+    f.read(*this, *it, key_path(path, f.key));
+  }
 }
 
 const Json& Reader::required(const Json& object, const std::string& path, const char* key) const {
@@ -97,11 +170,8 @@ std::uint64_t Reader::unsigned_integer(const Json& value, const std::string& pat
 
 std::int64_t Reader::integer(const Json& value, const std::string& path, std::int64_t min_value,
                              std::int64_t max_value) const {
-  const std::string range =
-      "[" + std::to_string(min_value) + ", " + std::to_string(max_value) + "]";
-  if (!value.is_number_integer())
-    fail(path, "expected an integer in " + range + ", got " +
-                   (value.is_number() ? value.dump() : type_name(value)));
+  const std::string range = integer_range(min_value, max_value);
+  if (!value.is_number_integer()) fail(path, "expected an integer " + range + ", got " + got(value));
   bool inside = false;
   std::int64_t result = 0;
   if (value.is_number_unsigned()) {
@@ -113,7 +183,25 @@ std::int64_t Reader::integer(const Json& value, const std::string& path, std::in
     result = value.get<std::int64_t>();
     inside = result >= min_value && result <= max_value;
   }
-  if (!inside) fail(path, "must be an integer in " + range + " (got " + value.dump() + ")");
+  if (!inside) fail(path, "must be an integer " + range + " (got " + value.dump() + ")");
+  return result;
+}
+
+std::uint64_t Reader::uint64(const Json& value, const std::string& path,
+                             std::uint64_t max_value) const {
+  const std::string range = integer_range(std::uint64_t{0}, max_value);
+  if (!value.is_number_integer()) fail(path, "expected an integer " + range + ", got " + got(value));
+  bool negative = false;
+  std::uint64_t result = 0;
+  if (value.is_number_unsigned()) {
+    result = value.get<std::uint64_t>();
+  } else {
+    const auto signed_value = value.get<std::int64_t>();
+    negative = signed_value < 0;
+    result = negative ? 0 : static_cast<std::uint64_t>(signed_value);
+  }
+  if (negative || result > max_value)
+    fail(path, "must be an integer " + range + " (got " + value.dump() + ")");
   return result;
 }
 
@@ -124,9 +212,25 @@ double Reader::number(const Json& value, const std::string& path) const {
   return result;
 }
 
+double Reader::number(const Json& value, const std::string& path,
+                      const NumberRange& range) const {
+  if (!value.is_number()) fail(path, "expected " + range.describe() + ", got " + type_name(value));
+  const double result = value.get<double>();
+  if (!range.contains(result))
+    fail(path, "must be " + range.describe() + " (got " + value.dump() + ")");
+  return result;
+}
+
 const std::string& Reader::string(const Json& value, const std::string& path) const {
   if (!value.is_string()) fail(path, "expected a string, got " + type_name(value));
   return value.get_ref<const std::string&>();
+}
+
+const std::string& Reader::non_empty_string(const Json& value, const std::string& path) const {
+  if (!value.is_string()) fail(path, "expected a non-empty string, got " + type_name(value));
+  const std::string& text = value.get_ref<const std::string&>();
+  if (text.empty()) fail(path, "must be a non-empty string (got \"\")");
+  return text;
 }
 
 bool Reader::boolean(const Json& value, const std::string& path) const {
@@ -155,6 +259,48 @@ double Reader::rate_scale_dps_per_lsb(const Json& object, const std::string& pat
     }
   }
   return value;
+}
+
+Field number_field(std::string key, double& out, NumberRange range) {
+  return {std::move(key), [&out, range](const Reader& r, const Json& v, const std::string& p) {
+            out = r.number(v, p, range);
+          }};
+}
+
+Field integer_field(std::string key, int& out, int min_value, int max_value) {
+  return {std::move(key),
+          [&out, min_value, max_value](const Reader& r, const Json& v, const std::string& p) {
+            out = static_cast<int>(r.integer(v, p, min_value, max_value));
+          }};
+}
+
+Field uint64_field(std::string key, std::uint64_t& out) {
+  return {std::move(key),
+          [&out](const Reader& r, const Json& v, const std::string& p) { out = r.uint64(v, p); }};
+}
+
+Field string_field(std::string key, std::string& out, bool non_empty) {
+  return {std::move(key), [&out, non_empty](const Reader& r, const Json& v, const std::string& p) {
+            out = non_empty ? r.non_empty_string(v, p) : r.string(v, p);
+          }};
+}
+
+Field boolean_field(std::string key, bool& out) {
+  return {std::move(key),
+          [&out](const Reader& r, const Json& v, const std::string& p) { out = r.boolean(v, p); }};
+}
+
+Field object_field(std::string key, FieldRead read) {
+  return {std::move(key),
+          [read = std::move(read)](const Reader& r, const Json& v, const std::string& p) {
+            read(r, r.expect_any_object(v, p), p);
+          }};
+}
+
+Field any_object_field(std::string key, Json& out) {
+  return {std::move(key), [&out](const Reader& r, const Json& v, const std::string& p) {
+            out = r.expect_any_object(v, p);
+          }};
 }
 
 Json load_file(const std::string& context, const std::string& file_path) {

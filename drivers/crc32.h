@@ -1,7 +1,7 @@
 // CRC-32/ISO-HDLC (the IEEE 802.3 / zlib / PNG CRC): poly 0x04C11DB7 reflected (0xEDB88320),
 // init 0xFFFFFFFF, input and output reflected, xorout 0xFFFFFFFF. Check value:
 // crc32_ieee("123456789") == 0xCBF43926. Used by the run directory's stream blocks
-// (daemon/recorder.h) and the report's PNG chunks. Table driven; the table is built at compile
+// (daemon/record/recorder.h) and the report's PNG chunks. Table driven; the table is built at compile
 // time.
 #pragma once
 

@@ -1,5 +1,7 @@
 #include "drivers/device.h"
 
+#include <stdexcept>
+
 #include <sys/mman.h>
 
 #include <cerrno>
@@ -55,6 +57,10 @@ std::string lock_memory() {
   if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0)
     return std::string("mlockall failed (") + std::strerror(errno) + "): pages may be swapped";
   return "";
+}
+
+void throw_if_failed(const DeviceStatus& status) {
+  if (!status.ok) throw std::runtime_error(status.message);
 }
 
 }  // namespace sweepbench::drivers

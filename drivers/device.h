@@ -40,6 +40,10 @@ struct DeviceStatus {
   static DeviceStatus failure(std::string m) { return {false, std::move(m)}; }
 };
 
+// For owners that treat a failed transition as an exception (not the hot path): throws
+// std::runtime_error with the status' message.
+void throw_if_failed(const DeviceStatus& status);
+
 // A fixed set of named counters, incremented by the driver's thread, read from anywhere.
 class Counters {
  public:

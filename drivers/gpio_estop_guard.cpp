@@ -4,7 +4,7 @@
 
 namespace sweepbench::drivers {
 
-EstopGuard::EstopGuard(GpioLines& gpio, TableDriver& table) : table_(table) {
+EstopGuard::EstopGuard(GpioLines& gpio, TableDevice& table) : table_(table) {
   gpio.set_estop_callback([this](const GpioEdge& edge) { on_edge(edge); });
 }
 

@@ -1,5 +1,5 @@
 // Wires the GPIO e-stop input straight to the table: on each asserting e-stop edge the GPIO
-// backend's "gpio-events" thread itself calls TableDriver::estop() (no queue, no other thread
+// backend's "gpio-events" thread itself calls the table's estop() (no queue, no other thread
 // in between), so the stop leaves within one Modbus request of the edge.
 //
 // Construct before gpio.activate() (it installs the e-stop callback); both referents must
@@ -13,13 +13,13 @@
 #include <string>
 
 #include "drivers/gpio_lines.h"
-#include "drivers/table_driver.h"
+#include "drivers/table_device.h"
 
 namespace sweepbench::drivers {
 
 class EstopGuard {
  public:
-  EstopGuard(GpioLines& gpio, TableDriver& table);
+  EstopGuard(GpioLines& gpio, TableDevice& table);
   EstopGuard(const EstopGuard&) = delete;
   EstopGuard& operator=(const EstopGuard&) = delete;
 
@@ -33,7 +33,7 @@ class EstopGuard {
  private:
   void on_edge(const GpioEdge& edge);
 
-  TableDriver& table_;
+  TableDevice& table_;
   std::atomic<std::uint64_t> trips_{0};
   std::atomic<std::uint64_t> failures_{0};
   std::atomic<std::int64_t> delivery_ns_{0};

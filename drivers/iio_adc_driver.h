@@ -31,6 +31,7 @@
 #include "drivers/iio_scan.h"
 #include "drivers/samples.h"
 #include "drivers/spsc_ring.h"
+#include "drivers/stream_device.h"
 
 namespace sweepbench::drivers {
 
@@ -48,7 +49,7 @@ struct IioAdcOptions {
   int stall_timeout_ms = 500;
 };
 
-class IioAdcDriver final : public Device {
+class IioAdcDriver final : public AngleStreamDevice {
  public:
   enum Counter : std::size_t {
     kScans,
@@ -73,13 +74,13 @@ class IioAdcDriver final : public Device {
   }
   std::uint64_t counter(std::size_t index) const { return counters_.get(index); }
 
-  SpscRing<AngleSample>& samples() { return ring_; }
+  SpscRing<AngleSample>& samples() override { return ring_; }
   IoStatus link_status() const { return link_status_.load(); }
 
   // Known after configure().
-  double sampling_frequency_hz() const { return sampling_frequency_hz_; }
-  double scale_mv_per_lsb() const { return scale_mv_per_lsb_; }
-  double offset_lsb() const { return offset_lsb_; }
+  double sampling_frequency_hz() const override { return sampling_frequency_hz_; }
+  double scale_mv_per_lsb() const override { return scale_mv_per_lsb_; }
+  double offset_lsb() const override { return offset_lsb_; }
   const IioScanLayout* layout() const { return layout_ ? &*layout_ : nullptr; }
 
  private:

@@ -32,6 +32,7 @@
 #include "drivers/monotonic_clock.h"
 #include "drivers/samples.h"
 #include "drivers/spsc_ring.h"
+#include "drivers/stream_device.h"
 
 namespace sweepbench::drivers {
 
@@ -42,11 +43,7 @@ struct ImuStreamOptions {
   int reopen_max_ms = 2000;
 };
 
-// Called from the capture thread with the new link status (timeout or disconnected) and a
-// message naming the device and what happened.
-using StreamLostCallback = std::function<void(IoStatus, const std::string&)>;
-
-class ImuStreamDriver : public Device {
+class ImuStreamDriver : public RateStreamDevice {
  public:
   // Counter indices (names in counter_names()).
   enum Counter : std::size_t {
@@ -74,11 +71,11 @@ class ImuStreamDriver : public Device {
   std::uint64_t counter(std::size_t index) const { return counters_.get(index); }
 
   // The consumer side of the sample ring (one consumer thread).
-  SpscRing<RateSample>& samples() { return ring_; }
+  SpscRing<RateSample>& samples() override { return ring_; }
   IoStatus link_status() const { return link_status_.load(); }
   std::uint64_t stream_lost_events() const { return lost_events_.load(); }
   // Set before activate().
-  void set_on_stream_lost(StreamLostCallback callback) { on_lost_ = std::move(callback); }
+  void set_on_stream_lost(StreamLostCallback callback) override { on_lost_ = std::move(callback); }
   // The last warning of apply_thread_spec ("" if the spec applied).
   std::string thread_warning() const;
 

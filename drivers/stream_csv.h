@@ -1,4 +1,4 @@
-// Writer of the two-column stream CSV that `sweepbench analyze` reads (daemon/csv_stream.h) and
+// Writer of the two-column stream CSV that `sweepbench analyze` reads (daemon/record/csv_stream.h) and
 // benchsim and the tests write: header `t_s,value`, then one "t_s,value" line per sample.
 // Both numbers are written in the shortest form that reads back to the same double
 // (std::to_chars without a precision), so a file round-trips bit for bit through the reader's

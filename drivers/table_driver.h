@@ -61,6 +61,7 @@
 #include "drivers/device.h"
 #include "drivers/motion_limits.h"
 #include "drivers/register_map.h"
+#include "drivers/table_device.h"
 
 typedef struct _modbus modbus_t;
 
@@ -93,49 +94,7 @@ struct TableDriverConfig {
   MotionLimits bench_limits;     // the bench config's own limits (stricter one wins)
 };
 
-// One Modbus trouble the driver met (header comment "IO events").
-struct TableIoEvent {
-  enum class Kind : std::uint8_t {
-    exception,       // the table answered with a Modbus exception
-    timeout,         // no reply within response_timeout_ms
-    bad_data,        // a reply with a bad CRC, wrong unit id, bad length, ...
-    disconnect,      // the connection dropped under a request (closed by the table, broken)
-    error,           // any other failed request
-    connect_failed,  // one failed attempt to connect again after the link was lost
-    reconnect,       // connected again after the link was lost
-  };
-  static constexpr std::size_t kKinds = 7;
-  Kind kind = Kind::error;
-  // The request, as in error messages: "reading input registers 0..27 (state..f_max_hz)",
-  // "writing holding 'keepalive' (address 3) = 17"; for connect_failed / reconnect the request
-  // that needed the link ("reconnecting for <request>") or "configure".
-  std::string what;
-  // libmodbus's error, as text ("modbus exception 4 (slave device failure)", "no reply within
-  // the response timeout"); for reconnect the endpoint ("table 'generic' @ tcp 127.0.0.1:N").
-  std::string detail;
-  std::uint64_t count = 0;  // events of this kind so far in this driver, this one included
-};
-// "exception", "timeout", "bad_data", "disconnect", "error", "connect_failed", "reconnect".
-const char* to_string(TableIoEvent::Kind kind) noexcept;
-
-// The table as last read by the poll thread (or by read_status()).
-struct TableSnapshot {
-  IoStatus io = IoStatus::disconnected;  // of the last poll; timeout when heartbeat stalled
-  bool connected = false;
-  std::uint16_t state_raw = 0;
-  std::optional<TableState> state;  // nullopt for an undefined register value
-  std::uint16_t fault_code = 0;
-  std::uint16_t heartbeat = 0;
-  double current_freq_hz = 0;
-  double elapsed_s = 0;
-  double angle_deg = 0;
-  MotionLimits table_limits;   // the table's own registers
-  bool heartbeat_stalled = false;
-  std::int64_t read_ns = 0;    // CLOCK_MONOTONIC of the last successful read
-  std::string last_error;      // of the last failed request, "" if none yet
-};
-
-class TableDriver final : public Device {
+class TableDriver final : public TableDevice {
  public:
   enum Counter : std::size_t {
     requests,
@@ -148,12 +107,9 @@ class TableDriver final : public Device {
     keepalives_sent,
     counter_count
   };
-  // Called from the table thread when the run cannot go on (heartbeat stalled, link lost for
-  // heartbeat_stall_ms); the reason names what happened. Keep it short: it runs on the poll
-  // thread. The driver has already tried stop() when it is called.
-  using AbortCallback = std::function<void(const std::string& reason)>;
-  // See the header comment "IO events" for the thread and locking rules.
-  using IoEventCallback = std::function<void(const TableIoEvent& event)>;
+  // The abort callback runs on the poll thread when the run cannot go on (heartbeat stalled,
+  // link lost for heartbeat_stall_ms), after stop() was tried; the IO-event callback follows
+  // the header comment "IO events".
 
   explicit TableDriver(TableDriverConfig config);
   ~TableDriver() override;
@@ -168,10 +124,12 @@ class TableDriver final : public Device {
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   std::uint64_t counter(Counter c) const { return counters_.get(c); }
 
-  // Before activate().
-  void set_abort_callback(AbortCallback callback) { abort_callback_ = std::move(callback); }
-  // Before activate() (and before configure() to see its reconnects too).
-  void set_io_event_callback(IoEventCallback callback) { io_event_callback_ = std::move(callback); }
+  void set_abort_callback(AbortCallback callback) override {
+    abort_callback_ = std::move(callback);
+  }
+  void set_io_event_callback(IoEventCallback callback) override {
+    io_event_callback_ = std::move(callback);
+  }
 
   // After configure(): whether the map has the keep-alive points (header comment). False for
   // a third-party map without them: no keep-alive, the table runs on if this process dies.
@@ -181,9 +139,9 @@ class TableDriver final : public Device {
   int keepalive_period_ms() const;
 
   // Reads every status point now (synchronously, from the caller's thread) and publishes it.
-  IoStatus read_status(TableSnapshot& out);
+  IoStatus read_status(TableSnapshot& out) override;
   // The last published snapshot (cheap; any thread).
-  TableSnapshot snapshot() const;
+  TableSnapshot snapshot() const override;
   // True once a stall was seen; cleared by clear_heartbeat_stall() or when it advances again
   // (the flag stays set until cleared so an owner polling late still sees it).
   bool heartbeat_stalled() const { return heartbeat_stall_latched_.load(); }
@@ -194,15 +152,15 @@ class TableDriver final : public Device {
   // parameters, commands start and waits up to start_confirm_ms for the table to run; a table
   // that faults instead is reported with its fault code ("fault_code 3 (accel_limit)").
   // On a transport error after writing anything, stop() is tried.
-  DeviceStatus start_sweep(const SweepCommand& sweep);
+  DeviceStatus start_sweep(const SweepCommand& sweep) override;
   // Command stop (ramped). Idempotent; reconnects once if the link is down.
-  DeviceStatus stop();
+  DeviceStatus stop() override;
   // Command e-stop (immediate). Same rules as stop(); meant to be called from the GPIO thread.
-  DeviceStatus estop();
-  DeviceStatus reset_fault();
+  DeviceStatus estop() override;
+  DeviceStatus reset_fault() override;
   // The limits start_sweep checks against: stricter of the last read table registers and
   // the bench config.
-  MotionLimits effective_limits() const;
+  MotionLimits effective_limits() const override;
 
   // Human text for a libmodbus errno (EMBXILFUN, ETIMEDOUT, ...), and its IoStatus class.
   static std::string modbus_error_text(int errnum);

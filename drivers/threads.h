@@ -82,21 +82,22 @@ inline constexpr std::array kThreadTable = {
                "polls the table's state and heartbeat over Modbus, writes the keep-alive, "
                "reconnects"},
     ThreadSpec{ThreadId::recorder, "recorder", SchedPolicy::fifo, 60, -1,
-               "daemon/run_controller.cpp RunController::start; daemon/capture.cpp run_capture (on "
-               "`sweepbench capture`'s main thread)",
-               "drives one run: arms the drivers, commands the table, drains the rings to disk"},
+               "daemon/run/run_controller.cpp RunController::start (steps its RunMachine); "
+               "daemon/session/capture.cpp run_capture (on `sweepbench capture`'s main thread)",
+               "drives one run: arms the bench session, commands the table, drains the rings to "
+               "disk"},
     ThreadSpec{ThreadId::analysis, "analysis", SchedPolicy::other, 0, -1,
-               "daemon/run_controller.cpp LiveWorker (one per run step)",
-               "the live Bode analysis of a run, fed by the recorder"},
+               "daemon/run/live_bode.cpp LiveWorker (one per run step)",
+               "the live Bode analysis of a run, fed by the recorder through SPSC rings"},
     ThreadSpec{ThreadId::control, "control", SchedPolicy::other, 0, -1,
-               "daemon/control_socket.cpp ControlSocket::start",
+               "daemon/service/control_socket.cpp ControlSocket::start",
                "serves every control-socket client with poll(): requests, replies, events"},
     ThreadSpec{ThreadId::sd_notify, "sd-notify", SchedPolicy::other, 0, -1,
-               "daemon/sd_notify.cpp Sender::post (started at the first message)",
+               "daemon/service/sd_notify.cpp Sender::post (started at the first message)",
                "sends the queued sd_notify messages, so a stalled manager never blocks the "
                "main loop"},
     ThreadSpec{ThreadId::daemon_main, "sweepbenchd", SchedPolicy::other, 0, -1,
-               "daemon/sweepbenchd_main.cpp main (the process's own thread)",
+               "daemon/service/sweepbenchd_main.cpp main (the process's own thread)",
                "signals, watchdog and status; not renamed (its name is the process's)"},
     ThreadSpec{ThreadId::sim_gpio, "sim-gpio", SchedPolicy::other, 0, -1,
                "sim/sim_gpio.cpp SimGpio::start",

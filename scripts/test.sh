@@ -22,11 +22,14 @@ for t in test_dsp test_daemon test_drivers; do
   "$root/build-asan/tests/$t" --gtest_brief=1
 done
 
-echo "== ThreadSanitizer: rings and drivers with real threads (build-tsan/)"
-TARGETS="test_drivers benchsim" BUILD_DIR=$root/build-tsan \
+echo "== ThreadSanitizer: rings, drivers, the run state machine with real threads (build-tsan/)"
+TARGETS="test_drivers test_run benchsim" BUILD_DIR=$root/build-tsan \
   "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=thread -DSWEEPBENCH_BENCHMARKS=OFF
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/test_drivers" \
   --gtest_brief=1 --gtest_filter='SpscRing*:Imu*:Iio*:TableDriver*:TableRtu*:SimGpio*:EstopGuard*'
+# The run thread, the live worker's rings, the devices' threads and the control API together
+# (over in-process twins, tests/run/).
+TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/test_run" --gtest_brief=1
 
 echo "== fuzzing smoke run (10 s per decoder)"
 "$root/scripts/fuzz.sh" "${FUZZ_SECONDS:-10}"

@@ -3,24 +3,36 @@
 // docs/scenario.md.
 //
 // Sections the signal layer does not interpret ("transports", "faults", "gpio") are accepted as
-// JSON objects and kept as they are for benchsim to read (with the helpers of json_fields.h);
-// they are null when absent. Everything else is validated here: unknown keys, wrong types and
-// out-of-range values throw ScenarioError naming the JSON path, e.g.
-//   "scenario: imu.average: must be an integer >= 1".
+// JSON objects and kept as they are for benchsim to read (scenario_devices.h); they are null
+// when absent. Everything else is validated here, with the strict reader the drivers' and the
+// daemon's configs use (drivers/config_json.h): unknown keys, wrong types and out-of-range
+// values throw ScenarioError naming the JSON path, e.g.
+//   "scenario: imu.average: must be an integer in [1, 2147483647] (got 0)"
+//   "scenario: imu.noise.whit_dps: unknown key (expected one of: white_dps, ...)"
+//   "scenario: sweep.f_start_hz: missing".
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <string>
 
 #include "dsp/sweep_law.h"
 #include "sim/adc_model.h"
 #include "sim/imu_model.h"
-#include "sim/json_fields.h"
 #include "sim/table_model.h"
 
 namespace sweepbench::sim {
+
+// A scenario that cannot be served: its message names the JSON path ("scenario: <path>: ...").
+class ScenarioError : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
+// The context of every scenario error message, for drivers::config_json::Reader.
+inline constexpr const char* kScenarioContext = "scenario";
 
 // What the table controller reports as its limits; a scenario whose own sweep exceeds them is
 // rejected (benchsim also faults a commanded start beyond them).
@@ -63,9 +75,10 @@ struct Scenario {
 
 // Throws ScenarioError (a std::invalid_argument) naming the offending JSON path.
 Scenario parse_scenario(const nlohmann::json& json);
-// Reads and parses a file; errors are prefixed with the file name, e.g.
-// "sim/scenarios/x.json: scenario: imu.average: must be an integer >= 1",
-// "x.json: cannot open scenario file", "x.json: invalid JSON: ... at line 3, column 7".
+// Reads and parses a file; errors name the file, e.g.
+// "sim/scenarios/x.json: scenario: imu.average: must be an integer in [1, 2147483647] (got 0)",
+// "scenario: x.json: cannot open (No such file or directory)",
+// "scenario: x.json: invalid JSON: ... at line 3, column 7".
 Scenario load_scenario(const std::filesystem::path& path);
 
 }  // namespace sweepbench::sim

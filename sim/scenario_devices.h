@@ -1,8 +1,8 @@
 // benchsim's own scenario sections: which live devices to expose ("transports"), what to break
 // ("faults") and the sim GPIO lines ("gpio"). The signal layer keeps these sections opaque
-// (scenario.h); they are read here with the same strict rules (json_fields.h): unknown keys,
-// wrong types and out-of-range values throw ScenarioError naming the JSON path, e.g.
-//   "scenario: faults.imu_serial.drop_every_n: must be an integer >= 1".
+// (scenario.h); they are read here with the same strict reader (drivers/config_json.h): unknown
+// keys, wrong types and out-of-range values throw ScenarioError naming the JSON path, e.g.
+//   "scenario: faults.imu_serial.drop_every_n: must be an integer >= 0 (got -1)".
 // The schema with every default is in docs/benchsim.md.
 #pragma once
 

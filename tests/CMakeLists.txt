@@ -69,3 +69,15 @@ if(SWEEPBENCH_FUZZ)
     target_link_libraries(${name} PRIVATE sweepbench_daemon sweepbench_drivers)
   endforeach()
 endif()
+
+# The run state machine and the bench session over in-process device twins (no benchsim): every
+# abort path in milliseconds (tests/support/device_twins.h).
+add_library(sweepbench_twins STATIC support/device_twins.cpp)
+target_include_directories(sweepbench_twins PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(sweepbench_twins PUBLIC sweepbench_daemon)
+sweepbench_add_test_dir(run "sweepbench_twins" unit)
+
+# daemon/'s sizes (the structure issue): no function over 80 lines, no file over 600
+# (scripts/check_daemon_sizes.py, its allowlist for daemon/run/ and daemon/session/).
+add_test(NAME daemon_function_and_file_sizes COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check_daemon_sizes.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(daemon_function_and_file_sizes PROPERTIES LABELS unit)

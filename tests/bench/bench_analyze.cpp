@@ -16,8 +16,8 @@
 #include <numbers>
 #include <vector>
 
-#include "daemon/csv_stream.h"
-#include "daemon/offline_analysis.h"
+#include "daemon/record/csv_stream.h"
+#include "daemon/analysis/offline_analysis.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
 

@@ -1,6 +1,6 @@
 // The report's scalogram (dsp/scalogram.h) on the paper's case: the response of
 // sim/scenarios/paper.json (99,201 samples at 400 Hz over 248 s) on its clock-model grid, the
-// analysis band 1-180 Hz, 200 x 60 cells, as daemon/offline_analysis.cpp computes it after the
+// analysis band 1-180 Hz, 200 x 60 cells, as daemon/analysis/offline_analysis.cpp computes it after the
 // Bode analysis; and the same span at 2 kHz (a synthetic log sweep), to show the cost does not
 // grow with the input rate beyond the pyramid's filtering.
 //
@@ -11,7 +11,7 @@
 #include <numbers>
 #include <vector>
 
-#include "daemon/offline_analysis.h"
+#include "daemon/analysis/offline_analysis.h"
 #include "dsp/scalogram.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"

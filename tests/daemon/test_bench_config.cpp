@@ -1,4 +1,4 @@
-// The bench config (daemon/bench_config.h): the shipped sim benches load, to_json round-trips,
+// The bench config (daemon/config/bench_config.h): the shipped sim benches load, to_json round-trips,
 // and bad values are refused naming their JSON path (nothing is built from a config that fails).
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "daemon/bench_config.h"
+#include "daemon/config/bench_config.h"
 
 namespace sweepbench::daemon {
 namespace {

@@ -25,11 +25,11 @@
 #include <thread>
 #include <vector>
 
-#include "daemon/cli_client.h"
-#include "daemon/control_request.h"
-#include "daemon/control_socket.h"
-#include "daemon/run_controller.h"
-#include "daemon/test_config.h"
+#include "daemon/cli/cli_client.h"
+#include "daemon/service/control_request.h"
+#include "daemon/service/control_socket.h"
+#include "daemon/run/run_controller.h"
+#include "daemon/config/test_config.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::daemon {

@@ -1,4 +1,4 @@
-// Cross-axis coupling (daemon/offline_analysis.h analyze_coupling, daemon/report.h
+// Cross-axis coupling (daemon/analysis/offline_analysis.h analyze_coupling, daemon/report/report.h
 // judge_coupling) on synthetic streams: a rate reference sweeping 2-40 Hz and a cross axis that
 // is pure noise, 2 % of the table rate plus that noise, or exactly zero. Noise must not be
 // reported as coupling; a real coupling must be measured, and bounded where noise hides it.
@@ -8,8 +8,8 @@
 #include <numbers>
 #include <random>
 
-#include "daemon/offline_analysis.h"
-#include "daemon/report.h"
+#include "daemon/analysis/offline_analysis.h"
+#include "daemon/report/report.h"
 
 namespace sweepbench::daemon {
 namespace {

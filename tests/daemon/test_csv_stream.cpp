@@ -1,4 +1,4 @@
-#include "daemon/csv_stream.h"
+#include "daemon/record/csv_stream.h"
 #include "drivers/stream_csv.h"
 
 #include <gtest/gtest.h>

@@ -5,7 +5,7 @@
 #include <fstream>
 #include <thread>
 
-#include "daemon/recorder.h"
+#include "daemon/record/recorder.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::daemon {

@@ -17,7 +17,7 @@
 #include <numbers>
 #include <sstream>
 
-#include "daemon/report.h"
+#include "daemon/report/report.h"
 #include "drivers/crc32.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"

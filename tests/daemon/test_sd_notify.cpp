@@ -15,7 +15,7 @@
 #include <string>
 #include <thread>
 
-#include "daemon/sd_notify.h"
+#include "daemon/service/sd_notify.h"
 
 namespace sweepbench::daemon {
 namespace {

@@ -9,7 +9,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "daemon/test_config.h"
+#include "daemon/config/test_config.h"
 
 namespace {
 

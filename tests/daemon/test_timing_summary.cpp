@@ -4,7 +4,7 @@
 
 #include <cmath>
 
-#include "daemon/offline_analysis.h"
+#include "daemon/analysis/offline_analysis.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
 #include "tests/support/accuracy_check.h"

@@ -145,7 +145,8 @@ TEST(SimGpioLines, EstopEdgeReachesTheCallbackWithAMonotonicTimestamp) {
   EXPECT_GE(edges[0].t_ns, before);
   EXPECT_LE(edges[0].t_ns, seen_ns[0]);
   std::printf("gpio e-stop: press -> edge timestamp %.3f ms, edge -> callback %.3f ms\n",
-              (edges[0].t_ns - before) * 1e-6, (seen_ns[0] - edges[0].t_ns) * 1e-6);
+              static_cast<double>(edges[0].t_ns - before) * 1e-6,
+              static_cast<double>(seen_ns[0] - edges[0].t_ns) * 1e-6);
   EXPECT_EQ(gpio.counter(GpioLines::estop_edges), 1u);
   EXPECT_EQ(gpio.counter(GpioLines::bad_events), 0u);
 }
@@ -170,7 +171,8 @@ TEST(SimGpioLines, StrobeEdgesGoIntoTheRingInOrder) {
       EXPECT_GT(got[i].t_ns, got[i - 1].t_ns) << i;
     }
   }
-  const double mean_period_ms = (got[n - 1].t_ns - got[0].t_ns) * 1e-6 / static_cast<double>(n - 1);
+  const double mean_period_ms =
+      static_cast<double>(got[n - 1].t_ns - got[0].t_ns) * 1e-6 / static_cast<double>(n - 1);
   EXPECT_NEAR(mean_period_ms, 2.5, 0.25);  // 400 Hz
   EXPECT_EQ(gpio.counter(GpioLines::strobe_dropped), 0u);
 }
@@ -234,7 +236,8 @@ TEST(EstopGuard, GpioPressEstopsTheTableThroughTheDriver) {
   EXPECT_EQ(c.input(tp::fault_code), static_cast<double>(TableFault::estop));
   std::printf("e-stop latency: GPIO edge -> guard callback %.3f ms, edge -> table acknowledged "
               "e-stop %.3f ms\n",
-              guard.last_delivery_ns() * 1e-6, guard.last_ack_ns() * 1e-6);
+              static_cast<double>(guard.last_delivery_ns()) * 1e-6,
+              static_cast<double>(guard.last_ack_ns()) * 1e-6);
   EXPECT_GT(guard.last_ack_ns(), 0);
   EXPECT_LT(guard.last_ack_ns(), 1'000'000'000) << "generous bound: one second";
 }

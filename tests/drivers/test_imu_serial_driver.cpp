@@ -61,8 +61,10 @@ TEST(ImuSerialDriver, DecodesBenchsimFramesWithHostTimesAndNoLoss) {
     EXPECT_EQ(samples[i].t_kernel_ns, -1);
   }
   // 400 Hz output: the arrival-time rate over the run matches within 2 %.
-  const double span_s = (samples.back().t_host_before_ns - samples.front().t_host_before_ns) * 1e-9;
-  EXPECT_NEAR((samples.size() - 1) / span_s, 400.0, 8.0);
+  const double span_s =
+      static_cast<double>(samples.back().t_host_before_ns - samples.front().t_host_before_ns) *
+      1e-9;
+  EXPECT_NEAR(static_cast<double>(samples.size() - 1) / span_s, 400.0, 8.0);
 }
 
 TEST(ImuSerialDriver, BenchsimFaultsShowInCountersAndFlags) {

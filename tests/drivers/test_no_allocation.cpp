@@ -30,7 +30,8 @@ TEST_F(NoAllocation, ProbeSeesAnAllocation) {
   std::size_t seen = 0;
   {
     AllocationProbe probe;
-    auto* p = new std::vector<int>(100);
+    // Through a volatile pointer: clang may drop a new/delete pair whose pointer goes nowhere.
+    std::vector<int>* volatile p = new std::vector<int>(100);
     seen = probe.count();
     delete p;
   }

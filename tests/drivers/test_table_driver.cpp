@@ -144,10 +144,10 @@ TEST(TableDriverTcp, ReadsEveryStatusFieldAndHeartbeatAdvances) {
   EXPECT_EQ(s.current_freq_hz, 0.0);
   EXPECT_EQ(s.elapsed_s, 0.0);
   EXPECT_TRUE(std::isfinite(s.angle_deg));
-  EXPECT_FLOAT_EQ(s.table_limits.max_angle_deg, 5);
-  EXPECT_FLOAT_EQ(s.table_limits.max_rate_dps, 300);
-  EXPECT_FLOAT_EQ(s.table_limits.max_accel_dps2, 100000);
-  EXPECT_FLOAT_EQ(s.table_limits.f_max_hz, 100);
+  EXPECT_DOUBLE_EQ(s.table_limits.max_angle_deg, 5.0);
+  EXPECT_DOUBLE_EQ(s.table_limits.max_rate_dps, 300.0);
+  EXPECT_DOUBLE_EQ(s.table_limits.max_accel_dps2, 100000.0);
+  EXPECT_DOUBLE_EQ(s.table_limits.f_max_hz, 100.0);
   const std::uint16_t hb0 = s.heartbeat;
   std::this_thread::sleep_for(350ms);
   ASSERT_EQ(table.read_status(s), IoStatus::ok);
@@ -165,7 +165,7 @@ TEST(TableDriverTcp, ShortSweepRunsToDoneAndSnapshotFollows) {
   const DeviceStatus started = table.start_sweep(short_sweep(2.0));
   ASSERT_TRUE(started.ok) << started.message;
   ModbusClient c(sim.endpoints());
-  EXPECT_FLOAT_EQ(c.input(tp::state), 1);
+  EXPECT_EQ(c.input(tp::state), 1.0);
   double max_freq = 0;
   bool done = wait_for(
       [&] {
@@ -767,8 +767,8 @@ TEST(TableRtu, LibmodbusRtuClientReadsTheTable) {
   ASSERT_EQ(modbus_read_input_registers(ctx, 0, 28, inputs), 28) << modbus_strerror(errno);
   const RegisterMap map = RegisterMap::generic();
   EXPECT_EQ(inputs[0], 0);  // idle
-  EXPECT_FLOAT_EQ(decode(map.at(tp::max_rate_dps), inputs + 22), 300);
-  EXPECT_FLOAT_EQ(decode(map.at(tp::f_max_hz), inputs + 26), 100);
+  EXPECT_DOUBLE_EQ(decode(map.at(tp::max_rate_dps), inputs + 22), 300.0);
+  EXPECT_DOUBLE_EQ(decode(map.at(tp::f_max_hz), inputs + 26), 100.0);
   // Magic exception over RTU.
   ASSERT_EQ(modbus_write_register(ctx, 100, 1), 1);
   EXPECT_EQ(modbus_read_input_registers(ctx, 0, 1, inputs), -1);
@@ -786,7 +786,7 @@ TEST(TableRtu, DriverRunsAShortSweepOverRtu) {
   TableSnapshot s;
   ASSERT_EQ(table.read_status(s), IoStatus::ok) << s.last_error;
   EXPECT_EQ(s.state, TableState::idle);
-  EXPECT_FLOAT_EQ(s.table_limits.max_angle_deg, 5);
+  EXPECT_DOUBLE_EQ(s.table_limits.max_angle_deg, 5.0);
   ASSERT_TRUE(table.activate().ok);
   const DeviceStatus started = table.start_sweep(short_sweep(2.0));
   ASSERT_TRUE(started.ok) << started.message;

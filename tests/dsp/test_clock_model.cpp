@@ -3,11 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <ctime>
 #include <functional>
-#include <iostream>
 #include <numbers>
 #include <random>
 #include <stdexcept>
@@ -412,55 +409,39 @@ TEST(ClockFit, RejectsMalformedInput) {
   EXPECT_THROW(fit_clock(std::vector<double>{5, 5, 5}, three), std::invalid_argument);
 }
 
-// --- performance ------------------------------------------------------------------------------
+// --- long streams -----------------------------------------------------------------------------
 
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
-#if defined(NDEBUG) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
-constexpr bool kTimingMeaningful = true;
-#else
-constexpr bool kTimingMeaningful = false;  // debug or sanitizer build: report only
-#endif
-
-// Best of several runs, in thread CPU time (the machine is shared; wall time is reported too).
-template <typename F>
-std::pair<double, double> best_ms(int runs, F&& f) {
-  double best_cpu = 1e300, best_wall = 1e300;
-  for (int r = 0; r < runs; ++r) {
-    const auto wall0 = std::chrono::steady_clock::now();
-    const double cpu0 = thread_cpu_ms();
-    f();
-    best_cpu = std::min(best_cpu, thread_cpu_ms() - cpu0);
-    best_wall =
-        std::min(best_wall,
-                 std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - wall0)
-                     .count());
-  }
-  return {best_cpu, best_wall};
-}
-
-TEST(ClockFit, FitsHalfAMillionSamplesInUnderTenMilliseconds) {
+TEST(ClockFit, HalfAMillionSamplesAtEpochScaleFitWithinStatedUncertainty) {
+  // 500k samples (21 min at 400 Hz) stamped near 1.7e9 s, the size of a long run's stream. The
+  // fit's cost is measured by tests/bench/bench_clock_fit.cpp (BM_FitClock500k*), not here.
   std::mt19937_64 rng(18);
-  const Stream sym = make_stream(500000, kPeriod400HzS, 1.7e9, rng, gaussian(1e-3));
-  const Stream one = make_stream(500000, kPeriod400HzS, 1.7e9, rng, exponential(1e-3));
-  ClockFit fit;
-  const auto [sym_cpu, sym_wall] = best_ms(7, [&] { fit = fit_clock(sym.index, sym.t_s); });
+  const std::size_t n = 500000;
+  const double t0 = 1.7e9;
+  const Stream sym = make_stream(n, kPeriod400HzS, t0, rng, gaussian(1e-3));
+  const ClockFit fit = fit_clock(sym.index, sym.t_s);
   EXPECT_TRUE(fit.steps.empty());
-  const auto [one_cpu, one_wall] =
-      best_ms(7, [&] { fit = fit_clock(one.index, one.t_s, one_sided()); });
-  EXPECT_TRUE(fit.steps.empty());
-  std::cout << "fit_clock 500k: symmetric " << sym_cpu << " ms CPU (" << sym_wall
-            << " ms wall), one_sided " << one_cpu << " ms CPU (" << one_wall << " ms wall)\n";
-  RecordProperty("symmetric_500k_cpu_ms", std::to_string(sym_cpu));
-  RecordProperty("one_sided_500k_cpu_ms", std::to_string(one_cpu));
-  if (kTimingMeaningful) {
-    EXPECT_LT(sym_cpu, 10.0);
-    EXPECT_LT(one_cpu, 10.0);
-  }
+  EXPECT_EQ(fit.segments.size(), 1u);
+  EXPECT_EQ(fit.n_samples, n);
+  EXPECT_EQ(fit.n_used + fit.n_outliers, n);
+  EXPECT_LT(fit.n_outliers, n / 1000);  // Gaussian: no point is wild
+  EXPECT_LT(std::abs(offset_error_s(fit, t0, kPeriod400HzS)), 5.0 * fit.offset_uncertainty_s);
+  EXPECT_LT(fit.offset_uncertainty_s, 3e-6);  // ~1 ms / sqrt(500k) = 1.4 us
+  EXPECT_LT(std::abs(fit.period_s - kPeriod400HzS), 5.0 * fit.period_uncertainty_s);
+  EXPECT_NEAR(fit.jitter_s, 1e-3, 0.05e-3);
+  for (double i : {0.0, 250000.0, 499999.0})
+    EXPECT_NEAR(fit.time_s(i), t0 + kPeriod400HzS * i, 10e-6) << "index " << i;
+
+  const Stream one = make_stream(n, kPeriod400HzS, t0, rng, exponential(1e-3));
+  const ClockFit lower = fit_clock(one.index, one.t_s, one_sided());
+  EXPECT_TRUE(lower.steps.empty());
+  EXPECT_EQ(lower.segments.size(), 1u);
+  EXPECT_EQ(lower.n_samples, n);
+  // The lower envelope: within a few microseconds of the truth (the minimum delay, 0 here).
+  EXPECT_LT(std::abs(offset_error_s(lower, t0, kPeriod400HzS)), 0.005 * 1e-3);
+  EXPECT_LT(std::abs(lower.period_s - kPeriod400HzS), 5.0 * lower.period_uncertainty_s);
+  EXPECT_NEAR(lower.residual_median_s, std::log(2.0) * 1e-3, 0.05e-3);
+  for (double i : {0.0, 250000.0, 499999.0})
+    EXPECT_NEAR(lower.time_s(i), t0 + kPeriod400HzS * i, 10e-6) << "index " << i;
 }
 
 // --- index inference --------------------------------------------------------------------------
@@ -538,12 +519,8 @@ TEST(ClockInferIndex, TracksDriftAndWanderOverLongStreams) {
                  uniform(0.4 * kPeriod400HzS), [&](double t) {
                    return phase_amplitude_s * std::sin(2 * std::numbers::pi * t / wander_period_s);
                  });
-  InferredIndex inferred;
-  const auto [cpu, wall] = best_ms(3, [&] { inferred = infer_sample_indices(s.t_s); });
-  expect_indices(s, inferred);
-  std::cout << "infer_sample_indices 500k (+-40% jitter): " << cpu << " ms CPU (" << wall
-            << " ms wall)\n";
-  RecordProperty("infer_500k_cpu_ms", std::to_string(cpu));
+  // Its cost: tests/bench/bench_clock_fit.cpp (BM_InferSampleIndices500k).
+  expect_indices(s, infer_sample_indices(s.t_s));
 }
 
 TEST(ClockInferIndex, RoundTripsThroughFitClock) {

@@ -11,6 +11,7 @@
 #include <fstream>
 
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/short_scenario.h"
 #include "tests/support/truth_table.h"
 
 namespace {
@@ -23,18 +24,7 @@ constexpr double kLatency_s = 0.002;
 constexpr double kJitter_s = 0.0001;
 
 nlohmann::json scenario(const char* model, int average) {
-  auto j = nlohmann::json::parse(R"({
-    "name": "calibration-e2e", "seed": 11,
-    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
-              "preroll_s": 1.0, "postroll_s": 0.5},
-    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
-              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
-                         "f_max_hz": 100}},
-    "reference": {"quantity": "angle", "rate_hz": 2000,
-                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
-    "imu": {"internal_rate_hz": 2000, "decimation": 5},
-    "transports": {"iio": {}}
-  })");
+  auto j = sweepbench::testing::short_scenario("calibration-e2e", R"({"seed": 11})");
   j["imu"]["model"] = model;
   j["imu"]["average"] = average;
   j["imu"]["latency_s"] = kLatency_s;

@@ -20,6 +20,7 @@
 #include <fstream>
 
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/short_scenario.h"
 #include "tests/support/truth_table.h"
 
 namespace {
@@ -28,19 +29,7 @@ using sweepbench::sim::testing::LiveBenchsim;
 using sweepbench::sim::testing::ScratchDir;
 
 nlohmann::json scenario(bool strobe) {
-  auto j = nlohmann::json::parse(R"({
-    "name": "capture-e2e", "seed": 7,
-    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
-              "preroll_s": 1.0, "postroll_s": 0.5},
-    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
-              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
-                         "f_max_hz": 100}},
-    "reference": {"quantity": "angle", "rate_hz": 2000,
-                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
-    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
-            "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
-    "transports": {"imu_can": {}, "iio": {}}
-  })");
+  auto j = sweepbench::testing::short_scenario("capture-e2e", R"({"transports": {"imu_can": {}}})");
   if (strobe) {
     j["transports"]["gpio"] = nlohmann::json::object();
     j["gpio"] = {{"imu_strobe", true}};
@@ -79,7 +68,9 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
     // A reader starved at the very start (a loaded CI machine) can cost a relock; the phase
     // bound below is the check that every sample kept its own edge.
     EXPECT_LE(c["relocks"].get<int>(), 2);
-    EXPECT_EQ(c["matched"].get<int>() + c["unmatched"].get<int>(), cap["imu_samples"].get<int>());
+    // Every sample passed the strobe matcher: those recorded and those the settle discarded.
+    EXPECT_EQ(c["matched"].get<int>() + c["unmatched"].get<int>(),
+              cap["imu_samples"].get<int>() + cap["imu_discarded"].get<int>());
   }
 
   // Nothing is written into the run directory unless asked; --json/--csv say where.
@@ -124,8 +115,8 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
 INSTANTIATE_TEST_SUITE_P(Transports, CaptureEndToEnd,
                          ::testing::Values("sim-serial.json", "sim-can.json",
                                            "sim-serial-strobe.json", "sim-can-strobe.json"),
-                         [](const auto& info) {
-                           const std::string p = info.param;
+                         [](const ::testing::TestParamInfo<const char*>& param_info) {
+                           const std::string p = param_info.param;
                            return std::string(p.find("can") != std::string::npos ? "Can"
                                                                                  : "Serial") +
                                   (p.find("strobe") != std::string::npos ? "Strobe" : "");

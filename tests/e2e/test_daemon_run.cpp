@@ -28,7 +28,7 @@
 #include <sstream>
 #include <thread>
 
-#include "daemon/recorder.h"
+#include "daemon/record/recorder.h"
 #include "drivers/register_map.h"
 #include "dsp/bode_metrics.h"
 #include "sim/imu_model.h"
@@ -309,8 +309,8 @@ TEST_F(DaemonTest, BadRequestsGetErrorRepliesAndDaemonGoesOn) {
 // benchsim's magic holding registers (sim/sim_table_server.h): inject `what` now.
 void inject(const Json& endpoints, int what, int ms_register, int ms) {
   ModbusClient m(endpoints);
-  ASSERT_EQ(modbus_write_register(m.ctx(), ms_register, ms), 1);
-  ASSERT_EQ(modbus_write_register(m.ctx(), 100, what), 1);
+  ASSERT_EQ(modbus_write_register(m.ctx(), ms_register, static_cast<std::uint16_t>(ms)), 1);
+  ASSERT_EQ(modbus_write_register(m.ctx(), 100, static_cast<std::uint16_t>(what)), 1);
   (void)m.input("state");  // the injection acts after the next request
 }
 
@@ -621,7 +621,9 @@ INSTANTIATE_TEST_SUITE_P(
                    0.002},
         TimingCase{"can_minus100ppm_5ms_0p1ms", "sim-can-strobe.json", -100.0, 0.005, 0.00005,
                    0.004}),
-    [](const auto& info) { return std::string(info.param.name); });
+    [](const ::testing::TestParamInfo<TimingCase>& param_info) {
+      return std::string(param_info.param.name);
+    });
 
 // The same acceptance run with the IMU on CAN (benchsim's SOCK_SEQPACKET stand-in for SocketCAN).
 class DaemonCanTest : public DaemonTest {

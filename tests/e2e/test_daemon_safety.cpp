@@ -19,11 +19,11 @@
 #include <iterator>
 #include <sstream>
 
-#include "daemon/bench_config.h"
-#include "daemon/disk.h"
-#include "daemon/recorder.h"
-#include "daemon/run_controller.h"
-#include "daemon/test_config.h"
+#include "daemon/config/bench_config.h"
+#include "daemon/record/disk.h"
+#include "daemon/record/recorder.h"
+#include "daemon/run/run_controller.h"
+#include "daemon/config/test_config.h"
 #include "tests/support/daemon_fixture.h"
 
 namespace {

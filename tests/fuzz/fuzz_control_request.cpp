@@ -15,8 +15,8 @@
 #include <string>
 #include <string_view>
 
-#include "daemon/control_request.h"
-#include "daemon/test_config.h"
+#include "daemon/service/control_request.h"
+#include "daemon/config/test_config.h"
 
 namespace {
 

@@ -4,7 +4,7 @@
 #include <string>
 #include <unistd.h>
 
-#include "daemon/csv_stream.h"
+#include "daemon/record/csv_stream.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const std::string path = "/tmp/sweepbench-fuzz-csv-" + std::to_string(getpid()) + ".csv";

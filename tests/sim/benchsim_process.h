@@ -16,6 +16,8 @@
 #include <thread>
 #include <vector>
 
+#include "tests/support/short_scenario.h"
+
 namespace sweepbench::sim::testing {
 
 inline std::string benchsim_binary() { return std::string(SWEEPBENCH_BINARY_DIR) + "/sim/benchsim"; }
@@ -83,7 +85,7 @@ inline RunResult run_benchsim(const std::vector<std::string>& args, const Scratc
 // benchsim in live mode; the endpoints are parsed once it listens. SIGTERM at destruction.
 class LiveBenchsim {
  public:
-  LiveBenchsim(const std::string& scenario_json, const ScratchDir& dir) : dir_(dir) {
+  LiveBenchsim(const std::string& scenario_json, const ScratchDir& dir) {
     const auto scenario = dir.write("scenario.json", scenario_json);
     const auto endpoints = dir.path() / "endpoints.json";
     err_file_ = dir.path() / "live-stderr.txt";
@@ -128,28 +130,19 @@ class LiveBenchsim {
   }
 
  private:
-  const ScratchDir& dir_;
   std::filesystem::path err_file_;
   pid_t pid_ = -1;
   int exit_code_ = -1;
   nlohmann::json endpoints_;
 };
 
-// A short scenario: a 2 s log sweep 2-40 Hz, IMU 2 kHz internal / 400 Hz out, ADC angle 2 kHz.
+// The shared short scenario (tests/support/short_scenario.h) cut to a 2 s sweep with short pre-
+// and postroll and no transport latency, serving the IMU on CAN and the GPIO socket too.
 inline nlohmann::json short_scenario() {
-  return nlohmann::json::parse(R"({
-    "name": "benchsim-test",
-    "seed": 7,
-    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 2,
-              "preroll_s": 0.3, "postroll_s": 0.2},
-    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
-              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
-                         "f_max_hz": 100}},
-    "reference": {"quantity": "angle", "rate_hz": 2000,
-                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
-    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
-            "decimation": 5},
-    "transports": {"imu_can": {}, "iio": {}},
+  return ::sweepbench::testing::short_scenario("benchsim-test", R"({
+    "sweep": {"duration_s": 2, "preroll_s": 0.3, "postroll_s": 0.2},
+    "imu": {"latency_s": null, "jitter_s": null},
+    "transports": {"imu_can": {}},
     "gpio": {}
   })");
 }

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "daemon/offline_analysis.h"
+#include "daemon/analysis/offline_analysis.h"
 #include "dsp/bode_metrics.h"
 #include "sim/recording.h"
 

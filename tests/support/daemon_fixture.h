@@ -29,6 +29,7 @@
 
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
+#include "tests/support/short_scenario.h"
 
 namespace sweepbench::testing::daemon_e2e {
 
@@ -40,21 +41,7 @@ using sweepbench::sim::testing::ScratchDir;
 
 inline const std::string kBin = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/";
 
-inline Json scenario() {
-  return Json::parse(R"({
-    "name": "daemon-e2e", "seed": 7,
-    "sweep": {"kind": "log", "f_start_hz": 2, "f_end_hz": 40, "duration_s": 4,
-              "preroll_s": 1.0, "postroll_s": 0.5},
-    "table": {"amplitude": 20, "amplitude_unit": "deg/s", "ramp_s": 0.2,
-              "limits": {"max_angle_deg": 5, "max_rate_dps": 300, "max_accel_dps2": 100000,
-                         "f_max_hz": 100}},
-    "reference": {"quantity": "angle", "rate_hz": 2000,
-                  "adc": {"bits": 16, "range_v": 10, "gain_deg_per_v": 1}},
-    "imu": {"model": {"preset": "paper"}, "internal_rate_hz": 2000, "average": 5,
-            "decimation": 5, "latency_s": 0.001, "jitter_s": 0.0002},
-    "transports": {"iio": {}}
-  })");
-}
+inline Json scenario() { return ::sweepbench::testing::short_scenario("daemon-e2e"); }
 
 inline Json shipped_test() {
   return Json::parse(

@@ -1,0 +1,165 @@
+#include "daemon/record/csv_stream.h"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <string_view>
+
+namespace sweepbench::daemon {
+namespace {
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r'))
+    s.remove_suffix(1);
+  return s;
+}
+
+std::string shown(std::string_view s) {
+  constexpr std::size_t kMax = 40;
+  std::string out(s.substr(0, kMax));
+  for (char& c : out)
+    if (static_cast<unsigned char>(c) < 0x20) c = '?';
+  if (s.size() > kMax) out += "...";
+  return out;
+}
+
+[[noreturn]] void fail(const std::string& path, std::size_t line, const std::string& what) {
+  throw InputError(path + ":" + std::to_string(line) + ": " + what);
+}
+
+double parse_number(std::string_view field, const std::string& path, std::size_t line,
+                    const char* name) {
+  field = trim(field);
+  double v = 0.0;
+  const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+  if (field.empty() || ec != std::errc() || end != field.data() + field.size())
+    fail(path, line, std::string(name) + " '" + shown(field) + "' is not a number");
+  if (!std::isfinite(v))
+    fail(path, line, std::string(name) + " '" + shown(field) + "' is not finite");
+  return v;
+}
+
+// The file mapped read-only for as long as this lives: mapped, not copied, because in a fresh
+// process page faults and copies, not the parsing, would otherwise dominate (12 MB for the
+// paper's reference). Throws InputError naming the file.
+class MappedFile {
+ public:
+  explicit MappedFile(const std::string& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) throw InputError(path + ": cannot open file: " + std::strerror(errno));
+    struct stat st {};
+    if (::fstat(fd, &st) != 0) {
+      const int e = errno;
+      ::close(fd);
+      throw InputError(path + ": cannot stat file: " + std::strerror(e));
+    }
+    size_ = static_cast<std::size_t>(st.st_size);
+    if (size_ > 0) {
+      map_ = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+      if (map_ == MAP_FAILED) {
+        const int e = errno;
+        map_ = nullptr;
+        ::close(fd);
+        throw InputError(path + ": cannot read file: " + std::strerror(e));
+      }
+      data_ = static_cast<const char*>(map_);
+    }
+    ::close(fd);
+  }
+  ~MappedFile() {
+    if (map_) ::munmap(map_, size_);
+  }
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+
+  std::string_view text() const { return {data_, size_}; }
+
+ private:
+  void* map_ = nullptr;
+  std::size_t size_ = 0;
+  const char* data_ = "";
+};
+
+// The header line (content: trimmed, not empty) must name the two columns; a UTF-8 byte order
+// mark before it is skipped.
+void check_header(std::string_view content, const std::string& path, std::size_t line_no) {
+  std::string_view h = content;
+  if (h.size() >= 3 && h.substr(0, 3) == "\xEF\xBB\xBF") h.remove_prefix(3);  // UTF-8 BOM
+  const std::size_t comma = h.find(',');
+  if (comma == std::string_view::npos || trim(h.substr(0, comma)) != "t_s" ||
+      trim(h.substr(comma + 1)) != "value")
+    fail(path, line_no, "header '" + shown(content) + "' is not 't_s,value'");
+}
+
+// One data line (content: trimmed, not empty) appended to out; its time must be after the
+// previous sample's.
+void add_sample(std::string_view content, const std::string& path, std::size_t line_no,
+                TimedStream& out) {
+  const std::size_t comma = content.find(',');
+  if (comma == std::string_view::npos)
+    fail(path, line_no, "expected 2 fields 't_s,value', found 1");
+  if (content.find(',', comma + 1) != std::string_view::npos)
+    fail(path, line_no, "expected 2 fields 't_s,value', found more");
+  const double t = parse_number(content.substr(0, comma), path, line_no, "time");
+  const double v = parse_number(content.substr(comma + 1), path, line_no, "value");
+  if (!out.t_s.empty() && !(t > out.t_s.back())) {
+    char msg[160];
+    std::snprintf(msg, sizeof msg, "time %.9g s does not increase (previous sample %.9g s)", t,
+                  out.t_s.back());
+    fail(path, line_no, msg);
+  }
+  out.t_s.push_back(t);
+  out.value.push_back(v);
+}
+
+}  // namespace
+
+TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
+  const MappedFile file(path);
+  const std::string_view text = file.text();
+  // The vectors are sized from the line count, for the same reason the file is mapped.
+  TimedStream out;
+  out.path = path;
+  const auto lines = static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1;
+  out.t_s.reserve(lines);
+  out.value.reserve(lines);
+  std::size_t pos = 0;
+  std::size_t line_no = 0;
+  bool header_seen = false;
+  std::size_t blank_since = 0;  // first blank line of the current run of blank lines
+  while (pos < text.size()) {
+    const std::size_t eol = text.find('\n', pos);
+    const std::string_view line(text.data() + pos,
+                                (eol == std::string::npos ? text.size() : eol) - pos);
+    pos = eol == std::string::npos ? text.size() : eol + 1;
+    ++line_no;
+    const std::string_view content = trim(line);
+    if (content.empty()) {
+      if (!blank_since) blank_since = line_no;
+      continue;
+    }
+    if (blank_since) fail(path, blank_since, "blank line inside the data");
+    if (!header_seen) {
+      check_header(content, path, line_no);
+      header_seen = true;
+      continue;
+    }
+    add_sample(content, path, line_no, out);
+  }
+  if (!header_seen) throw InputError(path + ":1: empty file (expected the header 't_s,value')");
+  if (out.t_s.size() < min_samples)
+    throw InputError(path + ": too short: " + std::to_string(out.t_s.size()) +
+                     " samples (at least " + std::to_string(min_samples) + " needed)");
+  return out;
+}
+
+}  // namespace sweepbench::daemon

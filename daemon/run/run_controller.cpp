@@ -1,0 +1,354 @@
+#include "daemon/run/run_controller.h"
+
+#include <spdlog/spdlog.h>
+#include <time.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <utility>
+
+#include "daemon/record/disk.h"
+#include "daemon/record/recorder.h"
+#include "daemon/report/report.h"
+#include "daemon/run/step_recording.h"
+#include "daemon/session/bench_devices.h"
+#include "drivers/threads.h"
+
+namespace sweepbench::daemon {
+
+namespace {
+
+namespace fs = std::filesystem;
+using drivers::RateSample;
+using Clock = std::chrono::steady_clock;
+
+std::string utc_now(const char* format) {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[64];
+  std::strftime(buf, sizeof buf, format, &tm);
+  return buf;
+}
+
+}  // namespace
+
+const char* to_string(RunState state) {
+  switch (state) {
+    case RunState::idle:
+      return "idle";
+    case RunState::arming:
+      return "arming";
+    case RunState::sweeping:
+      return "sweeping";
+    case RunState::settling:
+      return "settling";
+    case RunState::analysing:
+      return "analysing";
+    case RunState::done:
+      return "done";
+    case RunState::aborted:
+      return "aborted";
+    case RunState::fault:
+      return "fault";
+  }
+  return "unknown";
+}
+
+RunController::RunController(BenchConfig bench, EventSink sink)
+    : RunController(std::move(bench), std::move(sink), nullptr) {}
+
+RunController::RunController(BenchConfig bench, EventSink sink,
+                             std::unique_ptr<DeviceFactory> factory)
+    : bench_(std::move(bench)), sink_(std::move(sink)), factory_(std::move(factory)) {
+  // Built here, not by the caller: the factory keeps a reference to bench_.
+  if (!factory_) factory_ = std::make_unique<BenchDeviceFactory>(bench_);
+  status_ = {{"state", "idle"}, {"run_id", nullptr}};
+}
+
+RunController::~RunController() {
+  abort("daemon shutting down");
+  if (thread_.joinable()) thread_.join();
+}
+
+std::string RunController::runs_dir() const {
+  return (fs::path(bench_.data_dir) / "runs").string();
+}
+
+void RunController::self_check() {
+  if (!bench_.table) throw std::runtime_error("bench config: no table: the daemon needs one");
+  if (!bench_.adc)
+    throw std::runtime_error("bench config: no adc: the analysis needs the table's angle feedback");
+  {
+    // The table first, alone: a daemon that died mid-sweep (kill -9, power) left it moving.
+    const auto table = factory_->make_table();
+    drivers::throw_if_failed(table->configure());
+    drivers::throw_if_failed(table->stop());
+    clear_comm_loss(*table, "start-up");
+    capabilities_.table_limits = table->effective_limits();
+  }
+  // Then every other device as a run builds it (a missing chip, line, IIO file or IMU port is
+  // a clear error now, not at the first run), streaming briefly.
+  BenchSession session(bench_, *factory_, {.table = false, .adc = true, .imu_rate_hz = 0.0});
+  session.configure();
+  session.activate();
+  std::vector<RateSample> got;
+  const SampleSink sink{
+      [&](const RateSample* s, std::size_t n) { got.insert(got.end(), s, s + n); }, {}};
+  const auto end = Clock::now() + std::chrono::milliseconds(600);
+  while (Clock::now() < end) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    session.drain(sink);
+  }
+  (void)session.teardown(sink);
+  if (got.size() < 16)
+    throw std::runtime_error("imu: self-check: only " + std::to_string(got.size()) +
+                             " samples in 0.6 s (is the IMU streaming?)");
+  const double dt_s =
+      static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
+  const double n = static_cast<double>(got.back().counter - got.front().counter);
+  if (dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
+  if (const double hz = session.adc()->sampling_frequency_hz(); std::isfinite(hz) && hz > 0)
+    adc_rate_hz_ = hz;
+  prepare_runs_dir();
+  spdlog::info(
+      "self-check: table limits angle {} deg, rate {} deg/s, accel {} deg/s^2, f_max {} Hz; "
+      "IMU {:.1f} Hz; ADC {:.1f} Hz",
+      capabilities_.table_limits.max_angle_deg, capabilities_.table_limits.max_rate_dps,
+      capabilities_.table_limits.max_accel_dps2, capabilities_.table_limits.f_max_hz,
+      capabilities_.imu_rate_hz.value_or(0.0), adc_rate_hz_);
+}
+
+void RunController::prepare_runs_dir() {
+  std::error_code ec;
+  fs::create_directories(runs_dir(), ec);
+  if (ec) throw std::runtime_error(runs_dir() + ": cannot create: " + ec.message());
+  // Reserves of runs a dead daemon left behind (the files would hold their space forever).
+  for (const auto& e : fs::directory_iterator(runs_dir(), ec))
+    if (e.path().filename().string().rfind(".reserve-", 0) == 0) fs::remove(e.path(), ec);
+}
+
+std::string RunController::start(const nlohmann::json& test_json, const std::string& context) {
+  TestConfig test = parse_test_config(test_json, context);
+  const auto problems = check_against_bench(test, capabilities_);
+  if (!problems.empty()) {
+    std::string m = "test config: " + context + ": does not fit the bench:";
+    for (const auto& p : problems) m += " " + p + ";";
+    m.pop_back();
+    throw std::invalid_argument(m);
+  }
+  std::unique_lock lock(mutex_);
+  if (active_)
+    throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
+  if (const std::string why = disk_refusal(test); !why.empty()) throw std::runtime_error(why);
+  if (thread_.joinable()) thread_.join();
+  std::string run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number;
+  for (int k = 2; fs::exists(fs::path(runs_dir()) / run_id); ++k)
+    run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number + "-" + std::to_string(k);
+  const std::string run_dir = (fs::path(runs_dir()) / run_id).string();
+  active_ = true;
+  abort_requested_ = false;
+  abort_reason_.clear();
+  awaiting_confirm_ = false;
+  confirmed_ = false;
+  status_ = {{"state", "arming"}, {"run_id", run_id}, {"run_dir", run_dir}};
+  run_id_ = run_id;
+  thread_ = std::thread(&RunController::drive_run, this, std::move(test), run_id, run_dir);
+  return run_id;
+}
+
+bool RunController::abort(const std::string& reason) {
+  std::lock_guard lock(mutex_);
+  if (!active_) return false;
+  if (!abort_requested_) {
+    abort_requested_ = true;
+    abort_reason_ = reason;
+  }
+  cv_.notify_all();
+  return true;
+}
+
+bool RunController::confirm() {
+  std::lock_guard lock(mutex_);
+  if (!active_ || !awaiting_confirm_) return false;
+  confirmed_ = true;
+  cv_.notify_all();
+  return true;
+}
+
+bool RunController::active() const {
+  std::lock_guard lock(mutex_);
+  return active_;
+}
+
+nlohmann::json RunController::status() const {
+  std::lock_guard lock(mutex_);
+  nlohmann::json s = status_;
+  s["active"] = active_;
+  s["awaiting_confirm"] = awaiting_confirm_;
+  s["disk"] = disk_status();
+  return s;
+}
+
+std::string RunController::reserve_path(const std::string& run_id) const {
+  return (fs::path(runs_dir()) / (".reserve-" + run_id)).string();
+}
+
+std::uint64_t RunController::estimated_run_bytes(const TestConfig& test) const {
+  const double seconds = test.sweep.total_s() * static_cast<double>(test.steps.size()) +
+                         kSettleBudgetS * static_cast<double>(test.steps.size());
+  const double bytes_per_s = capabilities_.imu_rate_hz.value_or(kAssumedImuRateHz) *
+                                 static_cast<double>(kRateRecordBytes) +
+                             adc_rate_hz_ * static_cast<double>(kAngleRecordBytes);
+  // Block headers, events, config and report files: a few percent plus a fixed part.
+  return static_cast<std::uint64_t>(seconds * bytes_per_s * 1.05) + (1u << 20);
+}
+
+std::string RunController::disk_refusal(const TestConfig& test) const {
+  const auto space = disk_space(bench_.data_dir);
+  if (!space) return "";  // a data_dir that cannot be stat'ed fails at arming, naming itself
+  const std::uint64_t need = estimated_run_bytes(test);
+  const std::uint64_t margin = bench_.storage.min_free_mb << 20;
+  const std::uint64_t reserve = bench_.storage.reserve_mb << 20;
+  if (space->free_bytes >= need + margin + reserve) return "";
+  auto mb = [](std::uint64_t b) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%.1f MB", static_cast<double>(b) / (1 << 20));
+    return std::string(text);
+  };
+  return "not enough free space on data_dir " + bench_.data_dir + ": " + mb(space->free_bytes) +
+         " free (" + std::to_string(space->free_bytes) + " bytes), the run needs " +
+         mb(need + margin + reserve) + " (recording about " + mb(need) + " + storage.min_free_mb " +
+         mb(margin) + " + storage.reserve_mb " + mb(reserve) + ")";
+}
+
+nlohmann::json RunController::disk_status() const {
+  const auto space = disk_space(bench_.data_dir);
+  if (!space) return {{"data_dir", bench_.data_dir}, {"free_bytes", nullptr}, {"low", true}};
+  const std::uint64_t low = (bench_.storage.min_free_mb + bench_.storage.reserve_mb) << 20;
+  return {{"data_dir", bench_.data_dir},
+          {"free_bytes", space->free_bytes},
+          {"total_bytes", space->total_bytes},
+          {"low", space->free_bytes < low}};
+}
+
+void RunController::wait_idle() {
+  std::unique_lock lock(mutex_);
+  cv_.wait(lock, [&] { return !active_; });
+}
+
+void RunController::drive_run(TestConfig test, std::string run_id, std::string run_dir) {
+  try {
+    const std::string thread_warning = drivers::apply_thread_spec(drivers::ThreadId::recorder);
+    RunMachine machine({bench_, *factory_, capabilities_, std::move(test), run_id, run_dir,
+                        reserve_path(run_id), utc_now("%Y-%m-%dT%H:%M:%SZ")},
+                       *this);
+    if (!thread_warning.empty()) spdlog::warn("run {}: {}", run_id, thread_warning);
+    while (!machine.done()) machine.step();
+    finished(run_id, run_dir, machine.end());
+  } catch (const std::exception& e) {
+    last_resort(run_id, run_dir, e.what());
+  } catch (...) {
+    last_resort(run_id, run_dir, "unknown exception");
+  }
+}
+
+void RunController::finished(const std::string& run_id, const std::string& run_dir,
+                             const RunEnd& end) {
+  {
+    std::lock_guard lock(mutex_);
+    status_ = {{"state", "idle"},
+               {"run_id", nullptr},
+               {"last_run",
+                {{"run_id", run_id},
+                 {"state", to_string(end.state)},
+                 {"reason", end.reason},
+                 {"verdict", end.verdict},
+                 {"run_dir", run_dir}}}};
+    active_ = false;
+    awaiting_confirm_ = false;
+  }
+  cv_.notify_all();
+  emit({{"event", "finished"},
+        {"run_id", run_id},
+        {"state", to_string(end.state)},
+        {"reason", end.reason},
+        {"verdict", end.verdict},
+        {"run_dir", run_dir},
+        {"summary", end.summary}});
+}
+
+void RunController::last_resort(const std::string& run_id, const std::string& run_dir,
+                                const std::string& what) {
+  {
+    std::lock_guard lock(mutex_);
+    if (!active_) {
+      // The run had ended (its report written, the controller idle) when this escaped: the
+      // table may belong to the next run by now, so leave it alone.
+      spdlog::error("run {}: after the run ended: {}", run_id, what);
+      return;
+    }
+  }
+  const std::string reason = "internal error: " + what;
+  spdlog::critical("run {}: {}; stopping the table", run_id, reason);
+  // The step's devices stopped the table as they unwound; say it again on a link of our own in
+  // case the escape came from where nothing had.
+  try {
+    const auto table = factory_->make_table();
+    if (table && table->configure().ok) (void)table->stop();
+  } catch (...) {
+  }
+  std::error_code ec;
+  fs::remove(reserve_path(run_id), ec);
+  try {
+    if (fs::is_directory(run_dir)) {
+      std::ofstream(fs::path(run_dir) / "events.jsonl", std::ios::app)
+          << nlohmann::json({{"t_ns", 0}, {"event", "state"}, {"to", "fault"}, {"reason", reason}})
+                 .dump()
+          << "\n";
+      if (!fs::exists(fs::path(run_dir) / "report.json"))
+        write_short_report(run_dir, run_id, "fault", reason);
+    }
+  } catch (const std::exception& e) {
+    spdlog::error("run {}: {}", run_id, e.what());
+  }
+  try {
+    finished(run_id, run_dir, RunEnd{RunState::fault, reason});
+  } catch (...) {
+  }
+}
+
+// ---- RunHost -------------------------------------------------------------------------------
+
+std::optional<std::string> RunController::abort_requested() {
+  std::lock_guard lock(mutex_);
+  if (!abort_requested_) return std::nullopt;
+  return abort_reason_;
+}
+
+void RunController::set_awaiting_confirm(bool awaiting) {
+  std::lock_guard lock(mutex_);
+  awaiting_confirm_ = awaiting;
+  if (awaiting) confirmed_ = false;
+}
+
+bool RunController::wait_confirmed(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  cv_.wait_for(lock, timeout, [&] { return confirmed_ || abort_requested_; });
+  return std::exchange(confirmed_, false);
+}
+
+void RunController::set_status(const nlohmann::json& fields) {
+  std::lock_guard lock(mutex_);
+  for (auto it = fields.begin(); it != fields.end(); ++it) status_[it.key()] = it.value();
+}
+
+void RunController::emit(nlohmann::json event) {
+  if (!event.contains("run_id")) event["run_id"] = run_id_;
+  if (sink_) sink_(event);
+}
+
+}  // namespace sweepbench::daemon

@@ -1,0 +1,55 @@
+#include "daemon/run/step_analysis.h"
+
+#include "daemon/analysis/run_analysis.h"
+
+namespace sweepbench::daemon {
+
+dsp::BodeOptions bode_options(const AnalysisPlan& a) {
+  dsp::BodeOptions o;
+  o.method = a.method;
+  o.reference = dsp::ReferenceQuantity::angle;
+  o.f_min_hz = a.f_min_hz;
+  o.f_max_hz = a.f_max_hz;
+  o.n_points = a.points;
+  return o;
+}
+
+void analyse_step(const TestConfig& test, StepReport& r) {
+  RunStreams streams = load_run_streams(r.dir);
+  for (double& v : streams.response.values) v *= r.step.sign;
+  std::vector<double> at_hz;
+  for (const auto& g : test.limits.gains) at_hz.push_back(g.f_hz);
+  r.result =
+      analyze_gridded(streams.reference, streams.response, bode_options(test.analysis), at_hz);
+  r.analysed = true;
+  r.verdicts = judge(test.limits, r.result);
+  // Cross-axis coupling: unsigned ratios against the same reference over the sensitive axis'
+  // valid band (no mounting sign).
+  std::vector<std::string> coupling_problems;
+  for (int other = 0; other < 3; ++other) {
+    if (other == r.step.axis) continue;
+    try {
+      const RunStreams cross = load_run_streams(r.dir, other);
+      r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
+                                            bode_options(test.analysis), axis_name(other),
+                                            r.result.summary, at_hz));
+    } catch (const std::exception& e) {
+      coupling_problems.push_back(std::string("coupling of axis ") + axis_name(other) +
+                                  " not analysed: " + e.what());
+      if (test.limits.max_cross_coupling_pct) {
+        LimitVerdict v;
+        v.limit = std::string("max_cross_coupling_pct.") + axis_name(other);
+        v.text = coupling_problems.back();
+        r.verdicts.push_back(v);
+      }
+    }
+  }
+  const auto coupling_verdicts = judge_coupling(test.limits, r.coupling);
+  r.verdicts.insert(r.verdicts.end(), coupling_verdicts.begin(), coupling_verdicts.end());
+  r.time_source_reference = streams.time_source_reference;
+  r.time_source_response = streams.time_source_response;
+  r.notes = streams.notes;
+  r.notes.insert(r.notes.end(), coupling_problems.begin(), coupling_problems.end());
+}
+
+}  // namespace sweepbench::daemon

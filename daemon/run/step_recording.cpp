@@ -1,0 +1,130 @@
+#include "daemon/run/step_recording.h"
+
+#include <spdlog/spdlog.h>
+
+#include "daemon/record/disk.h"
+
+namespace sweepbench::daemon {
+
+void clear_comm_loss(drivers::TableDevice& table, const std::string& when) {
+  drivers::TableSnapshot snap;
+  if (table.read_status(snap) != drivers::IoStatus::ok) return;
+  if (snap.state != drivers::TableState::fault ||
+      drivers::table_fault_from_register(snap.fault_code) != drivers::TableFault::comm_loss)
+    return;
+  const auto s = table.reset_fault();
+  spdlog::warn("{}: the table was in fault comm_loss (its keep-alive had gone silent): {}", when,
+               s.ok ? "reset" : "reset failed: " + s.message);
+}
+
+StepRecording::StepRecording(const BenchConfig& bench, DeviceFactory& factory, double imu_rate_hz,
+                             TableIoLog& io_log, std::string run_id)
+    : bench_(bench),
+      run_id_(std::move(run_id)),
+      session_(bench, factory, {.table = true, .adc = true, .imu_rate_hz = imu_rate_hz}) {
+  if (session_.table() == nullptr) throw std::runtime_error("bench config: no table");
+  if (session_.adc() == nullptr) throw std::runtime_error("bench config: no adc");
+  session_.table()->set_io_event_callback(
+      [&io_log](const drivers::TableIoEvent& e) { io_log.record(e); });
+}
+
+StepRecording::~StepRecording() {
+  // An exception between attach() and finish(): the devices go down before the recorder the
+  // callbacks write to can go.
+  if (!finished_) (void)session_.teardown({});
+}
+
+void StepRecording::configure() {
+  session_.configure();
+  clear_comm_loss(table(), "run " + run_id_);
+}
+
+void StepRecording::attach(Recorder& recorder, const dsp::BodeOptions& live_options,
+                           const AxisStep& step) {
+  recorder_ = &recorder;
+  drivers::TableDevice* table_ptr = session_.table();
+  session_.imu().set_on_stream_lost([this, table_ptr](drivers::IoStatus status,
+                                                      const std::string& message) {
+    (void)table_ptr->stop();  // the table stops when the IMU stream is lost: here, not a poll later
+    recorder_->event(
+        "stream_lost",
+        {{"device", "imu"}, {"status", drivers::to_string(status)}, {"message", message}});
+    raise_fault("IMU stream lost: " + message);
+  });
+  table_ptr->set_abort_callback([this](const std::string& why) {
+    recorder_->event("table_abort", {{"reason", why}});
+    raise_fault("table: " + why);
+  });
+  // Strobe times are the sample instants: only the IMU's declared strobe offset applies.
+  const bool strobed = session_.strobed();
+  live_.emplace(live_options, step.axis, step.sign,
+                strobed ? bench_.gpio->strobe_offset_s : bench_.imu.latency_s,
+                bench_.adc->latency_s);
+}
+
+void StepRecording::raise_fault(const std::string& why) {
+  std::lock_guard lock(fault_mutex_);
+  if (fault_.empty()) fault_ = why;
+}
+
+std::string StepRecording::fault() const {
+  std::lock_guard lock(fault_mutex_);
+  return fault_;
+}
+
+template <typename F>
+void StepRecording::on_disk(F&& write) {
+  if (!disk_problem_.empty()) return;
+  try {
+    write();
+  } catch (const DiskWriteError& e) {
+    disk_problem_ = e.disk_full() ? no_space_reason(bench_.data_dir) : e.what();
+    spdlog::error("run {}: {}", run_id_, e.what());
+  }
+}
+
+SampleSink StepRecording::sink() {
+  return {[this](const drivers::RateSample* s, std::size_t n) {
+            on_disk([&] { recorder_->stream("imu").append(s, n); });
+            live_->add(s, n);
+          },
+          [this](const drivers::AngleSample* s, std::size_t n) {
+            on_disk([&] { recorder_->stream("adc").append(s, n); });
+            live_->add(s, n);
+          }};
+}
+
+void StepRecording::drain() {
+  session_.drain(sink());
+}
+
+void StepRecording::watch_disk() {
+  on_disk([&] {
+    if (!recorder_->maybe_flush()) return;
+    const auto space = disk_space(bench_.data_dir);
+    if (space && space->free_bytes < (bench_.storage.reserve_mb << 20))
+      disk_problem_ = no_space_reason(bench_.data_dir);
+  });
+}
+
+void StepRecording::stop_table(const std::string& reason) {
+  const auto s = table().stop();
+  recorder_->event("table_stopped", {{"reason", reason}, {"ok", s.ok}, {"message", s.message}});
+}
+
+nlohmann::json StepRecording::finish() {
+  for (const auto& p : session_.teardown(sink())) spdlog::warn("run {}: {}", run_id_, p);
+  finished_ = true;
+  live_->finish();
+  if (!live_->problem().empty()) spdlog::warn("run {}: {}", run_id_, live_->problem());
+  if (live_->dropped() > 0)
+    spdlog::warn("run {}: the live curve missed {} samples (its ring was full)", run_id_,
+                 live_->dropped());
+  return session_.counters();
+}
+
+void StepRecording::flush() {
+  on_disk([&] { recorder_->flush(); });
+}
+
+}  // namespace sweepbench::daemon

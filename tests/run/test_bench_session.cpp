@@ -1,0 +1,116 @@
+// The bench session (daemon/session/bench_session.h) over in-process twins: the order of
+// configure/activate/teardown, the settle, the drain, and `sweepbench capture` built on it.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <thread>
+
+#include "daemon/session/capture.h"
+#include "drivers/monotonic_clock.h"
+#include "tests/support/device_twins.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+namespace d = sweepbench::daemon;
+using sweepbench::testing::TwinFactory;
+using namespace std::chrono_literals;
+
+TEST(BenchSession, ConfigureFailureNamesTheDeviceAndActivatesNothing) {
+  const auto bench = sweepbench::testing::twin_bench("/nonexistent");
+  TwinFactory twins;
+  twins.fail_configure("adc", "adc-twin: in_voltage0_raw: no such file");
+  d::BenchSession session(bench, twins, {});
+  try {
+    session.configure();
+    FAIL() << "configure() succeeded";
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "adc-twin: in_voltage0_raw: no such file");
+  }
+  EXPECT_EQ(twins.imu()->state(), sweepbench::drivers::LifecycleState::inactive)
+      << "the IMU is configured first";
+  EXPECT_EQ(twins.table()->state(), sweepbench::drivers::LifecycleState::unconfigured)
+      << "nothing after the failing device is touched";
+}
+
+TEST(BenchSession, SettlesDrainsAndTearsDownInReverse) {
+  const auto bench = sweepbench::testing::twin_bench("/nonexistent");
+  TwinFactory twins;
+  d::BenchSession session(bench, twins, {.table = true, .adc = true, .imu_rate_hz = 1000.0});
+  session.configure();
+  session.activate();
+  int windows = 1;
+  while (!session.settle_window()) ++windows;
+  EXPECT_FALSE(session.settle_timed_out());
+  EXPECT_GE(windows, 6) << "at least kSettleMin (300 ms) of 50 ms windows";
+  EXPECT_GT(session.imu_discarded(), 0u);
+  std::uint64_t rates = 0, angles = 0;
+  const d::SampleSink sink{
+      [&](const sweepbench::drivers::RateSample*, std::size_t n) { rates += n; },
+      [&](const sweepbench::drivers::AngleSample*, std::size_t n) { angles += n; }};
+  std::this_thread::sleep_for(200ms);
+  session.drain(sink);
+  EXPECT_GT(rates, 100u);
+  EXPECT_GT(angles, 200u);
+  EXPECT_TRUE(session.teardown(sink).empty());
+  EXPECT_EQ(session.imu_samples(), rates);
+  EXPECT_EQ(session.adc_samples(), angles);
+  EXPECT_GE(twins.motion().stop_commands.load(), 1u) << "teardown stops the table";
+  for (const sweepbench::drivers::Device* dev :
+       {static_cast<const sweepbench::drivers::Device*>(twins.table()),
+        static_cast<const sweepbench::drivers::Device*>(twins.imu()),
+        static_cast<const sweepbench::drivers::Device*>(twins.adc()),
+        static_cast<const sweepbench::drivers::Device*>(twins.gpio())})
+    EXPECT_EQ(dev->state(), sweepbench::drivers::LifecycleState::inactive) << dev->name();
+}
+
+class CaptureTwins : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("sweepbench-capture-" + std::to_string(::getpid()) + "-" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+TEST_F(CaptureTwins, RecordsASweepAndStopsTheTable) {
+  const auto bench = sweepbench::testing::twin_bench(dir_.string());
+  TwinFactory twins;
+  d::CaptureOptions o;
+  o.seconds = 1.0;
+  o.out_dir = (dir_ / "run").string();
+  o.sweep = d::SweepRequest{2.0, 20.0, 0.6, 10.0, 0.1, 0.1};
+  const d::CaptureResult r = d::run_capture(bench, o, twins);
+  EXPECT_TRUE(r.table_used);
+  EXPECT_EQ(twins.motion().sweeps_started.load(), 1u);
+  EXPECT_FALSE(twins.motion().moving(sweepbench::drivers::monotonic_ns()));
+  EXPECT_NEAR(static_cast<double>(r.imu_samples), 1000.0, 150.0) << "1 s at 1 kHz after the settle";
+  EXPECT_GT(r.imu_discarded, 0u) << "capture settles the streams like the daemon";
+  EXPECT_TRUE(fs::exists(dir_ / "run" / "streams" / "imu.sbs"));
+}
+
+TEST_F(CaptureTwins, EstopEndsTheCaptureEarly) {
+  const auto bench = sweepbench::testing::twin_bench(dir_.string());
+  TwinFactory twins;
+  d::CaptureOptions o;
+  o.seconds = 30.0;
+  o.out_dir = (dir_ / "run").string();
+  o.sweep = d::SweepRequest{2.0, 20.0, 20.0, 10.0, 0.1, 0.1};
+  std::thread press([&] {
+    while (twins.motion().sweeps_started.load() == 0) std::this_thread::sleep_for(5ms);
+    twins.gpio()->press_estop();
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  const d::CaptureResult r = d::run_capture(bench, o, twins);
+  press.join();
+  EXPECT_TRUE(r.estop);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 20s) << "the capture ran on after the e-stop";
+  EXPECT_GE(twins.motion().estop_commands.load(), 1u);
+  EXPECT_FALSE(twins.motion().moving(sweepbench::drivers::monotonic_ns()));
+}
+
+}  // namespace
