@@ -6,6 +6,7 @@
 #include <limits>
 #include <numbers>
 #include <stdexcept>
+#include <tuple>
 
 namespace sweepbench::dsp {
 namespace {
@@ -14,6 +15,8 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kPaperW0 = 5.0;
 constexpr double kPassageMargin = 0.02;  // schedule a point once the sweep is 2 % above it
 constexpr double kNoiseOffsetSigmas = 6.0;
+constexpr double kDb = 20.0 / std::numbers::ln10;  // relative amplitude -> dB
+constexpr double kDeg = 180.0 / std::numbers::pi;
 
 // Window of tracker knots for the local sweep rate at f, and how long after it knots appear.
 double rate_window_s(double f_hz) { return std::max(0.5, 8.0 / f_hz); }
@@ -56,7 +59,117 @@ double minimum_read_rate_hz(double f_hz, double sigma_t_s) {
   return 16.0 * (f_hz + 8.0 * sigma_f);
 }
 
+using Complex = std::complex<double>;
+using ReferenceInputs = std::array<Complex, 4>;
+using ResponseInputs = std::array<Complex, 3>;
+
+// The same-instant ratio from x, the reference-rate coefficient and its first three
+// b-derivatives, and y, the response's and its first two; with the envelope correction unless
+// `correct` is false. D = x'/x and its derivatives; R = y/x and its derivatives. envelope_rate
+// gets Re D.
+Complex corrected_ratio(const ReferenceInputs& x, const ResponseInputs& y, bool correct,
+                        double* envelope_rate) {
+  const Complex q1 = x[1] / x[0], q2 = x[2] / x[0], q3 = x[3] / x[0];
+  const Complex d = q1;
+  const Complex d1 = q2 - d * d;
+  const Complex d2 = q3 - q2 * d - 2.0 * d * d1;
+  const Complex r = y[0] / x[0];
+  const Complex r1 = y[1] / x[0] - r * d;
+  const Complex r2 = y[2] / x[0] - 2.0 * r1 * d - r * q2;
+  if (envelope_rate) *envelope_rate = std::real(d);
+  // Along the sweep R(b) = H(D) + D'/2 H''(D), so to leading order R' = H_s D' and
+  // R'' = H_ss D'^2 + H_s D'' (the D'' term matters: H_s ~ tau H dwarfs H_ss ~ tau^2 H). While
+  // the sweep dwells D' vanishes, and so does the correction.
+  if (!correct || !(std::abs(d1) > 1e-9 * std::norm(d))) return r;
+  const Complex h_s = r1 / d1;
+  const Complex h_ss = (r2 - h_s * d2) / (d1 * d1);
+  return r - std::real(d) * h_s - 0.5 * d1 * h_ss;
+}
+
+// The noise's coefficient at f, n(b) = exp(j 2 pi f b) m(b), has a slow baseband m: for white
+// noise a stationary process with E[m(b) conj(m(b - tau))] = P g(tau), g = exp(-tau^2 /
+// (4 sigma^2)), so E[m^(j) conj(m^(l))] = P (-1)^l g^(j+l)(0), and
+// g^(2q)(0) = (2q)! / q! (-1 / (4 sigma^2))^q (odd orders vanish). n^(k) = sum_j C(k, j)
+// (j 2 pi f)^(k-j) m^(j). Working on m keeps the carrier's (2 pi f)^k out of the sums (they
+// would cancel to 1e-7 and leave rounding).
+constexpr int kMaxBasebandOrders = 5;
+using BasebandCovariance = std::array<std::array<double, kMaxBasebandOrders>, kMaxBasebandOrders>;
+
+BasebandCovariance baseband_covariance(double sigma_t_s) {
+  BasebandCovariance c{};
+  const double q = -1.0 / (4.0 * sigma_t_s * sigma_t_s);
+  for (int j = 0; j < kMaxBasebandOrders; ++j) {
+    for (int l = 0; l < kMaxBasebandOrders; ++l) {
+      const int n = j + l;
+      if (n % 2 != 0) continue;
+      double value = 1.0;  // n! / (n/2)! q^(n/2)
+      for (int k = n / 2 + 1; k <= n; ++k) value *= k;
+      value *= std::pow(q, n / 2);
+      c[static_cast<std::size_t>(j)][static_cast<std::size_t>(l)] = (l % 2 == 0 ? 1.0 : -1.0) * value;
+    }
+  }
+  return c;
+}
+
+// Variance of Re(dF / scale) and Im(dF / scale) per unit noise power P, where dF is the response
+// of F (of `inputs`: one channel's coefficient derivatives of orders n_first .. n_first + N - 1)
+// to that channel's noise. Along each baseband derivative m^(j) the inputs move by
+// v_j[i] = C(k, j) (j 2 pi f)^(k - j), k = n_first + i; dF = sum_j a_j m^(j) + b_j conj(m^(j))
+// (Wirtinger derivatives along v_j, numerically), and for circular noise
+// E|dF|^2 = a^T G conj(a) + b^T G conj(b), E[dF^2] = 2 a^T G b, G the baseband covariance.
+template <std::size_t N, typename Function>
+std::pair<double, double> relative_variance(const std::array<Complex, N>& inputs, int n_first,
+                                            double f_hz, double sigma_t_s,
+                                            const BasebandCovariance& g, Complex scale,
+                                            Function function) {
+  const int orders = n_first + static_cast<int>(N);
+  const Complex jw(0.0, kTwoPi * f_hz);
+  std::array<Complex, kMaxBasebandOrders> a{}, b{};
+  for (int j = 0; j < orders; ++j) {
+    std::array<Complex, N> v{};
+    for (std::size_t i = 0; i < N; ++i) {
+      const int k = n_first + static_cast<int>(i);
+      if (k < j) continue;
+      double binomial = 1.0;
+      for (int t = 1; t <= j; ++t) binomial = binomial * (k - j + t) / t;
+      v[i] = binomial * std::pow(jw, k - j);
+    }
+    // A step of 1e-6 of the coefficient's own size in m^(j) ~ m / sigma^j.
+    const double h = 1e-6 * std::abs(inputs[0]) / std::pow(std::abs(jw), n_first) /
+                     std::pow(sigma_t_s, j);
+    if (!(h > 0.0)) continue;
+    auto at = [&](Complex step) {
+      std::array<Complex, N> moved = inputs;
+      for (std::size_t i = 0; i < N; ++i) moved[i] += step * v[i];
+      return function(moved);
+    };
+    const Complex d_re = (at(h) - at(-h)) / (2.0 * h);
+    const Complex d_im = (at(Complex(0.0, h)) - at(Complex(0.0, -h))) / (2.0 * h);
+    a[static_cast<std::size_t>(j)] = 0.5 * (d_re - Complex(0.0, 1.0) * d_im);
+    b[static_cast<std::size_t>(j)] = 0.5 * (d_re + Complex(0.0, 1.0) * d_im);
+  }
+  Complex abs_sq = 0.0, square = 0.0;
+  for (std::size_t j = 0; j < static_cast<std::size_t>(orders); ++j) {
+    for (std::size_t l = 0; l < static_cast<std::size_t>(orders); ++l) {
+      abs_sq += g[j][l] * (a[j] * std::conj(a[l]) + b[j] * std::conj(b[l]));
+      square += 2.0 * g[j][l] * a[j] * b[l];
+    }
+  }
+  const double u_abs_sq = std::real(abs_sq) / std::norm(scale);
+  const double u_square = std::real(square / (scale * scale));
+  return {std::max(0.0, 0.5 * (u_abs_sq + u_square)), std::max(0.0, 0.5 * (u_abs_sq - u_square))};
+}
+
 }  // namespace
+
+std::pair<double, double> PointNoise::sigmas(double reference_density,
+                                             double response_density) const {
+  const double mag_var =
+      mag_var_per_reference_psd * reference_density + mag_var_per_response_psd * response_density;
+  const double phase_var = phase_var_per_reference_psd * reference_density +
+                           phase_var_per_response_psd * response_density;
+  return {std::sqrt(std::max(0.0, mag_var)), std::sqrt(std::max(0.0, phase_var))};
+}
 
 BodeAnalyzer::BodeAnalyzer(const BodeOptions& options, StreamGrid reference, StreamGrid response)
     : options_(validated(options, reference, response)),
@@ -142,7 +255,8 @@ void BodeAnalyzer::compute_ready(bool final) {
 }
 
 BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f_hz, double b_s,
-                                         double sigma_t_s, bool derivative) const {
+                                         double sigma_t_s, bool derivative,
+                                         double spread_hz) const {
   // The pair averages are weak anti-alias filters: broadband events (the abrupt start or end of a
   // record) alias into a coarse level. Windows that reach an end of the record (the start, or
   // the end once the data is complete; live, the data simply has not arrived yet) read level 0.
@@ -153,14 +267,15 @@ BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f
       near_end ? 0 : stream.level_for_rate(minimum_read_rate_hz(f_hz, sigma_t_s));
   const UniformView v = stream.view(level);
   // One pass gives the coefficient at f and two probes of the same instant at frequencies where
-  // the swept signal has no weight (f +- 6 sigma_f): what the wavelet picks up there is the noise
-  // in its band. Probes that would not fit below Nyquist or above 0.25 f are left out.
+  // the swept signal has no weight (6 ridge widths away: the window's own sigma_f, widened by the
+  // sweep across the window): what the wavelet picks up there is the noise in its band. Probes
+  // that would not fit below Nyquist or above 0.25 f are left out.
   const double sigma_f = 1.0 / (kTwoPi * sigma_t_s);
   const double nyquist = 0.5 / v.dt_s;
   std::array<double, 3> f{f_hz, 0.0, 0.0};
   std::size_t n = 1;
   for (double sign : {1.0, -1.0}) {
-    const double f_probe = f_hz + sign * kNoiseOffsetSigmas * sigma_f;
+    const double f_probe = f_hz + sign * kNoiseOffsetSigmas * std::max(sigma_f, spread_hz);
     if (f_probe < 0.25 * f_hz || f_probe + options_.nyquist_sigmas * sigma_f > nyquist) continue;
     f[n++] = f_probe;
   }
@@ -194,13 +309,15 @@ BodeAnalyzer::Reading BodeAnalyzer::read(const MultirateStream& stream, double f
     r.c.d3w_db3 = wt[3];
     r.c.d4w_db4 = wt[4];
   }
-  double sum_sq = 0.0;
-  for (std::size_t i = 1; i < n; ++i) {
-    // For a rate made from an angle, the noise of dW/db at f is |W_noise| * 2*pi*f.
-    const double noise = std::abs(c[i].w) / stream.gain(level, f[i]) * (derivative ? kTwoPi * f_hz : 1.0);
-    sum_sq += noise * noise;
-  }
-  r.noise = n > 1 ? std::sqrt(sum_sq / static_cast<double>(n - 1)) : 0.0;
+  double power = 0.0;  // mean |W_noise|^2 of the stream itself
+  for (std::size_t i = 1; i < n; ++i) power += std::norm(c[i].w / stream.gain(level, f[i]));
+  r.probes = static_cast<int>(n - 1);
+  if (r.probes > 0) power /= r.probes;
+  // For a rate made from an angle, the noise of dW/db at f is |W_noise| * 2*pi*f.
+  r.noise = std::sqrt(power) * (derivative ? kTwoPi * f_hz : 1.0);
+  // White noise of two-sided density S gives E|W|^2 = 2 S / (sigma sqrt(pi)) (amplitude-
+  // preserving normalisation, morlet.h).
+  r.psd = power * sigma_t_s * std::sqrt(std::numbers::pi) / 2.0;
   return r;
 }
 
@@ -213,28 +330,6 @@ void BodeAnalyzer::fill_quality(BodePoint& p, std::complex<double> ref_rate, dou
   // Complex noise of relative size rel: each quadrature carries rel/sqrt(2).
   p.mag_sigma_db = 20.0 / std::numbers::ln10 * rel / std::numbers::sqrt2;
   p.phase_sigma_deg = 180.0 / std::numbers::pi * rel / std::numbers::sqrt2;
-}
-
-std::complex<double> BodeAnalyzer::envelope_corrected(
-    BodePoint& p, const std::array<std::complex<double>, 4>& x,
-    const std::array<std::complex<double>, 3>& y) {
-  // x: reference-rate coefficient and its first three b-derivatives; y: the response's and its
-  // first two. D = x'/x and its derivatives; R = y/x and its derivatives.
-  const std::complex<double> q1 = x[1] / x[0], q2 = x[2] / x[0], q3 = x[3] / x[0];
-  const std::complex<double> d = q1;
-  const std::complex<double> d1 = q2 - d * d;
-  const std::complex<double> d2 = q3 - q2 * d - 2.0 * d * d1;
-  const std::complex<double> r = y[0] / x[0];
-  const std::complex<double> r1 = y[1] / x[0] - r * d;
-  const std::complex<double> r2 = y[2] / x[0] - 2.0 * r1 * d - r * q2;
-  p.envelope_rate_per_s = std::real(d);
-  // Along the sweep R(b) = H(D) + D'/2 H''(D), so to leading order R' = H_s D' and
-  // R'' = H_ss D'^2 + H_s D'' (the D'' term matters: H_s ~ tau H dwarfs H_ss ~ tau^2 H). While
-  // the sweep dwells D' vanishes, and so does the correction.
-  if (!(std::abs(d1) > 1e-9 * std::norm(d))) return r;
-  const std::complex<double> h_s = r1 / d1;
-  const std::complex<double> h_ss = (r2 - h_s * d2) / (d1 * d1);
-  return r - std::real(d) * h_s - 0.5 * d1 * h_ss;
 }
 
 BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
@@ -273,8 +368,10 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
     f_read = f_hz;
   }
   // Read both channels at the same instant and scale.
-  const Reading r_ref = read(reference_, f_read, b_s, sigma, angle);
-  const Reading r_resp = read(response_, f_read, b_s, sigma, false);
+  // The swept signal's ridge in this window: sigma_f, and the sweep across sigma_t.
+  const double spread_hz = std::hypot(1.0 / (kTwoPi * sigma), rate * sigma);
+  const Reading r_ref = read(reference_, f_read, b_s, sigma, angle, spread_hz);
+  const Reading r_resp = read(response_, f_read, b_s, sigma, false, spread_hz);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
 
   BodePoint p;
@@ -296,12 +393,43 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
     const std::array<std::complex<double>, 4> x =
         angle ? std::array<std::complex<double>, 4>{c.dw_db, c.d2w_db2, c.d3w_db3, c.d4w_db4}
               : std::array<std::complex<double>, 4>{c.w, c.dw_db, c.d2w_db2, c.d3w_db3};
-    p.ratio = envelope_corrected(p, x, {r_resp.c.w, r_resp.c.dw_db, r_resp.c.d2w_db2});
+    const ResponseInputs y{r_resp.c.w, r_resp.c.dw_db, r_resp.c.d2w_db2};
+    p.ratio = corrected_ratio(x, y, options_.envelope_correction, &p.envelope_rate_per_s);
+    fill_quality(p, ref_rate, r_ref.noise, r_resp.c.w, r_resp.noise);
+    p.noise.reference_psd = r_ref.psd;
+    p.noise.response_psd = r_resp.psd;
+    p.noise.reference_probes = r_ref.probes;
+    p.noise.response_probes = r_resp.probes;
+    propagate_noise(p, x, y, sigma, angle ? 1 : 0);
     p.mag_db = 20.0 * std::log10(std::abs(p.ratio));
     p.phase_deg = std::arg(p.ratio) * 180.0 / std::numbers::pi;
+    std::tie(p.mag_sigma_db, p.phase_sigma_deg) = p.noise.sigmas(r_ref.psd, r_resp.psd);
+    return p;
   }
   fill_quality(p, ref_rate, r_ref.noise, r_resp.c.w, r_resp.noise);
   return p;
+}
+
+void BodeAnalyzer::propagate_noise(BodePoint& p, const ReferenceInputs& x, const ResponseInputs& y,
+                                   double sigma_t_s, int reference_order) const {
+  // Variances of the point's ratio (with its envelope correction, whose derivatives carry noise
+  // of their own) per unit of each channel's noise power E|n|^2, then per unit of its density
+  // (E|n|^2 = 2 S / (sigma sqrt(pi))). The reference's inputs are its coefficient's derivatives
+  // from `reference_order` (1 for an angle: its rate is dW/db), the response's from 0.
+  const double f = p.f_hz > 0.0 ? p.f_hz : 1.0;
+  const BasebandCovariance g = baseband_covariance(sigma_t_s);
+  const bool correct = options_.envelope_correction;
+  const auto [ref_re, ref_im] =
+      relative_variance(x, reference_order, f, sigma_t_s, g, p.ratio,
+                        [&](const ReferenceInputs& xi) { return corrected_ratio(xi, y, correct, nullptr); });
+  const auto [resp_re, resp_im] =
+      relative_variance(y, 0, f, sigma_t_s, g, p.ratio,
+                        [&](const ResponseInputs& yi) { return corrected_ratio(x, yi, correct, nullptr); });
+  const double per_psd = 2.0 / (sigma_t_s * std::sqrt(std::numbers::pi));
+  p.noise.mag_var_per_reference_psd = ref_re * per_psd * kDb * kDb;
+  p.noise.phase_var_per_reference_psd = ref_im * per_psd * kDeg * kDeg;
+  p.noise.mag_var_per_response_psd = resp_re * per_psd * kDb * kDb;
+  p.noise.phase_var_per_response_psd = resp_im * per_psd * kDeg * kDeg;
 }
 
 BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
@@ -367,10 +495,11 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   }
   const double b_ref = ridge(ref, angle);
   const double b_resp = ridge(resp, false);
-  const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle);
-  const Reading r_resp = read(response_, f_hz, b_resp, sigma, false);
+  const double sigma_f = 1.0 / (kTwoPi * sigma);
+  const Reading r_ref = read(reference_, f_hz, b_ref, sigma, angle, sigma_f);
+  const Reading r_resp = read(response_, f_hz, b_resp, sigma, false, sigma_f);
   // Phase: both channels at the response's ridge instant (the sweep's own phase cancels there).
-  const Reading r_ref_at_resp = read(reference_, f_hz, b_resp, sigma, angle);
+  const Reading r_ref_at_resp = read(reference_, f_hz, b_resp, sigma, angle, sigma_f);
   const std::complex<double> ref_rate = angle ? r_ref.c.dw_db : r_ref.c.w;
   const std::complex<double> ref_rate_at_resp = angle ? r_ref_at_resp.c.dw_db : r_ref_at_resp.c.w;
   p.t_s = b_ref;

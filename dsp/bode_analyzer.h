@@ -42,6 +42,7 @@
 #include <complex>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dsp/morlet.h"
@@ -68,6 +69,28 @@ struct BodeOptions {
   double min_coverage_angle = 0.99999;
   double nyquist_sigmas = 4.0;   // same_instant: f + this * sigma_f below each stream's Nyquist
   double min_snr_db = 20.0;
+  // The envelope correction (below); off gives the plain same-instant ratio (a comparator).
+  bool envelope_correction = true;
+};
+
+// The noise behind a point's sigma, per channel: the noise density the probes measured near
+// the point (two-sided, in the channel's own units^2 per Hz: deg^2/Hz for an angle, (deg/s)^2/Hz
+// for a rate), and the variance of the point's magnitude (dB^2) and phase (deg^2) that one unit
+// of that density makes through the point's window and envelope correction (propagated exactly
+// for locally white noise: dsp/bode_analyzer.cpp). summarise_bode() pools the densities of
+// neighbouring points (one point's probes are only a few degrees of freedom) and sets the
+// points' sigmas from the pooled densities.
+struct PointNoise {
+  double reference_psd = 0.0;
+  double response_psd = 0.0;
+  int reference_probes = 0;  // probes that fitted (0: the density is unknown here)
+  int response_probes = 0;
+  double mag_var_per_reference_psd = 0.0;
+  double mag_var_per_response_psd = 0.0;
+  double phase_var_per_reference_psd = 0.0;
+  double phase_var_per_response_psd = 0.0;
+  // sigma from the given densities: {magnitude dB, phase deg}
+  std::pair<double, double> sigmas(double reference_density, double response_density) const;
 };
 
 struct BodePoint {
@@ -82,8 +105,9 @@ struct BodePoint {
   double phase_deg = 0.0;      // wrapped to (-180, 180] here; bode_metrics unwraps
   double w0 = 0.0;             // the window used, as w0 = 2*pi*f*sigma_t
   double snr_db = 0.0;         // combined estimate of both channels (see bode_analyzer.cpp)
-  double mag_sigma_db = 0.0;   // 1-sigma noise uncertainty implied by snr
-  double phase_sigma_deg = 0.0;
+  double mag_sigma_db = 0.0;   // 1-sigma noise uncertainty (this point's own probes; pooled
+  double phase_sigma_deg = 0.0;  // over neighbours by summarise_bode)
+  PointNoise noise;
   double coverage = 0.0;       // the lower of both channels' window coverage
   bool valid = false;
   std::string reason;          // why not valid ("" if valid)
@@ -121,17 +145,21 @@ class BodeAnalyzer {
   struct Reading {
     MorletCoefficient c;  // W, dW/db, d2W/db2 of the stream itself (level gain divided out)
     double noise = 0.0;   // noise level in the same units as the (rate) coefficient
+    double psd = 0.0;     // the stream's own noise density near f (two-sided, units^2/Hz)
+    int probes = 0;
   };
   // Reads at the coarsest pyramid level that suits f and sigma (see multirate_stream.h).
+  // spread_hz: the width of the swept signal's ridge in this window (the noise probes keep
+  // clear of it).
   Reading read(const MultirateStream& stream, double f_hz, double b_s, double sigma_t_s,
-               bool derivative) const;
+               bool derivative, double spread_hz) const;
+  void propagate_noise(BodePoint& p, const std::array<std::complex<double>, 4>& x,
+                       const std::array<std::complex<double>, 3>& y, double sigma_t_s,
+                       int reference_order) const;
   static void fill_quality(BodePoint& p, std::complex<double> ref_rate, double ref_noise,
                            std::complex<double> resp, double resp_noise);
   void judge(BodePoint& p) const;
   void trim();
-  static std::complex<double> envelope_corrected(BodePoint& p,
-                                                 const std::array<std::complex<double>, 4>& x,
-                                                 const std::array<std::complex<double>, 3>& y);
 
   BodeOptions options_;
   MultirateStream reference_;

@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
+#include <tuple>
 
 namespace sweepbench::dsp {
 namespace {
@@ -47,6 +49,99 @@ double interpolate(std::span<const BodePoint> p, std::size_t k, double f_hz, boo
   return lagrange4(p, stencil_start(k, p.size()), u, phase);
 }
 
+// A point's 1-sigma, linear in log f between points k-1 and k.
+double sigma_between(std::span<const BodePoint> p, std::size_t k, double f_hz, bool phase) {
+  const BodePoint& a = p[k - 1];
+  const BodePoint& b = p[k];
+  const double span = std::log(b.f_hz) - std::log(a.f_hz);
+  const double frac = span > 0.0 ? std::clamp((std::log(f_hz) - std::log(a.f_hz)) / span, 0.0, 1.0) : 0.0;
+  const double ya = phase ? a.phase_sigma_deg : a.mag_sigma_db;
+  const double yb = phase ? b.phase_sigma_deg : b.mag_sigma_db;
+  return ya + frac * (yb - ya);
+}
+
+// Slope of the local interpolant at f, per Hz.
+double slope_per_hz(std::span<const BodePoint> p, std::size_t k, double f_hz, bool phase) {
+  constexpr double kStep = 1e-4;
+  return (interpolate(p, k, f_hz * (1.0 + kStep), phase) -
+          interpolate(p, k, f_hz * (1.0 - kStep), phase)) /
+         (2.0 * kStep * f_hz);
+}
+
+// Sigma of the mean of the low-frequency points: their noise is correlated where their windows
+// overlap, so the mean counts only windows more than 2.5 window sigmas apart in time.
+double mean_sigma(std::span<const BodePoint> p, std::size_t n) {
+  double sum_sq = 0.0;
+  std::size_t independent = 0;
+  double last_t = -std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < n; ++i) {
+    sum_sq += p[i].mag_sigma_db * p[i].mag_sigma_db;
+    const double sigma_t = p[i].w0 / (2.0 * std::numbers::pi * p[i].f_hz);
+    if (std::abs(p[i].t_s - last_t) > 2.5 * sigma_t) {
+      ++independent;
+      last_t = p[i].t_s;
+    }
+  }
+  if (n == 0) return 0.0;
+  return std::sqrt(sum_sq / static_cast<double>(n)) /
+         std::sqrt(static_cast<double>(std::max<std::size_t>(independent, 1)));
+}
+
+// The points' sigmas from noise densities pooled over the valid points within
+// kNoisePoolSigmas of the point's own window sigma_f = f / w0 (weighted by their probes): one point's own probes are four
+// degrees of freedom per channel, so its own sigma would be off by 35 % rms, and a normalised
+// error e / sigma would have a t distribution with 4 degrees of freedom (4 % beyond 3 sigma,
+// where a Gaussian has 0.3 %). Points whose neighbours measured nothing keep their own.
+constexpr double kNoisePoolSigmas = 10.0;
+
+// Probe-weighted mean of the densities at most kNoiseOutlier times their median: a point
+// whose probes caught a tone (the dwell at the end of a sweep) must not inflate its neighbours.
+constexpr double kNoiseOutlier = 4.0;
+
+double robust_mean(std::vector<std::pair<double, int>>& values) {
+  if (values.empty()) return -1.0;
+  const auto mid = values.begin() + static_cast<std::ptrdiff_t>(values.size() / 2);
+  std::nth_element(values.begin(), mid, values.end());
+  const double limit = kNoiseOutlier * mid->first;
+  double sum = 0.0;
+  int count = 0;
+  for (const auto& [psd, probes] : values) {
+    if (psd > limit) continue;
+    sum += psd * probes;
+    count += probes;
+  }
+  return count > 0 ? sum / count : -1.0;
+}
+
+void pool_noise(std::vector<BodePoint>& points) {
+  const std::size_t n = points.size();
+  std::vector<double> ref(n), resp(n);
+  std::vector<std::pair<double, int>> ref_values, resp_values;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double f = points[i].f_hz;
+    const double span = 1.0 + kNoisePoolSigmas / std::max(points[i].w0, 1.0);
+    ref_values.clear();
+    resp_values.clear();
+    for (const auto& p : points) {
+      if (p.f_hz < f / span || p.f_hz > f * span) continue;
+      if (p.noise.reference_probes > 0)
+        ref_values.emplace_back(p.noise.reference_psd, p.noise.reference_probes);
+      if (p.noise.response_probes > 0)
+        resp_values.emplace_back(p.noise.response_psd, p.noise.response_probes);
+    }
+    const double ref_pooled = robust_mean(ref_values);
+    const double resp_pooled = robust_mean(resp_values);
+    ref[i] = ref_pooled >= 0.0 ? ref_pooled : points[i].noise.reference_psd;
+    resp[i] = resp_pooled >= 0.0 ? resp_pooled : points[i].noise.response_psd;
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    auto& p = points[i];
+    if (p.noise.mag_var_per_reference_psd == 0.0 && p.noise.mag_var_per_response_psd == 0.0)
+      continue;  // no propagation known (the paper method): keep the point's own
+    std::tie(p.mag_sigma_db, p.phase_sigma_deg) = p.noise.sigmas(ref[i], resp[i]);
+  }
+}
+
 }  // namespace
 
 BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
@@ -55,6 +150,7 @@ BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
             [](const BodePoint& a, const BodePoint& b) { return a.f_hz < b.f_hz; });
   for (auto& p : points) (p.valid ? s.points : s.rejected).push_back(std::move(p));
   if (s.points.empty()) return s;
+  pool_noise(s.points);
   // Unwrap from the low end.
   s.points.front().phase_deg = wrap_deg(s.points.front().phase_deg);
   for (std::size_t i = 1; i < s.points.size(); ++i) {
@@ -70,6 +166,7 @@ BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
     s.low_frequency_hz.push_back(p.f_hz);
   }
   s.low_frequency_gain_db = sum / static_cast<double>(s.low_frequency_hz.size());
+  s.low_frequency_gain_sigma_db = mean_sigma(s.points, s.low_frequency_hz.size());
   const double level = s.low_frequency_gain_db - 3.0;
   for (std::size_t k = 1; k < s.points.size(); ++k) {
     if (s.points[k].mag_db >= level) continue;
@@ -83,6 +180,13 @@ BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
     const double f = std::sqrt(lo * hi);
     s.bandwidth_hz = f;
     s.phase_at_bandwidth_deg = interpolate(s.points, k, f, true);
+    const double mag_sigma = std::hypot(sigma_between(s.points, k, f, false),
+                                        s.low_frequency_gain_sigma_db);
+    const double mag_slope = std::abs(slope_per_hz(s.points, k, f, false));
+    const double bw_sigma = mag_slope > 0.0 ? mag_sigma / mag_slope : f;
+    s.bandwidth_sigma_hz = bw_sigma;
+    s.phase_at_bandwidth_sigma_deg = std::hypot(sigma_between(s.points, k, f, true),
+                                                slope_per_hz(s.points, k, f, true) * bw_sigma);
     break;
   }
   return s;
@@ -93,7 +197,8 @@ std::optional<GainPhase> interpolate_bode(std::span<const BodePoint> points, dou
     return std::nullopt;
   std::size_t k = 1;
   while (k + 1 < points.size() && points[k].f_hz < f_hz) ++k;
-  return GainPhase{interpolate(points, k, f_hz, false), interpolate(points, k, f_hz, true)};
+  return GainPhase{interpolate(points, k, f_hz, false), interpolate(points, k, f_hz, true),
+                   sigma_between(points, k, f_hz, false), sigma_between(points, k, f_hz, true)};
 }
 
 double exact_low_frequency_gain_db(const FrequencyResponse& h, std::span<const double> f_hz) {

@@ -25,9 +25,15 @@ struct BodeSummary {
   std::vector<BodePoint> points;    // valid points, increasing f, phase unwrapped
   std::vector<BodePoint> rejected;  // points that failed a validity check (reason set)
   double low_frequency_gain_db = 0.0;
+  double low_frequency_gain_sigma_db = 0.0;  // 1 sigma (noise, from the points' own sigmas)
   std::vector<double> low_frequency_hz;  // frequencies that defined it
   std::optional<double> bandwidth_hz;
   std::optional<double> phase_at_bandwidth_deg;
+  // 1 sigma of the two, from the points' sigmas: the magnitude's noise at the crossing (and the
+  // low-frequency gain's) over the curve's slope there; the phase's own noise plus the phase
+  // slope times the bandwidth's sigma. Set with bandwidth_hz.
+  std::optional<double> bandwidth_sigma_hz;
+  std::optional<double> phase_at_bandwidth_sigma_deg;
   double valid_f_min_hz = 0.0;
   double valid_f_max_hz = 0.0;
 };
@@ -39,6 +45,8 @@ BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span = kLowF
 struct GainPhase {
   double mag_db = 0.0;
   double phase_deg = 0.0;
+  double mag_sigma_db = 0.0;  // 1 sigma, interpolated from the neighbouring points' own
+  double phase_sigma_deg = 0.0;
 };
 
 // Local cubic interpolation of a summarised (unwrapped, sorted) curve; none outside its range.

@@ -21,13 +21,16 @@ function(sweepbench_add_test_dir dir libs label)
 endfunction()
 
 # Shared by the accuracy suite and the main job's report: comparison with exact truth.
-add_library(sweepbench_test_support STATIC support/accuracy_check.cpp)
+add_library(sweepbench_test_support STATIC support/accuracy_check.cpp support/uncertainty_check.cpp)
 target_include_directories(sweepbench_test_support PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(sweepbench_test_support PUBLIC sweepbench_daemon sweepbench_sim)
 
 # Prints the paper's Table 1 with truth from a scenario and results from `sweepbench analyze`.
 add_executable(accuracy_report tools/accuracy_report.cpp)
 target_link_libraries(accuracy_report PRIVATE sweepbench_test_support CLI11::CLI11)
+# The Monte Carlo check of the points' own sigma at a size CI cannot afford (docs/analysis.md).
+add_executable(uncertainty_report tools/uncertainty_report.cpp)
+target_link_libraries(uncertainty_report PRIVATE sweepbench_test_support CLI11::CLI11)
 
 sweepbench_add_test_dir(dsp "sweepbench_dsp" unit)
 sweepbench_add_test_dir(sim "sweepbench_sim" unit)

@@ -175,12 +175,21 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
   result.summary = dsp::summarise_bode(std::move(points));
   result.reference = ref.summary;
   result.response = resp.summary;
+  // The clock models' time sigma is a phase error too (common to neighbouring points, so it is
+  // not in their noise): 360 f times the two streams' combined time sigma when the point was read.
+  auto timing_phase_sigma_deg = [&](double f_hz, double t_s) {
+    return 360.0 * f_hz * std::hypot(ref.summary.time_sigma_s(t_s), resp.summary.time_sigma_s(t_s));
+  };
+  for (auto& p : result.summary.points)
+    p.phase_sigma_deg = std::hypot(p.phase_sigma_deg, timing_phase_sigma_deg(p.f_hz, p.t_s));
   for (double f : at_hz) {
-    GainAt g{f, false, 0.0, 0.0};
+    GainAt g{f, false, 0.0, 0.0, 0.0, 0.0};
     if (const auto gp = dsp::interpolate_bode(result.summary.points, f)) {
       g.in_band = true;
       g.mag_db = gp->mag_db;
       g.phase_deg = gp->phase_deg;
+      g.mag_sigma_db = gp->mag_sigma_db;
+      g.phase_sigma_deg = gp->phase_sigma_deg;
     }
     result.at.push_back(g);
   }
@@ -191,9 +200,9 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
       return std::abs(a.f_hz - *bw) < std::abs(b.f_hz - *bw);
     });
     if (it != pts.end()) {
-      const double a = ref.summary.time_sigma_s(it->t_s);
-      const double b = resp.summary.time_sigma_s(it->t_s);
-      result.timing_phase_sigma_at_bandwidth_deg = 360.0 * *bw * std::sqrt(a * a + b * b);
+      result.timing_phase_sigma_at_bandwidth_deg = timing_phase_sigma_deg(*bw, it->t_s);
+      auto& sigma = result.summary.phase_at_bandwidth_sigma_deg;
+      if (sigma) sigma = std::hypot(*sigma, *result.timing_phase_sigma_at_bandwidth_deg);
     }
   }
   dsp::ScalogramOptions picture;
@@ -497,14 +506,20 @@ nlohmann::json result_to_json(const OfflineResult& r) {
   for (const auto& g : r.at) {
     at.push_back({{"f_hz", g.f_hz},
                   {"mag_db", g.in_band ? nlohmann::json(g.mag_db) : nlohmann::json(nullptr)},
-                  {"phase_deg", g.in_band ? nlohmann::json(g.phase_deg) : nlohmann::json(nullptr)}});
+                  {"phase_deg", g.in_band ? nlohmann::json(g.phase_deg) : nlohmann::json(nullptr)},
+                  {"mag_sigma_db", g.in_band ? nlohmann::json(g.mag_sigma_db) : nlohmann::json(nullptr)},
+                  {"phase_sigma_deg",
+                   g.in_band ? nlohmann::json(g.phase_sigma_deg) : nlohmann::json(nullptr)}});
   }
   return {{"points", points},
           {"bandwidth_hz", optional_json(r.summary.bandwidth_hz)},
           {"phase_at_bandwidth_deg", optional_json(r.summary.phase_at_bandwidth_deg)},
+          {"bandwidth_sigma_hz", optional_json(r.summary.bandwidth_sigma_hz)},
+          {"phase_at_bandwidth_sigma_deg", optional_json(r.summary.phase_at_bandwidth_sigma_deg)},
           {"timing_phase_sigma_at_bandwidth_deg",
            optional_json(r.timing_phase_sigma_at_bandwidth_deg)},
           {"low_frequency_gain_db", r.summary.low_frequency_gain_db},
+          {"low_frequency_gain_sigma_db", r.summary.low_frequency_gain_sigma_db},
           {"low_frequency_hz", r.summary.low_frequency_hz},
           {"valid_band_hz", {r.summary.valid_f_min_hz, r.summary.valid_f_max_hz}},
           {"requested_band_hz", {r.options.f_min_hz, r.options.f_max_hz}},

@@ -46,6 +46,8 @@ struct GainAt {
   bool in_band = false;
   double mag_db = 0.0;
   double phase_deg = 0.0;
+  double mag_sigma_db = 0.0;  // 1 sigma (dsp::GainPhase)
+  double phase_sigma_deg = 0.0;
 };
 
 struct OfflineResult {
