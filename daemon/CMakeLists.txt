@@ -14,8 +14,25 @@ sweepbench_room(sweepbench_config config sweepbench_drivers sweepbench_dsp nlohm
 sweepbench_room(sweepbench_record record sweepbench_drivers nlohmann_json::nlohmann_json spdlog::spdlog)
 # analysis/: a recorded run analysed offline (streams -> Bode -> summary), calibration.
 sweepbench_room(sweepbench_analysis analysis sweepbench_record sweepbench_config sweepbench_dsp)
-# report/: verdicts against the limits, report.json, the HTML report and its plots.
+# report/: verdicts against the limits, report.json, the HTML report and its plots, the run's
+# traceability block (report/traceability.cpp, picked up by the room's glob).
 sweepbench_room(sweepbench_report report sweepbench_analysis sweepbench_record sweepbench_config)
+# The build id in every report's traceability: `git describe` of the source tree at configure
+# time (no network), "unknown" outside a git checkout or without git. Only traceability.cpp gets
+# it, so a new id rebuilds one file.
+set(sweepbench_build_id "unknown")
+find_package(Git QUIET)
+if(GIT_FOUND)
+  execute_process(COMMAND ${GIT_EXECUTABLE} -C ${PROJECT_SOURCE_DIR} describe --always --dirty --abbrev=12
+                  OUTPUT_VARIABLE sweepbench_git_describe OUTPUT_STRIP_TRAILING_WHITESPACE
+                  RESULT_VARIABLE sweepbench_git_rc ERROR_QUIET)
+  if(sweepbench_git_rc EQUAL 0 AND sweepbench_git_describe MATCHES "^[A-Za-z0-9._+-]+$")
+    set(sweepbench_build_id "${sweepbench_git_describe}")
+  endif()
+endif()
+message(STATUS "sweepbench build id: ${sweepbench_build_id}")
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/report/traceability.cpp PROPERTIES
+  COMPILE_DEFINITIONS "SWEEPBENCH_BUILD_ID=\"${sweepbench_build_id}\"")
 # session/: one bench's device set (build, configure, activate, settle, drain, teardown), capture.
 sweepbench_room(sweepbench_session session sweepbench_record sweepbench_config sweepbench_drivers
                 spdlog::spdlog Threads::Threads)

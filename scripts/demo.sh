@@ -35,7 +35,7 @@ set +e
 "$bin/daemon/sweepbench" run "$root/config/tests/sim-short-x.json" --wait --socket "$sock"
 verdict=$?
 set -e
-echo "(sweepbench run exit status $verdict: 0 pass, 1 fail, 2 error; daemon log $out/sweepbenchd.log)"
+echo "(sweepbench run exit status $verdict: 0 pass, 1 fail, 2 error, 3 invalid, 4 retest; daemon log $out/sweepbenchd.log)"
 cleanup
 pids=()
 

@@ -380,21 +380,27 @@ nlohmann::json coupling_to_json(const CouplingResult& r) {
   }
   char band[96];
   std::snprintf(band, sizeof band, "%.4g-%.4g Hz", r.band_f_min_hz, r.band_f_max_hz);
+  // " (-42.1 dB)", or nothing for an exact zero (no signal at all on the cross axis).
+  auto db_text = [](double value) {
+    if (!(value > 0.0)) return std::string();
+    char buf[32];
+    std::snprintf(buf, sizeof buf, " (%.1f dB)", 20.0 * std::log10(value));
+    return std::string(buf);
+  };
   std::string statement;
   if (r.points.empty()) {
     statement = std::string("no valid points over ") + band;
   } else if (r.max && r.resolved_points == r.points.size()) {
     char buf[160];
-    std::snprintf(buf, sizeof buf, "max %s (%.1f dB) at %.4g Hz over %s",
-                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz,
-                  band);
+    std::snprintf(buf, sizeof buf, "max %s%s at %.4g Hz over %s", text_pct(r.max->ratio).c_str(),
+                  db_text(r.max->ratio).c_str(), r.max->f_hz, band);
     statement = buf;
   } else if (r.max) {
     char buf[256];
     std::snprintf(buf, sizeof buf,
-                  "max %s (%.1f dB) at %.4g Hz over %s; below the noise floor at %zu of %zu "
+                  "max %s%s at %.4g Hz over %s; below the noise floor at %zu of %zu "
                   "points (coupling < %s there)",
-                  text_pct(r.max->ratio).c_str(), 20.0 * std::log10(r.max->ratio), r.max->f_hz,
+                  text_pct(r.max->ratio).c_str(), db_text(r.max->ratio).c_str(), r.max->f_hz,
                   band, r.points.size() - r.resolved_points, r.points.size(),
                   text_pct(r.bound_max).c_str());
     statement = buf;

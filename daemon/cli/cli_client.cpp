@@ -27,6 +27,8 @@ struct ClientCommands {
   CLI::App* run = nullptr;
   std::string test_file;
   bool wait = false;
+  std::string operator_name;              // the request's "operator" ("" = none)
+  std::string expired_calibration_reason;  // its "override": {"expired_calibration": ...}
   CLI::App* status = nullptr;
   CLI::App* abort = nullptr;
   CLI::App* confirm = nullptr;
@@ -37,9 +39,12 @@ struct ClientCommands {
 
 namespace {
 
+// `run --wait` and `report`: the verdict's exit status (cli_client.h).
 constexpr int kExitPass = 0;
 constexpr int kExitFail = 1;
 constexpr int kExitError = 2;
+constexpr int kExitInvalid = 3;
+constexpr int kExitRetest = 4;
 
 class Connection {
  public:
@@ -98,6 +103,16 @@ std::string num(const Json& v, const char* format) {
   return b;
 }
 
+// A limit's outcome as the summary shows it: failures and what needs attention in capitals.
+const char* outcome_word(const Json& v) {
+  const std::string o = v.value("outcome", "");
+  if (o == "pass") return "pass";
+  if (o == "fail") return "FAIL";
+  if (o == "indeterminate") return "RETEST";
+  if (o == "not_evaluated") return "N/E";
+  return v.value("pass", false) ? "pass" : "FAIL";  // a report from before outcomes
+}
+
 void print_summary(const Json& report) {
   std::printf("run %s: %s (%s)%s%s\n", report.value("run_id", "?").c_str(),
               report.value("verdict", "error").c_str(), report.value("state", "?").c_str(),
@@ -108,25 +123,41 @@ void print_summary(const Json& report) {
       std::printf("not analysed\n");
       continue;
     }
-    std::printf("bandwidth %s Hz, phase there %s deg\n", num(st["bandwidth_hz"], "%.3f").c_str(),
+    std::printf("%s, bandwidth %s Hz, phase there %s deg\n", st.value("verdict", "?").c_str(),
+                num(st["bandwidth_hz"], "%.3f").c_str(),
                 num(st["phase_at_bandwidth_deg"], "%.2f").c_str());
-    for (const auto& v : st.value("verdicts", Json::array()))
-      std::printf("    %-4s %-24s margin %s  %s\n", v["pass"].get<bool>() ? "pass" : "FAIL",
-                  v["limit"].get<std::string>().c_str(),
-                  v["evaluated"].get<bool>() ? num(v["margin"], "%.4g").c_str() : "n/a",
-                  v["text"].get<std::string>().c_str());
+    // One line per limit: outcome, limit, margin +- its guard (guard_sigma x sigma), the text.
+    for (const auto& v : st.value("verdicts", Json::array())) {
+      std::string margin = "n/a";
+      if (v.value("evaluated", false)) {
+        margin = num(v["margin"], "%.4g");
+        if (v["sigma"].is_number() && v["guard_sigma"].is_number())
+          margin += " (guard " +
+                    num(Json(v["sigma"].get<double>() * v["guard_sigma"].get<double>()), "%.3g") +
+                    ")";
+      }
+      std::printf("    %-4s %-24s margin %s  %s\n", outcome_word(v),
+                  v.value("limit", "?").c_str(), margin.c_str(), v.value("text", "").c_str());
+    }
   }
 }
 
 int exit_for(const std::string& verdict) {
-  return verdict == "pass" ? kExitPass : verdict == "fail" ? kExitFail : kExitError;
+  if (verdict == "pass") return kExitPass;
+  if (verdict == "fail") return kExitFail;
+  if (verdict == "invalid") return kExitInvalid;
+  if (verdict == "retest") return kExitRetest;
+  return kExitError;
 }
 
 int do_run(ClientCommands& c) {
   const Json test = read_test_file(c.test_file);
   Connection conn(c.socket_path);
-  const Json reply = conn.request(
-      {{"cmd", "run"}, {"test", test}, {"source", c.test_file}, {"subscribe", c.wait}});
+  Json request{{"cmd", "run"}, {"test", test}, {"source", c.test_file}, {"subscribe", c.wait}};
+  if (!c.operator_name.empty()) request["operator"] = c.operator_name;
+  if (!c.expired_calibration_reason.empty())
+    request["override"] = {{"expired_calibration", c.expired_calibration_reason}};
+  const Json reply = conn.request(request);
   if (!reply.value("ok", false)) throw std::runtime_error(reply.value("error", "run refused"));
   const std::string run_id = reply["run_id"];
   if (!c.wait) {
@@ -267,7 +298,11 @@ ClientCommands* add_client_commands(CLI::App& app) {
   c->run = app.add_subcommand("run", "run an acceptance test on sweepbenchd");
   c->run->add_option("test", c->test_file, "test config JSON (config/tests/)")->required();
   c->run->add_flag("--wait", c->wait,
-                   "follow the run to its verdict (exit 0 pass, 1 fail, 2 error)");
+                   "follow the run to its verdict (exit 0 pass, 1 fail, 2 error, 3 invalid, 4 retest)");
+  c->run->add_option("--operator", c->operator_name,
+                     "who runs the test, recorded in the report beside the socket peer's user");
+  c->run->add_option("--override-expired-calibration", c->expired_calibration_reason,
+                     "run although a calibration of the bench is past due; the reason is recorded");
   add_common(c->run);
   c->status = app.add_subcommand("status", "the daemon's state and the active run");
   add_common(c->status);

@@ -1,8 +1,10 @@
 // The client side of `sweepbench run/status/abort/confirm/list/report`: talks to sweepbenchd
 // over its control socket (daemon/service/control_socket.h). The socket path is --socket, else
 // $SWEEPBENCH_SOCKET, else /run/sweepbench/sweepbenchd.sock (the systemd unit's).
-// Exit status: 0 ok / pass, 1 fail (run --wait), 2 error (bad input, daemon unreachable,
-// refused, run aborted or faulted).
+// Exit status of `run --wait` and `report` (the run's verdict, daemon/report/verdict.h): 0 pass,
+// 1 fail, 2 error (bad input, daemon unreachable, refused, run aborted or faulted), 3 invalid (a
+// limit could not be evaluated: a fixture or measurement problem, not the unit's), 4 retest (a
+// limit inside its guard band). The other commands: 0 ok, 2 error.
 #pragma once
 
 #include <nlohmann/json.hpp>

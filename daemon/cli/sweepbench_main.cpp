@@ -4,7 +4,8 @@
 //   capture   record a bench's streams to a run directory (no daemon needed)
 //   calibrate the bench's residual delay from a run with a reference IMU (docs/timing.md)
 //   analyze --run DIR  the same analysis on a run directory
-// Exit status: 0 success, 2 bad input or error (for `run`: 0 pass, 1 fail, 2 error).
+// Exit status: 0 success, 2 bad input or error (for `run --wait` and `report`: 0 pass, 1 fail,
+// 2 error, 3 invalid, 4 retest; daemon/cli/cli_client.h).
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>

@@ -1,10 +1,13 @@
 // report.html (daemon/report/report.h report_html): a self-contained page drawn from
-// report.json alone: the verdict, the run's facts, per step its verdicts, cross-axis coupling,
-// timing and counters, the Bode panels with the limits (daemon/report/svg_plots.h) and each
-// step's scalogram.
+// report.json alone: the verdict, the run's facts, its traceability, per step its verdicts,
+// cross-axis coupling, timing and counters, the Bode panels with the limits
+// (daemon/report/svg_plots.h) and each step's scalogram. Every fact is a labelled row in words
+// and units: no JSON, no "inf" or "nan" reaches the page.
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdint>
+#include <string>
 
 #include "daemon/report/report.h"
 #include "daemon/report/report_text.h"
@@ -19,6 +22,35 @@ using report_detail::escape_html;
 using report_detail::fmt;
 using report_detail::kScalogramRangeDb;
 using report_detail::Mark;
+
+// x through format, or "n/a" when it is not a finite number.
+std::string number_text(const Json& x, const char* format) {
+  if (!x.is_number()) return "n/a";
+  const double v = x.get<double>();
+  return std::isfinite(v) ? fmt(format, v) : std::string("n/a");
+}
+
+// A scalar as words: numbers as they are (integers without a point), strings escaped.
+std::string scalar_text(const Json& v) {
+  if (v.is_string()) return escape_html(v.get<std::string>());
+  if (v.is_boolean()) return v.get<bool>() ? "yes" : "no";
+  if (v.is_number_integer()) return v.dump();
+  if (v.is_number()) return number_text(v, "%g");
+  if (v.is_null()) return "n/a";
+  return "";
+}
+
+// A snake_case key as words ("lost_samples" -> "lost samples").
+std::string words(std::string key) {
+  std::replace(key.begin(), key.end(), '_', ' ');
+  return escape_html(key);
+}
+
+// The string at key, or fallback when it is absent or not a string.
+std::string text_at(const Json& j, const char* key, const std::string& fallback = "n/a") {
+  if (!j.is_object() || !j.contains(key) || !j[key].is_string()) return fallback;
+  return j[key].get<std::string>();
+}
 
 // The step's timing facts (docs/timing.md): per stream its time basis, fitted rate with its
 // 1-sigma, drift against the nominal rate, and the phase sigma the clocks leave at the bandwidth.
@@ -60,10 +92,19 @@ std::string timing_html(const Json& st) {
 std::string coupling_html(const Json& st) {
   const Json coupling = st.value("coupling", Json::object());
   if (!coupling.is_object() || coupling.empty()) return "";
-  auto pct_db = [](const Json& pct, const Json& db) {
-    if (!pct.is_number()) return std::string("n/a");
+  // A ratio that is 0 or not finite resolves nothing: it is said as what bounds it.
+  auto below_noise = [](const Json& bound_pct) {
+    if (!bound_pct.is_number() || !std::isfinite(bound_pct.get<double>()))
+      return std::string("below the noise floor");
+    if (bound_pct.get<double>() <= 0.0) return std::string("no signal (0 %)");
+    return "below the noise floor (&lt; " + fmt("%.3g %%", bound_pct.get<double>()) + ")";
+  };
+  auto pct_db = [&](const Json& pct, const Json& db, const Json& bound_pct) {
+    if (!pct.is_number() || !std::isfinite(pct.get<double>()) || pct.get<double>() <= 0.0)
+      return below_noise(bound_pct);
+    const bool db_ok = db.is_number() && std::isfinite(db.get<double>());
     return fmt("%.3g %%", pct.get<double>()) +
-           (db.is_number() ? fmt(" (%.1f dB)", db.get<double>()) : std::string());
+           (db_ok ? fmt(" (%.1f dB)", db.get<double>()) : std::string());
   };
   std::vector<double> at_f;
   for (const auto& [axis, c] : coupling.items())
@@ -80,18 +121,24 @@ std::string coupling_html(const Json& st) {
       std::string cell = "n/a";
       for (const auto& a : c.value("at", Json::array()))
         if (a["f_hz"].get<double>() == f && a["ratio_pct"].is_number())
-          cell = a.value("resolved", false)
-                     ? pct_db(a["ratio_pct"], a["ratio_db"])
-                     : "&lt; " + fmt("%.3g %%", a["bound_pct"].get<double>()) + " (noise)";
+          cell = a.value("resolved", false) ? pct_db(a["ratio_pct"], a["ratio_db"], a["bound_pct"])
+                                            : below_noise(a["bound_pct"]);
       h += "<td>" + cell + "</td>";
     }
     const Json& max = c["max"];
+    const Json bound = c.value("bound_pct", Json());
+    const bool max_resolved = max.is_object() && max["ratio_pct"].is_number() &&
+                              std::isfinite(max["ratio_pct"].get<double>()) &&
+                              max["ratio_pct"].get<double>() > 0.0;
     h += "<td>" +
-         (max.is_object() ? pct_db(max["ratio_pct"], max["ratio_db"]) + " at " +
-                                fmt("%.4g Hz", max["f_hz"].get<double>())
-                          : std::string("below the noise")) +
-         "</td><td>" + fmt("%.3g %%", c.value("noise_floor_pct", 0.0)) + "</td><td>" +
-         escape_html(c.value("statement", "")) + "</td></tr>";
+         (max_resolved ? pct_db(max["ratio_pct"], max["ratio_db"], bound) + " at " +
+                             number_text(max["f_hz"], "%.4g Hz")
+                       : below_noise(bound)) +
+         "</td><td>" + number_text(c.value("noise_floor_pct", Json()), "%.3g %%") + "</td><td>" +
+         // A "max" of exactly 0 (no signal at all) has a statement in -inf dB: said in words.
+         (max.is_object() && !max_resolved ? "no coupling resolved over the band"
+                                           : escape_html(c.value("statement", ""))) +
+         "</td></tr>";
   }
   return h + "</table>\n";
 }
@@ -148,24 +195,161 @@ std::string page_head(const Json& r) {
   return h;
 }
 
+// "logarithmic, 2 - 40 Hz in 4 s, pre-roll 1 s, post-roll 0.5 s" from the test's sweep.
+std::string sweep_text(const Json& sw) {
+  if (!sw.is_object()) return "n/a";
+  const std::string law = text_at(sw, "law", "");
+  std::string t = law == "log" ? "logarithmic" : law == "linear" ? "linear" : escape_html(law);
+  t += ", " + number_text(sw.value("f_start_hz", Json()), "%g") + " - " +
+       number_text(sw.value("f_end_hz", Json()), "%g Hz") + " in " +
+       number_text(sw.value("duration_s", Json()), "%g s");
+  if (sw.contains("preroll_s") || sw.contains("postroll_s")) {
+    if (sw.contains("preroll_s")) t += ", pre-roll " + number_text(sw["preroll_s"], "%g s");
+    if (sw.contains("postroll_s")) t += ", post-roll " + number_text(sw["postroll_s"], "%g s");
+  } else {
+    t += ", pre-roll and post-roll as the test config defaults them";
+  }
+  return t;
+}
+
+std::string amplitude_text(const Json& a) {
+  if (!a.is_object()) return "n/a";
+  return number_text(a.value("value", Json()), "%g") + " " + escape_html(text_at(a, "unit", ""));
+}
+
+std::string analysis_text(const Json& a) {
+  if (!a.is_object()) return "n/a";
+  return number_text(a.value("f_min_hz", Json()), "%g") + " - " +
+         number_text(a.value("f_max_hz", Json()), "%g Hz") + ", " +
+         scalar_text(a.value("points", Json())) + " points";
+}
+
+// A table of labelled rows; values are HTML already.
+struct Rows {
+  std::string html = "<table>";
+  void add(const std::string& label, const std::string& value_html) {
+    html += "<tr><th>" + escape_html(label) + "</th><td>" + value_html + "</td></tr>";
+  }
+  std::string done() { return html + "</table>\n"; }
+};
+
 // The run's facts: ids, the unit, times, the bench, the sweep and amplitude asked, versions.
 std::string run_table(const Json& r) {
-  std::string h = "<h2>Run</h2><table>";
-  auto row = [&](const std::string& k, const std::string& v) {
-    h += "<tr><th>" + escape_html(k) + "</th><td>" + escape_html(v) + "</td></tr>";
+  Rows rows;
+  const Json unit = r.value("unit", Json::object());
+  const Json test = r.value("test", Json::object());
+  rows.add("Run id", escape_html(text_at(r, "run_id")));
+  std::string unit_text = escape_html(text_at(unit, "part_number")) + " s/n " +
+                          escape_html(text_at(unit, "serial_number"));
+  for (const char* k : {"firmware", "revision"})
+    if (unit.contains(k) && unit[k].is_string())
+      unit_text += ", " + std::string(k) + " " + escape_html(unit[k].get<std::string>());
+  rows.add("Unit", unit_text);
+  rows.add("Started (UTC)", escape_html(text_at(r, "started_utc")));
+  rows.add("Wall time", number_text(r.value("wall_s", Json()), "%.1f s"));
+  rows.add("Bench", escape_html(text_at(r, "bench")));
+  rows.add("Sweep", sweep_text(test.value("sweep", Json())));
+  rows.add("Amplitude", amplitude_text(test.value("amplitude", Json())));
+  rows.add("Analysed band", analysis_text(test.value("analysis", Json())));
+  rows.add("Software version", escape_html(text_at(r, "software_version")));
+  rows.add("Test config hash", escape_html(text_at(r, "config_hash")));
+  return "<h2>Run</h2>" + rows.done();
+}
+
+// report.json "traceability" (daemon/report/traceability.h) as labelled rows and the
+// calibrations as a table.
+std::string traceability_section(const Json& r) {
+  const Json t = r.value("traceability", Json());
+  if (!t.is_object()) return "<h2>Traceability</h2>\n<p>Not recorded in this report.</p>\n";
+  const auto given = [](const Json& j, const char* k) {
+    return j.contains(k) && j[k].is_string() ? escape_html(j[k].get<std::string>())
+                                             : std::string("not configured");
   };
-  row("run id", r["run_id"]);
-  row("unit", r["unit"]["part_number"].get<std::string>() + " s/n " +
-                  r["unit"]["serial_number"].get<std::string>());
-  row("started (UTC)", r["started_utc"]);
-  row("wall time", fmt("%.1f s", r["wall_s"]));
-  row("bench", r["bench"]);
-  row("sweep", r["test"]["sweep"].dump());
-  row("amplitude", r["test"]["amplitude"].dump());
-  row("software version", r["software_version"]);
-  row("config hash", r["config_hash"]);
-  h += "</table>\n";
-  return h;
+  Rows rows;
+  rows.add("Run UUID", escape_html(text_at(t, "run_uuid")));
+  rows.add("Run date (UTC)", escape_html(text_at(t, "run_date_utc")));
+  rows.add("Station", given(t, "station_id"));
+  rows.add("Fixture", given(t, "fixture_id"));
+  const Json op = t.value("operator", Json::object());
+  std::string who = op.value("user", Json()).is_string()
+                        ? escape_html(op["user"].get<std::string>())
+                        : std::string("no user name");
+  who += op.value("uid", Json()).is_number_integer() ? " (uid " + op["uid"].dump() + ")"
+                                                     : std::string(" (not over the socket)");
+  if (op.value("stated", Json()).is_string())
+    who += "; stated: " + escape_html(op["stated"].get<std::string>());
+  rows.add("Operator", who);
+  const Json sw = t.value("software", Json::object());
+  rows.add("Software",
+           escape_html(text_at(sw, "version")) + ", build " + escape_html(text_at(sw, "build_id")));
+  const Json hashes = t.value("config_hashes", Json::object());
+  rows.add("Bench config hash", escape_html(text_at(hashes, "bench")));
+  rows.add("Test config hash", escape_html(text_at(hashes, "test")));
+  const Json ov = t.value("override", Json());
+  if (ov.is_object() && ov.contains("expired_calibration")) {
+    const Json& e = ov["expired_calibration"];
+    std::string text =
+        "run with expired calibrations, reason: " + escape_html(text_at(e, "reason"));
+    std::string which;
+    for (const auto& c : e.value("expired", Json::array()))
+      which += (which.empty() ? "" : ", ") + escape_html(text_at(c, "item")) + " s/n " +
+               escape_html(text_at(c, "serial_number")) + " (due " +
+               escape_html(text_at(c, "due")) + ")";
+    text += which.empty() ? "; none was expired on the run date" : "; expired: " + which;
+    rows.add("Override", text);
+  } else {
+    rows.add("Override", "none");
+  }
+  std::string h = "<h2>Traceability</h2>" + rows.done();
+  const Json cal = t.value("calibrations", Json::array());
+  if (!cal.is_array() || cal.empty())
+    return h + "<p>Calibrations of the reference chain: none configured.</p>\n";
+  h += "<p>Calibrations of the reference chain on the run date:</p><table><tr><th>item</th>"
+       "<th>serial number</th><th>certificate</th><th>calibrated on</th><th>due</th>"
+       "<th>status</th></tr>";
+  for (const auto& c : cal)
+    h += "<tr><td>" + escape_html(text_at(c, "item")) + "</td><td>" +
+         escape_html(text_at(c, "serial_number")) + "</td><td>" +
+         escape_html(text_at(c, "certificate", "none")) + "</td><td>" +
+         escape_html(text_at(c, "calibrated_on", "not given")) + "</td><td>" +
+         escape_html(text_at(c, "due")) + "</td><td>" +
+         (c.value("expired", false) ? "EXPIRED" : "valid") + "</td></tr>";
+  return h + "</table>\n";
+}
+
+// The driver counters of a step as a table: device, counter, value (nested objects flattened
+// with dotted names).
+std::string counters_table(const Json& counters) {
+  if (!counters.is_object() || counters.empty()) return "<p>Driver counters: none recorded.</p>\n";
+  std::string rows;
+  const auto add = [&](const std::string& device, const std::string& name, const Json& v,
+                       const auto& self) -> void {
+    if (v.is_object()) {
+      for (const auto& [k, sub] : v.items())
+        self(device, name.empty() ? k : name + "." + k, sub, self);
+      return;
+    }
+    if (v.is_array()) {
+      rows += "<tr><td>" + escape_html(device) + "</td><td>" + words(name) + "</td><td>" +
+              std::to_string(v.size()) + " entries</td></tr>";
+      return;
+    }
+    rows += "<tr><td>" + escape_html(device) + "</td><td>" + words(name) + "</td><td>" +
+            scalar_text(v) + "</td></tr>";
+  };
+  for (const auto& [device, v] : counters.items()) add(device, "", v, add);
+  return "<p>Driver counters:</p><table class=\"counters\"><tr><th>device</th><th>counter</th>"
+         "<th>value</th></tr>" +
+         rows + "</table>\n";
+}
+
+// The unit a limit's margin is in, from its name (verdict.h), as a printf format suffix.
+std::string margin_unit(const std::string& limit) {
+  if (limit.rfind("min_bandwidth_hz", 0) == 0) return " Hz";
+  if (limit.rfind("phase_at_bandwidth", 0) == 0) return " deg";
+  if (limit.rfind("gains", 0) == 0) return " dB";
+  if (limit.rfind("max_cross_coupling_pct", 0) == 0) return " %%";  // a printf format
+  return "";
 }
 
 // Steps by axis, and by number too when there are several (two steps may share an axis).
@@ -179,17 +363,28 @@ std::string step_name(const Json& r, std::size_t k, const Json& st) {
 std::string step_section(std::string name, const Json& st) {
   name[0] = static_cast<char>(std::toupper(static_cast<unsigned char>(name[0])));
   std::string h = "<h2>" + name + " (sign " + std::to_string(st["sign"].get<int>()) + ")</h2>\n";
-  if (!st.value("analysed", false)) return h + "<p>Not analysed.</p>\n";
+  if (!st.value("analysed", false))
+    return h + "<p>Not analysed.</p>\n" + counters_table(st.value("counters", Json()));
   h += "<table><tr><th>limit</th><th>result</th><th>margin</th><th></th></tr>";
-  for (const auto& v : st["verdicts"])
-    h += "<tr><td>" + escape_html(v["limit"]) + "</td><td>" +
-         (v["pass"].get<bool>() ? "pass" : "FAIL") + "</td><td>" +
-         (v["evaluated"].get<bool>() ? fmt("%.4g", v["margin"]) : "n/a") + "</td><td>" +
-         escape_html(v["text"]) + "</td></tr>";
-  h += "</table>\n" + coupling_html(st) + timing_html(st) + "<p class=\"counters\">Samples: IMU " +
-       std::to_string(st["imu_samples"].get<std::uint64_t>()) + ", ADC " +
-       std::to_string(st["adc_samples"].get<std::uint64_t>()) + "; counters " +
-       escape_html(st["counters"].dump()) + "</p>\n";
+  for (const auto& v : st["verdicts"]) {
+    const std::string limit = v["limit"];
+    // The outcome in words where report.json has one (verdict.h: pass, fail, indeterminate,
+    // not_evaluated), else from "pass".
+    const std::string outcome = text_at(v, "outcome", v.value("pass", false) ? "pass" : "fail");
+    h += "<tr><td>" + escape_html(limit) + "</td><td>" +
+         (outcome == "pass"   ? std::string("pass")
+          : outcome == "fail" ? std::string("FAIL")
+                              : words(outcome)) +
+         "</td><td>" +
+         (v["evaluated"].get<bool>()
+              ? number_text(v["margin"], ("%.4g" + margin_unit(limit)).c_str())
+              : "n/a") +
+         "</td><td>" + escape_html(v["text"]) + "</td></tr>";
+  }
+  h += "</table>\n" + coupling_html(st) + timing_html(st) + "<p>Samples recorded: IMU " +
+       scalar_text(st.value("imu_samples", Json())) + ", ADC " +
+       scalar_text(st.value("adc_samples", Json())) + "</p>\n" +
+       counters_table(st.value("counters", Json()));
   return h;
 }
 
@@ -220,14 +415,18 @@ std::string report_html(const Json& r) {
     ++k;
   }
   h += "<h2>Bode magnitude</h2>\n" +
-       report_detail::svg_panel(r, "mag_db", "magnitude, dB", marks.mag) + "\n";
+       report_detail::svg_panel(r, "mag_db", "magnitude, dB", marks.mag,
+                                 report_detail::mask_drawing(r, "mag_db")) + "\n";
   h += "<h2>Bode phase</h2>\n" +
-       report_detail::svg_panel(r, "phase_deg", "phase, deg", marks.phase) + "\n";
+       report_detail::svg_panel(r, "phase_deg", "phase, deg", marks.phase,
+                                 report_detail::mask_drawing(r, "phase_deg")) + "\n";
   k = 0;
   for (const auto& st : r["steps"]) {
     h += scalogram_section(step_name(r, k, st), k, st);
     ++k;
   }
+  // The record of who, where and with what last: the results come first on screen.
+  h += traceability_section(r);
   h += "</body></html>\n";
   return h;
 }

@@ -69,11 +69,13 @@ struct BodePanel {
   std::string frame_and_grid(const char* y_label) const;
   std::string curves(const Json& report, const char* key) const;
   std::string mark(const Mark& m) const;
+  std::string mask(const MaskDrawing& mask) const;
 };
 
-// The y range: every step's points[key] and the marks, padded by 8 % of it (at least 1).
+// The y range: every step's points[key], the marks and the mask, padded by 8 % of it (at
+// least 1).
 std::pair<double, double> panel_y_range(const Json& report, const char* key,
-                                        const std::vector<Mark>& marks) {
+                                        const std::vector<Mark>& marks, const MaskDrawing& mask) {
   double y_lo = std::numeric_limits<double>::infinity(), y_hi = -y_lo;
   for (const auto& st : report["steps"])
     for (const auto& p : st.value("points", Json::array())) {
@@ -84,6 +86,11 @@ std::pair<double, double> panel_y_range(const Json& report, const char* key,
     if (m.kind != Mark::vertical) {
       y_lo = std::min(y_lo, m.y0);
       y_hi = std::max(y_hi, m.y1);
+    }
+  for (const auto& line : mask.lines)
+    for (const auto& [f, y] : line.points) {
+      y_lo = std::min(y_lo, y);
+      y_hi = std::max(y_hi, y);
     }
   if (!std::isfinite(y_lo)) y_lo = -1, y_hi = 1;
   const double pad = std::max(1.0, 0.08 * (y_hi - y_lo));
@@ -156,6 +163,29 @@ std::string BodePanel::mark(const Mark& m) const {
          fmt("%.1f", y_px(m.y0)) + "\" y2=\"" + fmt("%.1f", y_px(m.y1)) +
          "\" stroke=\"#d62728\" stroke-width=\"3\"><title>" + escape_html(m.label) +
          "</title></line>";
+  }
+  return s;
+}
+
+std::string BodePanel::mask(const MaskDrawing& m) const {
+  std::string s;
+  for (const auto& line : m.lines) {
+    std::string d;
+    for (const auto& [f, y] : line.points)
+      d += (d.empty() ? "M" : " L") + fmt("%.2f", x_px(f)) + "," + fmt("%.2f", y_px(y));
+    if (line.points.size() >= 2)
+      s += "<path d=\"" + d +
+           "\" fill=\"none\" stroke=\"#d62728\" stroke-width=\"1.2\" stroke-dasharray=\"6,3\">"
+           "<title>" + escape_html(line.label) + "</title></path>";
+  }
+  for (const auto& w : m.worst) {
+    if (!(w.f_hz >= f_lo && w.f_hz <= f_hi) || !std::isfinite(w.value)) continue;
+    const char* colour = w.outcome == "pass"   ? "#2ca02c"
+                         : w.outcome == "fail" ? "#d62728"
+                                               : "#ff7f0e";
+    s += "<circle cx=\"" + fmt("%.2f", x_px(w.f_hz)) + "\" cy=\"" + fmt("%.2f", y_px(w.value)) +
+         "\" r=\"4.5\" fill=\"none\" stroke=\"" + colour + "\" stroke-width=\"2\"><title>" +
+         escape_html("worst point (" + w.outcome + "): " + w.label) + "</title></circle>";
   }
   return s;
 }
@@ -346,15 +376,48 @@ std::string svg_open(double width, double height) {
 
 }  // namespace
 
+MaskDrawing mask_drawing(const Json& report, const char* key) {
+  MaskDrawing out;
+  const bool phase = std::string(key) == "phase_deg";
+  const char* name = phase ? "phase_mask" : "magnitude_mask";
+  const char* unit_word = phase ? "phase" : "magnitude";
+  const Json limits = report.value("test", Json::object()).value("limits", Json::object());
+  if (!limits.is_object() || !limits.contains(name) || !limits[name].is_array()) return out;
+  for (const bool upper : {false, true}) {
+    const char* bound_key = phase ? (upper ? "max_deg" : "min_deg") : (upper ? "max_db" : "min_db");
+    MaskLine line;
+    line.label = std::string(unit_word) + " mask " + (upper ? "max" : "min");
+    for (const auto& b : limits[name])
+      if (b.is_object() && b.contains("f_hz") && b["f_hz"].is_number() && b.contains(bound_key) &&
+          b[bound_key].is_number())
+        line.points.emplace_back(b["f_hz"].get<double>(), b[bound_key].get<double>());
+    if (line.points.size() >= 2) out.lines.push_back(std::move(line));
+  }
+  for (const auto& st : report.value("steps", Json::array()))
+    for (const auto& v : st.value("verdicts", Json::array()))
+      if (v.value("limit", "") == name && v.contains("worst") && v["worst"].is_object()) {
+        const Json& w = v["worst"];
+        if (!w.contains("f_hz") || !w["f_hz"].is_number() || !w.contains("value") ||
+            !w["value"].is_number())
+          continue;
+        out.worst.push_back({w["f_hz"].get<double>(), w["value"].get<double>(),
+                             v.value("outcome", ""),
+                             "axis " + st.value("axis", std::string("?")) + ": " +
+                                 v.value("text", "")});
+      }
+  return out;
+}
+
 std::string svg_panel(const Json& report, const char* key, const char* y_label,
-                      const std::vector<Mark>& marks) {
+                      const std::vector<Mark>& marks, const MaskDrawing& mask) {
   BodePanel panel;
   panel.f_lo = report["test"]["analysis"]["f_min_hz"].get<double>();
   panel.f_hi = report["test"]["analysis"]["f_max_hz"].get<double>();
-  std::tie(panel.y_lo, panel.y_hi) = panel_y_range(report, key, marks);
+  std::tie(panel.y_lo, panel.y_hi) = panel_y_range(report, key, marks, mask);
   std::string s = svg_open(BodePanel::W, BodePanel::H) + panel.frame_and_grid(y_label) +
                   panel.curves(report, key);
   for (const auto& m : marks) s += panel.mark(m);
+  s += panel.mask(mask);
   s += "</svg>";
   return s;
 }

@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace sweepbench::daemon::report_detail {
@@ -18,10 +19,32 @@ struct Mark {
   std::string label;
 };
 
+// A spec mask on a Bode panel: each bound as a dashed polyline through the breakpoints that
+// carry it (straight in log f between them, as the verdict interpolates it), and the worst
+// point of each step's verdict of the mask, coloured by its outcome.
+struct MaskLine {
+  std::vector<std::pair<double, double>> points;  // (f_hz, bound), increasing f
+  std::string label;                              // "magnitude mask max"
+};
+struct MaskWorst {
+  double f_hz = 0, value = 0;
+  std::string outcome;  // "pass", "fail", "indeterminate", "not_evaluated"
+  std::string label;    // the verdict's text
+};
+struct MaskDrawing {
+  std::vector<MaskLine> lines;
+  std::vector<MaskWorst> worst;
+};
+
+// The mask of the panel showing `key` from report.json: test.limits.magnitude_mask for
+// "mag_db", test.limits.phase_mask for "phase_deg", and the worst points of the steps' verdicts
+// of it. Empty when the test has no such mask (or the report is malformed there).
+MaskDrawing mask_drawing(const nlohmann::json& report, const char* key);
+
 // One Bode panel of report: x the analysis band (test.analysis f_min_hz..f_max_hz, log), y
-// every step's points[key] ("mag_db", "phase_deg") and the marks, labelled y_label.
+// every step's points[key] ("mag_db", "phase_deg"), the marks and the mask, labelled y_label.
 std::string svg_panel(const nlohmann::json& report, const char* key, const char* y_label,
-                      const std::vector<Mark>& marks);
+                      const std::vector<Mark>& marks, const MaskDrawing& mask = {});
 
 // The colour scale of the scalogram spans this much below its largest cell.
 inline constexpr double kScalogramRangeDb = 60.0;

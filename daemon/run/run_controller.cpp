@@ -5,6 +5,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -24,6 +26,22 @@ namespace {
 namespace fs = std::filesystem;
 using drivers::RateSample;
 using Clock = std::chrono::steady_clock;
+
+// A request's text for the log: printable ASCII as is, other bytes as \xNN.
+std::string escape_text(const std::string& text) {
+  std::string out;
+  for (const char ch : text) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c >= 0x20 && c < 0x7F) {
+      out += ch;
+    } else {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02X", static_cast<unsigned>(c));
+      out += hex;
+    }
+  }
+  return out;
+}
 
 std::string utc_now(const char* format) {
   const std::time_t now = std::time(nullptr);
@@ -131,7 +149,8 @@ void RunController::prepare_runs_dir() {
     if (e.path().filename().string().rfind(".reserve-", 0) == 0) fs::remove(e.path(), ec);
 }
 
-std::string RunController::start(const nlohmann::json& test_json, const std::string& context) {
+std::string RunController::start(const nlohmann::json& test_json, const std::string& context,
+                                 const RunRequestInfo& info) {
   TestConfig test = parse_test_config(test_json, context);
   const auto problems = check_against_bench(test, capabilities_);
   if (!problems.empty()) {
@@ -144,6 +163,14 @@ std::string RunController::start(const nlohmann::json& test_json, const std::str
   if (active_)
     throw std::runtime_error("a run is active: " + status_.value("run_id", std::string()));
   if (const std::string why = disk_refusal(test); !why.empty()) throw std::runtime_error(why);
+  const CalendarDate run_date = utc_date(std::time(nullptr));
+  if (const std::string why = calibration_refusal(run_date, info); !why.empty())
+    throw std::runtime_error(why);
+  Traceability trace = make_traceability(bench_, test, run_date, random_uuid_v4());
+  trace.operator_identity = info.operator_identity;
+  if (info.expired_calibration_override)
+    trace.calibration_override = CalibrationOverride{*info.expired_calibration_override,
+                                                     expired_calibrations(bench_, run_date)};
   if (thread_.joinable()) thread_.join();
   std::string run_id = utc_now("%Y%m%dT%H%M%SZ") + "-" + test.serial_number;
   for (int k = 2; fs::exists(fs::path(runs_dir()) / run_id); ++k)
@@ -156,8 +183,26 @@ std::string RunController::start(const nlohmann::json& test_json, const std::str
   confirmed_ = false;
   status_ = {{"state", "arming"}, {"run_id", run_id}, {"run_dir", run_dir}};
   run_id_ = run_id;
-  thread_ = std::thread(&RunController::drive_run, this, std::move(test), run_id, run_dir);
+  if (trace.calibration_override && !trace.calibration_override->expired.empty())
+    spdlog::warn("run {}: going ahead with {} expired calibration(s), overridden: {}", run_id,
+                 trace.calibration_override->expired.size(),
+                 escape_text(trace.calibration_override->reason));
+  thread_ = std::thread(&RunController::drive_run, this, std::move(test), std::move(trace), run_id,
+                        run_dir);
   return run_id;
+}
+
+std::string RunController::calibration_refusal(const CalendarDate& date,
+                                               const RunRequestInfo& info) const {
+  if (info.expired_calibration_override) return "";
+  std::string why;
+  for (const auto& c : expired_calibrations(bench_, date))
+    why += (why.empty() ? "" : "; ") + std::string("calibration of ") + c.item + " s/n " +
+           c.serial_number + " expired on " + c.due.iso();
+  if (why.empty()) return "";
+  return why + " (today is " + date.iso() +
+         " UTC; a run request with \"override\": {\"expired_calibration\": \"<reason>\"} "
+         "goes ahead and records the reason in the report)";
 }
 
 bool RunController::abort(const std::string& reason) {
@@ -240,11 +285,12 @@ void RunController::wait_idle() {
   cv_.wait(lock, [&] { return !active_; });
 }
 
-void RunController::drive_run(TestConfig test, std::string run_id, std::string run_dir) {
+void RunController::drive_run(TestConfig test, Traceability trace, std::string run_id,
+                              std::string run_dir) {
   try {
     const std::string thread_warning = drivers::apply_thread_spec(drivers::ThreadId::recorder);
     RunMachine machine({bench_, *factory_, capabilities_, std::move(test), run_id, run_dir,
-                        reserve_path(run_id), utc_now("%Y-%m-%dT%H:%M:%SZ")},
+                        reserve_path(run_id), utc_now("%Y-%m-%dT%H:%M:%SZ"), std::move(trace)},
                        *this);
     if (!thread_warning.empty()) spdlog::warn("run {}: {}", run_id, thread_warning);
     while (!machine.done()) machine.step();

@@ -22,11 +22,19 @@
 
 #include "daemon/config/bench_config.h"
 #include "daemon/config/test_config.h"
+#include "daemon/report/traceability.h"
 #include "daemon/run/run_machine.h"
 #include "daemon/run/run_state.h"
 #include "daemon/session/bench_session.h"
 
 namespace sweepbench::daemon {
+
+// What a run request says beyond its test: who runs it, and whether it goes ahead with a
+// calibration past due (the reason). From the control socket (daemon/service/control_request.h).
+struct RunRequestInfo {
+  OperatorIdentity operator_identity;
+  std::optional<std::string> expired_calibration_override;
+};
 
 class RunController final : private RunHost {
  public:
@@ -52,8 +60,14 @@ class RunController final : private RunHost {
 
   // Validates the test (parse + bench check) and starts it on the run thread. Returns the
   // run id. Throws std::invalid_argument (the config's problems, every one with its JSON path)
-  // or std::runtime_error ("a run is active: <id>") without touching the table.
-  std::string start(const nlohmann::json& test_json, const std::string& context);
+  // or std::runtime_error ("a run is active: <id>", the disk, a calibration past due on the
+  // run's UTC date without info.expired_calibration_override) without creating the run
+  // directory or touching the table.
+  std::string start(const nlohmann::json& test_json, const std::string& context,
+                    const RunRequestInfo& info);
+  std::string start(const nlohmann::json& test_json, const std::string& context) {
+    return start(test_json, context, RunRequestInfo{});
+  }
   // Requests an abort of the active run; false when none is active.
   bool abort(const std::string& reason);
   // Releases a run waiting for the operator between steps; false when none is waiting.
@@ -78,6 +92,9 @@ class RunController final : private RunHost {
   // Why the data disk cannot take this run ("" when it can): free space below the estimated
   // recording + storage.min_free_mb + storage.reserve_mb, with the numbers.
   std::string disk_refusal(const TestConfig& test) const;
+  // Why the bench's calibrations forbid a run on `date` ("" when they do not): every record past
+  // due, "calibration of <item> s/n <serial> expired on <due>", unless overridden.
+  std::string calibration_refusal(const CalendarDate& date, const RunRequestInfo& info) const;
   // {"data_dir", "free_bytes", "total_bytes", "low"} for status.
   nlohmann::json disk_status() const;
   // Creates <data_dir>/runs/ and removes the space reserves a dead daemon left there.
@@ -87,7 +104,7 @@ class RunController final : private RunHost {
   // The run thread: the machine stepped to its end inside a last-resort handler. Whatever
   // escapes (an exception from a report writer, an event sink, anything) ends the run as a
   // fault with the table stopped first, the reason recorded, and the controller idle.
-  void drive_run(TestConfig test, std::string run_id, std::string run_dir);
+  void drive_run(TestConfig test, Traceability trace, std::string run_id, std::string run_dir);
   void last_resort(const std::string& run_id, const std::string& run_dir, const std::string& what);
   // The run is over: status idle with its last_run, subscribers told.
   void finished(const std::string& run_id, const std::string& run_dir, const RunEnd& end);

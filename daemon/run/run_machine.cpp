@@ -300,6 +300,7 @@ void RunMachine::open_recorder() {
           {"capture", capture},
           {"test", setup_.test.source},
           {"run_id", setup_.run_id},
+          {"run_uuid", setup_.traceability.run_uuid},
           {"step", {{"index", step_index_}, {"axis", axis_name(step.axis)}, {"sign", step.sign}}},
           {"config_hash", hash_},
           {"software_version", SWEEPBENCH_VERSION}},
@@ -510,7 +511,8 @@ void RunMachine::write_report() {
                        setup_.started_utc,
                        std::chrono::duration<double>(Clock::now() - wall0_).count(),
                        setup_.bench.name,
-                       hash_};
+                       hash_,
+                       setup_.traceability};
   // The space held back for this moment is the report's now.
   reserve_.release();
   const std::string& run_dir = setup_.run_dir;

@@ -109,6 +109,7 @@ struct RunSetup {
   std::string run_dir;
   std::string reserve_path;  // the run's SpaceReserve (daemon/record/disk.h)
   std::string started_utc;   // "2026-12-17T06:40:22Z"
+  Traceability traceability;  // report.json "traceability" (daemon/report/traceability.h)
 };
 
 // How the run ended.

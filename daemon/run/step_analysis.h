@@ -14,8 +14,8 @@ dsp::BodeOptions bode_options(const AnalysisPlan& plan);
 
 // Fills `step`'s result, verdicts, coupling, time sources and notes from its recording in
 // step.dir. Throws (InputError, std::runtime_error) when the sensitive axis cannot be analysed;
-// a cross axis that cannot be analysed costs only its own coupling figure (and fails a coupling
-// limit), noted in step.notes.
+// a cross axis that cannot be analysed costs only its own coupling figure (a coupling limit is
+// then not evaluated, so the step is invalid, not failed), noted in step.notes.
 void analyse_step(const TestConfig& test, StepReport& step);
 
 }  // namespace sweepbench::daemon

@@ -55,6 +55,62 @@ ParsedControlRequest refuse(std::string_view message) {
 }
 
 const char* const kCommandList = "run, status, abort, confirm, list, get, subscribe";
+const char* const kRunKeys[] = {"cmd", "test", "source", "subscribe", "override", "operator"};
+
+// Why text cannot be a bounded human text ("" when it can): empty, blank, longer than
+// max_bytes, or holding a control character. UTF-8 was checked with the line.
+std::string human_text_problem(const std::string& text, std::size_t max_bytes) {
+  if (text.find_first_not_of(" \t") == std::string::npos) return "must not be empty or blank";
+  if (text.size() > max_bytes)
+    return "longer than " + std::to_string(max_bytes) + " bytes (got " +
+           std::to_string(text.size()) + ")";
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    if (c < 0x20 || c == 0x7F) return "holds a control character at byte " + std::to_string(i);
+  }
+  return "";
+}
+
+// The run request's keys beyond test/source/subscribe: "operator" and "override". Returns the
+// refusal ("" when they are fine).
+std::string read_run_extras(const Json& req, ControlRequest& r) {
+  for (auto it = req.begin(); it != req.end(); ++it) {
+    bool known = false;
+    for (const char* k : kRunKeys) known = known || it.key() == k;
+    if (!known) {
+      std::string allowed;
+      for (const char* k : kRunKeys) allowed += std::string(allowed.empty() ? "" : ", ") + k;
+      return "run: unknown key \"" + it.key().substr(0, 64) +
+             (it.key().size() > 64 ? "...\"" : "\"") + " (allowed: " + allowed + ")";
+    }
+  }
+  if (const auto op = req.find("operator"); op != req.end()) {
+    if (!op->is_string()) return "run: \"operator\" must be a string";
+    r.operator_name = op->get<std::string>();
+    if (const std::string why = human_text_problem(r.operator_name, kMaxOperatorBytes);
+        !why.empty())
+      return "run: \"operator\" " + why;
+  }
+  if (const auto ov = req.find("override"); ov != req.end()) {
+    if (!ov->is_object())
+      return "run: \"override\" must be an object {\"expired_calibration\": \"<reason>\"}";
+    for (auto it = ov->begin(); it != ov->end(); ++it)
+      if (it.key() != "expired_calibration")
+        return "run: unknown key \"override." + it.key().substr(0, 64) +
+               "\" (allowed: override.expired_calibration)";
+    const auto reason = ov->find("expired_calibration");
+    if (reason == ov->end())
+      return "run: \"override\" must name what it overrides: {\"expired_calibration\": "
+             "\"<reason>\"}";
+    if (!reason->is_string())
+      return "run: \"override.expired_calibration\" must be a string (the reason)";
+    const std::string text = reason->get<std::string>();
+    if (const std::string why = human_text_problem(text, kMaxOverrideReasonBytes); !why.empty())
+      return "run: \"override.expired_calibration\" " + why;
+    r.expired_calibration_override = text;
+  }
+  return "";
+}
 
 }  // namespace
 
@@ -184,6 +240,7 @@ ParsedControlRequest parse_control_request(std::string_view line) {
       if (!sub->is_boolean()) return refuse("run: \"subscribe\" must be true or false");
       r.subscribe = sub->get<bool>();
     }
+    if (const std::string why = read_run_extras(req, r); !why.empty()) return refuse(why);
     r.test = std::move(*test);
   } else {
     return refuse("unknown cmd '" + cmd + "' (" + kCommandList + ")");

@@ -1,7 +1,7 @@
-// The control socket's request parsing, without any I/O or run control (daemon/service/control_socket.h
-// does those): one line of bytes from an untrusted client becomes either a typed ControlRequest
-// or an error reply. Pure, so that tests and the fuzzer (tests/fuzz/fuzz_control_request.cpp)
-// can throw anything at it without a bench.
+// The control socket's request parsing, without any I/O or run control
+// (daemon/service/control_socket.h does those): one line of bytes from an untrusted client becomes
+// either a typed ControlRequest or an error reply. Pure, so that tests and the fuzzer
+// (tests/fuzz/fuzz_control_request.cpp) can throw anything at it without a bench.
 //
 // Every byte is hostile. Before nlohmann's parser sees a line, check_json_limits() walks its
 // bytes once (tracking string state and bracket depth, never recursing) and refuses:
@@ -51,6 +51,12 @@ std::string check_json_limits(std::string_view text);
 // UTF-8 or a number out of range; nothing else escapes it but std::bad_alloc.
 nlohmann::json parse_limited_json(std::string_view text, const std::string& context);
 
+// The run request's "operator" (who says they run it): at most this many bytes.
+inline constexpr std::size_t kMaxOperatorBytes = 64;
+// The run request's "override.expired_calibration" (why a run goes ahead with a calibration
+// past due): at most this many bytes.
+inline constexpr std::size_t kMaxOverrideReasonBytes = 512;
+
 enum class ControlCommand { run, status, abort, confirm, list, get, subscribe };
 
 struct ControlRequest {
@@ -58,7 +64,10 @@ struct ControlRequest {
   nlohmann::json test;             // run: the test config object (not yet validated)
   std::string source = "request";  // run: where the test came from, for messages and reports
   bool subscribe = false;          // run: also receive the run's events
-  std::string run_id;              // get: checked by safe_run_id()
+  std::string operator_name;       // run: the request's "operator" ("" when not given)
+  // run: "override": {"expired_calibration": reason}, the reason when given.
+  std::optional<std::string> expired_calibration_override;
+  std::string run_id;  // get: checked by safe_run_id()
 };
 
 struct ParsedControlRequest {
@@ -67,7 +76,10 @@ struct ParsedControlRequest {
 };
 
 // One request line (without '\n') to a typed request or an error reply. Never throws but
-// std::bad_alloc.
+// std::bad_alloc. A run request is strict: keys other than cmd, test, source, subscribe,
+// override and operator are refused by name (a misspelt "operator" must not vanish from the
+// report); "operator" is 1-64 bytes without control characters, "override" an object with
+// only "expired_calibration", a reason of 1-512 bytes, not blank, without control characters.
 ParsedControlRequest parse_control_request(std::string_view line);
 
 // {"ok": false, "error": escape_bytes(message)}.

@@ -190,11 +190,11 @@ Json ControlSocket::get_run(const std::string& run_id) const {
   }
 }
 
-Json ControlSocket::handle(std::string_view line, bool* subscribe) {
+Json ControlSocket::handle(std::string_view line, bool* subscribe, std::optional<uid_t> peer_uid) {
   try {
     ParsedControlRequest parsed = parse_control_request(line);
     if (!parsed.request) return std::move(parsed.error);
-    return execute(*parsed.request, subscribe);
+    return execute(*parsed.request, subscribe, peer_uid);
   } catch (const std::exception& e) {
     return error_reply(std::string("request: ") + e.what());
   } catch (...) {
@@ -202,13 +202,21 @@ Json ControlSocket::handle(std::string_view line, bool* subscribe) {
   }
 }
 
-Json ControlSocket::execute(const ControlRequest& req, bool* subscribe) {
+Json ControlSocket::execute(const ControlRequest& req, bool* subscribe,
+                            std::optional<uid_t> peer_uid) {
   try {
     switch (req.command) {
       case ControlCommand::status:
         return {{"ok", true}, {"status", controller_.status()}};
       case ControlCommand::run: {
-        const std::string id = controller_.start(req.test, req.source);
+        RunRequestInfo info;
+        if (peer_uid) {
+          info.operator_identity.uid = static_cast<std::uint32_t>(*peer_uid);
+          info.operator_identity.user = user_name(static_cast<std::uint32_t>(*peer_uid));
+        }
+        info.operator_identity.stated = req.operator_name;
+        info.expired_calibration_override = req.expired_calibration_override;
+        const std::string id = controller_.start(req.test, req.source, info);
         if (req.subscribe) *subscribe = true;
         return {{"ok", true},
                 {"run_id", id},
@@ -348,7 +356,7 @@ void ControlSocket::answer_lines(Client& c) {
     start = pos + 1;
     if (line.find_first_not_of(" \t\r") == std::string_view::npos) continue;
     bool sub = false;
-    c.out += serialize_reply(handle(line, &sub));
+    c.out += serialize_reply(handle(line, &sub, c.peer_uid));
     if (sub) c.subscribed = true;
   }
   c.in.erase(0, start);
@@ -376,6 +384,11 @@ bool ControlSocket::accept_clients(std::vector<Client>& clients) {
       }
       Client c;
       c.fd = fd;
+      ucred cred{};
+      socklen_t cred_len = sizeof cred;
+      if (::getsockopt(fd, SOL_SOCKET, SO_PEERCRED, &cred, &cred_len) == 0 &&
+          cred_len == sizeof cred)
+        c.peer_uid = cred.uid;
       clients.push_back(std::move(c));
       continue;
     }

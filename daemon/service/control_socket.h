@@ -1,6 +1,7 @@
 // The daemon's control socket (DESIGN.md "Control socket"): a Unix stream socket, one JSON
 // object per line each way. Requests: {"cmd": "run", "test": {...}, "source": "name",
-// "subscribe": bool}, {"cmd": "status"}, {"cmd": "abort"}, {"cmd": "confirm"}, {"cmd": "list"},
+// "subscribe": bool, "operator": "name", "override": {"expired_calibration": "reason"}},
+// {"cmd": "status"}, {"cmd": "abort"}, {"cmd": "confirm"}, {"cmd": "list"},
 // {"cmd": "get", "run_id": "..."}, {"cmd": "subscribe"}. Replies: {"ok": true, ...} or
 // {"ok": false, "error": "..."}. After "subscribe" (or "run" with "subscribe": true) the
 // connection also receives every run event ({"event": ...}) until the client closes it.
@@ -22,6 +23,10 @@
 // listener never stays readable with nobody taking its connections (that spun the thread at
 // ~100 % CPU). If even that fails, the listener is left out of poll() for kAcceptPause.
 // One thread ("control") serves every connection with poll().
+//
+// Who runs a test: each connection's peer uid is read at accept (SO_PEERCRED) and a run request
+// carries it, resolved to a user name (getpwuid_r), with the request's own "operator" text into
+// the run's traceability (daemon/report/traceability.h).
 #pragma once
 
 #include <poll.h>
@@ -33,6 +38,7 @@
 #include <functional>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -70,8 +76,10 @@ class ControlSocket {
 
   // The reply to one request line (no I/O; exposed for tests). *subscribe is set when the
   // connection should receive events from now on.
-  // Never throws (but std::bad_alloc): every failure is an error reply.
-  nlohmann::json handle(std::string_view line, bool* subscribe);
+  // Never throws (but std::bad_alloc): every failure is an error reply. peer_uid: the
+  // connection's peer (SO_PEERCRED), nullopt when unknown.
+  nlohmann::json handle(std::string_view line, bool* subscribe,
+                        std::optional<uid_t> peer_uid = std::nullopt);
 
  private:
   struct Client {
@@ -80,6 +88,7 @@ class ControlSocket {
     std::string out;
     bool subscribed = false;
     bool close_after_write = false;
+    std::optional<uid_t> peer_uid;  // SO_PEERCRED at accept
   };
   void serve();
   // One poll() round; *accept_paused_until is when the listener is polled again.
@@ -90,7 +99,8 @@ class ControlSocket {
   void answer_lines(Client& client);
   // Accepts pending connections; false when accepting must pause (see kAcceptPause).
   bool accept_clients(std::vector<Client>& clients);
-  nlohmann::json execute(const ControlRequest& request, bool* subscribe);
+  nlohmann::json execute(const ControlRequest& request, bool* subscribe,
+                         std::optional<uid_t> peer_uid);
   nlohmann::json list_runs() const;
   nlohmann::json get_run(const std::string& run_id) const;
 

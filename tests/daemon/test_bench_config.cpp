@@ -1,5 +1,8 @@
-// The bench config (daemon/config/bench_config.h): the shipped sim benches load, to_json round-trips,
-// and bad values are refused naming their JSON path (nothing is built from a config that fails).
+// The bench config (daemon/config/bench_config.h): the shipped sim benches load, to_json
+// round-trips, and bad values are refused naming their JSON path (nothing is built from a config
+// that fails). The traceability fields: station_id, fixture_id and calibration records (real
+// calendar dates, due not before calibrated_on), each bad value refused at its path; expiry by the
+// run's date.
 #include <gtest/gtest.h>
 
 #include <fstream>
@@ -110,6 +113,114 @@ TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
       << error_of(b);
   b["gpio"] = {{"backend", "libgpiod"}, {"imu_strobe", false}, {"lines", {{"estop", 5000}}}};
   EXPECT_NE(error_of(b).find("gpio.lines.estop"), std::string::npos) << error_of(b);
+}
+
+json traced_bench() {
+  json b = strobe_bench();
+  b["station_id"] = "ST-03";
+  b["fixture_id"] = "FX-12 rev B";
+  b["calibrations"] = json::parse(R"([
+    {"item": "angle sensor", "serial_number": "AS-778", "certificate": "DKD-2026-0456",
+     "calibrated_on": "2026-01-15", "due": "2027-01-15"},
+    {"item": "adc", "serial_number": "ADC-9", "due": "2024-02-29"}
+  ])");
+  return b;
+}
+
+TEST(BenchConfig, TraceabilityFieldsLoadAndRoundTrip) {
+  const BenchConfig c = parse(traced_bench());
+  EXPECT_EQ(c.station_id, "ST-03");
+  EXPECT_EQ(c.fixture_id, "FX-12 rev B");
+  ASSERT_EQ(c.calibrations.size(), 2u);
+  EXPECT_EQ(c.calibrations[0].item, "angle sensor");
+  EXPECT_EQ(c.calibrations[0].serial_number, "AS-778");
+  EXPECT_EQ(c.calibrations[0].certificate, "DKD-2026-0456");
+  ASSERT_TRUE(c.calibrations[0].calibrated_on.has_value());
+  EXPECT_EQ(c.calibrations[0].calibrated_on->iso(), "2026-01-15");
+  EXPECT_EQ(c.calibrations[0].due, (CalendarDate{2027, 1, 15}));
+  EXPECT_EQ(c.calibrations[1].certificate, "");  // optional
+  EXPECT_FALSE(c.calibrations[1].calibrated_on.has_value());
+  EXPECT_EQ(c.calibrations[1].due.iso(), "2024-02-29");  // a leap day
+  const json out = to_json(c);
+  EXPECT_EQ(out["station_id"], "ST-03");
+  EXPECT_EQ(out["calibrations"][0]["due"], "2027-01-15");
+  EXPECT_EQ(to_json(parse(out)), out);
+  // Without them: empty, and nothing written out.
+  const BenchConfig plain = parse(strobe_bench());
+  EXPECT_TRUE(plain.station_id.empty());
+  EXPECT_TRUE(plain.calibrations.empty());
+  EXPECT_FALSE(to_json(plain).contains("calibrations"));
+  EXPECT_FALSE(to_json(plain).contains("station_id"));
+}
+
+TEST(BenchConfig, BadTraceabilityValuesNameTheirPath) {
+  struct Case {
+    const char* path;  // the field set to a bad value
+    json value;
+    const char* expect;  // in the message
+  };
+  const Case cases[] = {
+      {"/station_id", "", "station_id: must not be empty"},
+      {"/station_id", std::string(65, 'S'), "station_id: longer than 64 characters (got 65)"},
+      {"/station_id", "ST\n1", "station_id: must be printable ASCII (character 3 is \\x0A)"},
+      {"/station_id", 7, "station_id"},
+      {"/fixture_id", "F\xc3\xa9", "fixture_id: must be printable ASCII (character 2 is \\xC3)"},
+      {"/calibrations", json::object(), "calibrations"},
+      {"/calibrations/0", "angle sensor", "calibrations[0]"},
+      {"/calibrations/1/item", "thermometer",
+       "calibrations[1].item: unknown item 'thermometer' (expected angle sensor, signal "
+       "conditioner, adc, table or reference imu)"},
+      {"/calibrations/1/serial_number", "", "calibrations[1].serial_number: must not be empty"},
+      {"/calibrations/0/certificate", std::string(70, 'C'),
+       "calibrations[0].certificate: longer than 64 characters (got 70)"},
+      {"/calibrations/1/due", "2023-02-29",
+       "calibrations[1].due: '2023-02-29' is not a calendar date written YYYY-MM-DD"},
+      {"/calibrations/1/due", "2026-13-01", "calibrations[1].due: '2026-13-01' is not a calendar"},
+      {"/calibrations/1/due", "2026-04-31", "calibrations[1].due: '2026-04-31' is not a calendar"},
+      {"/calibrations/1/due", "2026-4-30", "calibrations[1].due: '2026-4-30' is not a calendar"},
+      {"/calibrations/1/due", "20260430", "calibrations[1].due: '20260430' is not a calendar"},
+      {"/calibrations/1/due", 20260430, "calibrations[1].due"},
+      {"/calibrations/0/calibrated_on", "2026-00-10",
+       "calibrations[0].calibrated_on: '2026-00-10' is not a calendar date"},
+      {"/calibrations/0/due", "2026-01-14",
+       "calibrations[0].due: 2026-01-14 is before calibrations[0].calibrated_on 2026-01-15"},
+      {"/calibrations/1/colour", "red", "calibrations[1].colour: unknown key"},
+  };
+  for (const auto& c : cases) {
+    json b = traced_bench();
+    b[json::json_pointer(c.path)] = c.value;
+    const std::string e = error_of(b);
+    EXPECT_NE(e.find(c.expect), std::string::npos) << c.path << ": " << e;
+    EXPECT_NE(e.find("test.json"), std::string::npos) << e;
+  }
+  // The required keys of a record.
+  for (const char* key : {"item", "serial_number", "due"}) {
+    json b = traced_bench();
+    b["calibrations"][1].erase(key);
+    const std::string e = error_of(b);
+    EXPECT_NE(e.find(std::string("calibrations[1].") + key), std::string::npos) << key << ": " << e;
+  }
+  // Due on its calibration day is fine.
+  json b = traced_bench();
+  b["calibrations"][0]["due"] = "2026-01-15";
+  EXPECT_EQ(error_of(b), "");
+}
+
+TEST(BenchConfig, CalendarDatesAndExpiryByTheRunDate) {
+  EXPECT_EQ(parse_iso_date("2000-02-29"), (CalendarDate{2000, 2, 29}));  // divisible by 400
+  EXPECT_FALSE(parse_iso_date("1900-02-29"));                            // by 100, not 400
+  EXPECT_FALSE(parse_iso_date("2026-12-32"));
+  EXPECT_FALSE(parse_iso_date("2026-12-1x"));
+  EXPECT_FALSE(parse_iso_date(" 2026-12-17"));
+  EXPECT_EQ(parse_iso_date("2026-12-31")->iso(), "2026-12-31");
+  const BenchConfig c = parse(traced_bench());
+  // The adc was due 2024-02-29: valid through that day, expired the day after.
+  EXPECT_TRUE(expired_calibrations(c, {2024, 2, 29}).empty());
+  const auto after = expired_calibrations(c, {2024, 3, 1});
+  ASSERT_EQ(after.size(), 1u);
+  EXPECT_EQ(after[0].serial_number, "ADC-9");
+  EXPECT_EQ(expired_calibrations(c, {2027, 1, 16}).size(), 2u);
+  EXPECT_EQ(expired_calibrations(c, {2027, 1, 15}).size(), 1u);
 }
 
 }  // namespace

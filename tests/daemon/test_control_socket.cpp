@@ -2,7 +2,8 @@
 // range, deep nesting, over-long strings and arrays get an error reply naming the limit and
 // where (printable ASCII only), never a crash; the connection and the daemon go on. The socket
 // caps its connections and, out of file descriptors, refuses clients with a reply instead of
-// spinning on a readable listener.
+// spinning on a readable listener. A run request is strict (unknown keys are refused by name)
+// and carries the operator and the expired-calibration override, bounded and checked.
 #include <fcntl.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -26,10 +27,10 @@
 #include <vector>
 
 #include "daemon/cli/cli_client.h"
+#include "daemon/config/test_config.h"
+#include "daemon/run/run_controller.h"
 #include "daemon/service/control_request.h"
 #include "daemon/service/control_socket.h"
-#include "daemon/run/run_controller.h"
-#include "daemon/config/test_config.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::daemon {
@@ -39,6 +40,7 @@ namespace fs = std::filesystem;
 using Json = nlohmann::json;
 using sim::testing::ScratchDir;
 using ::testing::HasSubstr;
+using ::testing::Not;
 using Clock = std::chrono::steady_clock;
 
 bool printable_ascii(const std::string& s) {
@@ -188,6 +190,59 @@ TEST(ControlRequest, FieldTypesAreChecked) {
   EXPECT_THAT(refusal("{\"cmd\":\"\x7f\xc3\xa9\"}"), HasSubstr("unknown cmd '\\x7F\\xC3\\xA9'"));
 }
 
+TEST(ControlRequest, RunCarriesOperatorAndExpiredCalibrationOverride) {
+  Json run = {{"cmd", "run"},
+              {"test", minimal_test()},
+              {"operator", "J. M\xc3\xbcller"},
+              {"override", {{"expired_calibration", "ADC recalibration booked, ticket 4711"}}}};
+  auto p = parse_control_request(run.dump());
+  ASSERT_TRUE(p.request) << p.error.dump();
+  EXPECT_EQ(p.request->operator_name, "J. M\xc3\xbcller");
+  ASSERT_TRUE(p.request->expired_calibration_override.has_value());
+  EXPECT_EQ(*p.request->expired_calibration_override, "ADC recalibration booked, ticket 4711");
+  // Neither given: no operator text, no override.
+  p = parse_control_request(Json({{"cmd", "run"}, {"test", minimal_test()}}).dump());
+  ASSERT_TRUE(p.request);
+  EXPECT_EQ(p.request->operator_name, "");
+  EXPECT_FALSE(p.request->expired_calibration_override.has_value());
+  // At the bounds.
+  run["operator"] = std::string(kMaxOperatorBytes, 'o');
+  run["override"]["expired_calibration"] = std::string(kMaxOverrideReasonBytes, 'r');
+  EXPECT_TRUE(parse_control_request(run.dump()).request);
+}
+
+TEST(ControlRequest, BadOperatorAndOverrideAreRefusedNamingTheField) {
+  const auto run_with = [](const char* key, const Json& value) {
+    Json run = {{"cmd", "run"}, {"test", minimal_test()}};
+    run[key] = value;
+    return refusal(run.dump());
+  };
+  EXPECT_THAT(run_with("operator", 5), HasSubstr("run: \"operator\" must be a string"));
+  EXPECT_THAT(run_with("operator", ""), HasSubstr("run: \"operator\" must not be empty"));
+  EXPECT_THAT(run_with("operator", "   "), HasSubstr("run: \"operator\" must not be empty"));
+  EXPECT_THAT(run_with("operator", std::string(kMaxOperatorBytes + 1, 'o')),
+              HasSubstr("run: \"operator\" longer than 64 bytes (got 65)"));
+  EXPECT_THAT(run_with("operator", "a\tb"),
+              HasSubstr("run: \"operator\" holds a control character at byte 1"));
+  EXPECT_THAT(run_with("override", "because"), HasSubstr("run: \"override\" must be an object"));
+  EXPECT_THAT(run_with("override", Json::object()),
+              HasSubstr("run: \"override\" must name what it overrides"));
+  EXPECT_THAT(run_with("override", {{"expired_calibration", true}}),
+              HasSubstr("run: \"override.expired_calibration\" must be a string"));
+  EXPECT_THAT(run_with("override", {{"expired_calibration", ""}}),
+              HasSubstr("run: \"override.expired_calibration\" must not be empty"));
+  EXPECT_THAT(run_with("override", {{"expired_calibration", std::string(513, 'r')}}),
+              HasSubstr("run: \"override.expired_calibration\" longer than 512 bytes (got 513)"));
+  EXPECT_THAT(run_with("override", {{"expired_calibration", "line\nbreak"}}),
+              HasSubstr("holds a control character at byte 4"));
+  EXPECT_THAT(run_with("override", {{"expired_calibration", "x"}, {"limits", "off"}}),
+              HasSubstr("run: unknown key \"override.limits\""));
+  // Strict: a misspelt key is refused by name, not silently dropped from the report.
+  EXPECT_THAT(run_with("operater", "alice"),
+              HasSubstr("run: unknown key \"operater\" (allowed: cmd, test, source, subscribe, "
+                        "override, operator)"));
+}
+
 TEST(ControlRequest, EscapingAndSerialisationNeverPassRawBytes) {
   EXPECT_EQ(escape_bytes("a\xff\n\\b"), "a\\xFF\\x0A\\\\b");
   // A reply holding invalid UTF-8 (second line of defence) still serialises, as one line.
@@ -315,6 +370,37 @@ TEST_F(ControlSocketTest, EveryHostileLineGetsAnErrorAndTheConnectionGoesOn) {
   EXPECT_THAT(sign["error"].get<std::string>(), HasSubstr("steps[0].sign"));
   Client fresh(socket_path_);
   EXPECT_TRUE(fresh.status_ok());
+}
+
+// A bench whose ADC calibration ran out in 2020: the run is refused before anything exists,
+// naming the record, and the socket goes on serving.
+TEST(ControlSocketCalibration, ExpiredCalibrationRefusesTheRunBeforeAnyRunDirectory) {
+  ScratchDir dir;
+  BenchConfig bench;
+  bench.name = "none";
+  bench.data_dir = (dir.path() / "data").string();
+  bench.calibrations.push_back(
+      {"angle sensor", "AS-1", "C-1", CalendarDate{2019, 1, 1}, CalendarDate{9999, 12, 31}});
+  bench.calibrations.push_back({"adc", "ADC-9", "", std::nullopt, CalendarDate{2020, 6, 30}});
+  bench.calibrations.push_back({"table", "T-2", "", std::nullopt, CalendarDate{2021, 1, 31}});
+  RunController controller(bench, [](const Json&) {});
+  const std::string path = (dir.path() / "s.sock").string();
+  ControlSocket socket(path, "", controller);
+  socket.start();
+  Client c(path);
+  ASSERT_TRUE(c.connected());
+  const Json r = c.request(Json({{"cmd", "run"}, {"test", minimal_test()}}).dump());
+  ASSERT_TRUE(r.is_object());
+  EXPECT_FALSE(r["ok"].get<bool>());
+  const std::string e = r["error"].get<std::string>();
+  EXPECT_THAT(e, HasSubstr("calibration of adc s/n ADC-9 expired on 2020-06-30; "
+                           "calibration of table s/n T-2 expired on 2021-01-31"));
+  EXPECT_THAT(e, Not(HasSubstr("AS-1")));
+  EXPECT_THAT(e, HasSubstr("override"));
+  EXPECT_FALSE(controller.active());
+  EXPECT_TRUE(!fs::exists(controller.runs_dir()) || fs::is_empty(controller.runs_dir()));
+  EXPECT_TRUE(c.status_ok());
+  socket.stop();
 }
 
 TEST_F(ControlSocketTest, OversizedLineClosesOnlyThatConnection) {

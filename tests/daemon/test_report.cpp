@@ -4,23 +4,30 @@
 //
 // ReportFiles.ShortSimulatedRun writes its run directory to $SWEEPBENCH_REPORT_DIR when that is
 // set (the browser check, tests/CMakeLists.txt, renders that report.html in Chromium).
+// The traceability block (daemon/report/traceability.h): its JSON, the run UUID, the operator's
+// user name; report.html states every fact as a labelled row in words and units (no JSON, no
+// -inf), the traceability too.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
-
-#include "tests/support/accuracy_check.h"
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <numbers>
+#include <regex>
+#include <set>
 #include <sstream>
 
 #include "daemon/report/report.h"
 #include "drivers/crc32.h"
 #include "sim/recording.h"
 #include "sim/scenario.h"
+#include "tests/support/accuracy_check.h"
 
 namespace {
 
@@ -45,7 +52,7 @@ TEST(Report, MarginsArePositiveInsideAndNegativeOutside) {
   l.phase_at_bandwidth_max_deg = -60;
   l.gains = {{10.0, 0.0, 0.5}, {30.0, 0.0, 0.5}};
   const auto v = judge(l, result_with(25.0, -95.0));
-  ASSERT_EQ(v.size(), 4u);
+  ASSERT_EQ(v.size(), 5u);  // four limits and the polarity check
   EXPECT_TRUE(v[0].pass);
   EXPECT_DOUBLE_EQ(v[0].margin, 5.0);
   EXPECT_TRUE(v[1].pass);
@@ -117,6 +124,29 @@ nlohmann::json ShortScenario() {
   })");
 }
 
+// A bench with a station, a fixture and two calibrations, one of them past due on the run's
+// date and overridden, as the daemon records it.
+BenchConfig TracedBench() {
+  BenchConfig bench;
+  bench.name = "traced";
+  bench.station_id = "ST-03";
+  bench.fixture_id = "FX-12";
+  bench.calibrations.push_back({"angle sensor", "AS-778", "DKD-2026-0456",
+                                CalendarDate{2026, 1, 15}, CalendarDate{2027, 1, 15}});
+  bench.calibrations.push_back({"adc", "ADC-9", "", std::nullopt, CalendarDate{2026, 12, 1}});
+  return bench;
+}
+
+Traceability ShortRunTraceability(const TestConfig& test) {
+  const BenchConfig bench = TracedBench();
+  const CalendarDate run_date{2026, 12, 12};
+  Traceability t = make_traceability(bench, test, run_date, random_uuid_v4());
+  t.operator_identity = {1000, "alice", "A. Smith"};
+  t.calibration_override = CalibrationOverride{"recalibration booked for 2026-12-20",
+                                               expired_calibrations(bench, run_date)};
+  return t;
+}
+
 struct ShortRun {
   nlohmann::json report;
   std::string html;
@@ -141,14 +171,17 @@ ShortRun RunShortSimulatedTest(const fs::path& dir) {
   StepReport step;
   step.step = test.steps.at(0);
   step.dir = dir.string();
-  step.result = analyze_recordings(sweepbench::accuracy::to_stream(recording.reference, "reference"),
-                                   sweepbench::accuracy::to_stream(recording.response, "response"), options, at_hz);
+  step.result = analyze_recordings(
+      sweepbench::accuracy::to_stream(recording.reference, "reference"),
+      sweepbench::accuracy::to_stream(recording.response, "response"), options, at_hz);
   step.analysed = true;
   step.verdicts = judge(test.limits, step.result);
   step.time_source_reference = "simulated";
   step.time_source_response = "simulated";
   step.imu_samples = recording.response.size();
   step.adc_samples = recording.reference.size();
+  step.counters = {{"imu", {{"frames", step.imu_samples}, {"lost_samples", 0}, {"bad_crc", 1}}},
+                   {"adc", {{"scans", step.adc_samples}, {"overruns", 0}}}};
   RunFacts facts;
   facts.run_id = "20261212T000000Z-SIM-0001";
   facts.state = "done";
@@ -156,6 +189,7 @@ ShortRun RunShortSimulatedTest(const fs::path& dir) {
   facts.wall_s = 5.5;
   facts.bench_name = "offline simulation (tests/daemon/test_report.cpp)";
   facts.config_hash = "0";
+  facts.traceability = ShortRunTraceability(test);
   const nlohmann::json report = report_json(facts, test, {step});
   fs::create_directories(dir);
   write_report_files(dir.string(), report, {step});
@@ -381,3 +415,200 @@ TEST(ReportFiles, HtmlWithoutScalogramStillRenders) {
   html = report_html(old);  // one row short
   EXPECT_EQ(html.find("Scalogram"), std::string::npos);
 }
+
+namespace {
+
+TEST(Traceability, BlockRecordsStationCalibrationsOperatorHashesAndOverride) {
+  const TestConfig test =
+      load_test_config(std::string(SWEEPBENCH_SOURCE_DIR) + "/config/tests/sim-short-x.json");
+  const BenchConfig bench = TracedBench();
+  const Traceability t = ShortRunTraceability(test);
+  const nlohmann::json j = traceability_json(t);
+  EXPECT_EQ(j["run_uuid"], t.run_uuid);
+  EXPECT_EQ(j["run_date_utc"], "2026-12-12");
+  EXPECT_EQ(j["station_id"], "ST-03");
+  EXPECT_EQ(j["fixture_id"], "FX-12");
+  EXPECT_EQ(j["operator"],
+            nlohmann::json({{"uid", 1000}, {"user", "alice"}, {"stated", "A. Smith"}}));
+  EXPECT_EQ(j["software"]["version"], SWEEPBENCH_VERSION);
+  EXPECT_FALSE(j["software"]["build_id"].get<std::string>().empty());
+  EXPECT_EQ(j["config_hashes"]["bench"], config_hash(to_json(bench)));
+  EXPECT_EQ(j["config_hashes"]["test"], config_hash(test.source));
+  EXPECT_EQ(j["config_hashes"]["bench"].get<std::string>().size(), 16u);
+  ASSERT_EQ(j["calibrations"].size(), 2u);
+  EXPECT_EQ(j["calibrations"][0]["item"], "angle sensor");
+  EXPECT_EQ(j["calibrations"][0]["certificate"], "DKD-2026-0456");
+  EXPECT_EQ(j["calibrations"][0]["calibrated_on"], "2026-01-15");
+  EXPECT_EQ(j["calibrations"][0]["due"], "2027-01-15");
+  EXPECT_EQ(j["calibrations"][0]["expired"], false);
+  EXPECT_TRUE(j["calibrations"][1]["certificate"].is_null());
+  EXPECT_TRUE(j["calibrations"][1]["calibrated_on"].is_null());
+  EXPECT_EQ(j["calibrations"][1]["expired"], true);  // due 2026-12-01, run 2026-12-12
+  const auto& ov = j["override"]["expired_calibration"];
+  EXPECT_EQ(ov["reason"], "recalibration booked for 2026-12-20");
+  ASSERT_EQ(ov["expired"].size(), 1u);
+  EXPECT_EQ(ov["expired"][0],
+            nlohmann::json({{"item", "adc"}, {"serial_number", "ADC-9"}, {"due", "2026-12-01"}}));
+
+  // On its due day a record is still valid; without an override or a station: nulls.
+  Traceability plain = make_traceability(BenchConfig{}, test, CalendarDate{2026, 12, 1}, "u");
+  const nlohmann::json p = traceability_json(plain);
+  EXPECT_TRUE(p["station_id"].is_null());
+  EXPECT_TRUE(p["fixture_id"].is_null());
+  EXPECT_TRUE(p["override"].is_null());
+  EXPECT_TRUE(p["operator"]["uid"].is_null());
+  EXPECT_TRUE(p["operator"]["stated"].is_null());
+  EXPECT_EQ(p["calibrations"], nlohmann::json::array());
+  plain.calibrations = bench.calibrations;
+  EXPECT_EQ(traceability_json(plain)["calibrations"][1]["expired"], false);
+
+  // report.json carries it beside the run id, and the unit's firmware and revision.
+  RunFacts facts;
+  facts.run_id = "r";
+  facts.state = "done";
+  facts.traceability = t;
+  const nlohmann::json report = report_json(facts, test, {});
+  EXPECT_EQ(report["traceability"], j);
+  EXPECT_TRUE(report["unit"].contains("firmware"));
+  EXPECT_TRUE(report["unit"].contains("revision"));
+  facts.traceability.reset();
+  EXPECT_TRUE(report_json(facts, test, {})["traceability"].is_null());
+}
+
+TEST(Traceability, RunUuidsAreRandomVersion4) {
+  const std::regex v4("^[0-9a-f]{8}-[0-9a-f]{4}-4[0-9a-f]{3}-[89ab][0-9a-f]{3}-[0-9a-f]{12}$");
+  std::set<std::string> seen;
+  for (int i = 0; i < 200; ++i) {
+    const std::string u = random_uuid_v4();
+    EXPECT_TRUE(std::regex_match(u, v4)) << u;
+    seen.insert(u);
+  }
+  EXPECT_EQ(seen.size(), 200u);
+}
+
+TEST(Traceability, OperatorUidResolvesToTheUserName) {
+  // This process' own user, as `id -un` names it.
+  FILE* pipe = ::popen("id -un", "r");
+  ASSERT_NE(pipe, nullptr);
+  char buf[256] = {};
+  const bool got = std::fgets(buf, sizeof buf, pipe) != nullptr;
+  ::pclose(pipe);
+  ASSERT_TRUE(got);
+  std::string expected = buf;
+  while (!expected.empty() && (expected.back() == '\n' || expected.back() == '\r'))
+    expected.pop_back();
+  const auto name = user_name(static_cast<std::uint32_t>(::getuid()));
+  ASSERT_TRUE(name.has_value());
+  EXPECT_EQ(*name, expected);
+  EXPECT_EQ(user_name(0), std::optional<std::string>("root"));
+}
+
+// Nothing a person would have to parse: no JSON object (raw or HTML-escaped), no inf or nan.
+void ExpectNoRawValues(const std::string& html) {
+  EXPECT_EQ(html.find("{\""), std::string::npos);
+  EXPECT_EQ(html.find("{&quot;"), std::string::npos);
+  EXPECT_EQ(html.find("-inf"), std::string::npos);
+  EXPECT_EQ(html.find(">inf"), std::string::npos);
+  EXPECT_EQ(html.find("nan "), std::string::npos);
+  EXPECT_EQ(html.find(">nan"), std::string::npos);
+}
+
+TEST(ReportHtml, EveryFactIsALabelledRowWithUnitsAndTheTraceability) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("sweepbench-report-rows-" + std::to_string(::getpid()));
+  const ShortRun run = RunShortSimulatedTest(dir);
+  fs::remove_all(dir);
+  const std::string& h = run.html;
+  EXPECT_THAT(h, HasSubstr("<tr><th>Sweep</th><td>logarithmic, 2 - 40 Hz in 4 s, pre-roll 1 s, "
+                           "post-roll 0.5 s</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Amplitude</th><td>20 deg/s</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Analysed band</th><td>3 - 35 Hz, 200 points</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Wall time</th><td>5.5 s</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Unit</th><td>IMU-PAPER-1 s/n SIM-0001"));
+  // Counters as a table, a row each.
+  EXPECT_THAT(h, HasSubstr("<tr><td>imu</td><td>lost samples</td><td>0</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><td>imu</td><td>bad crc</td><td>1</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><td>adc</td><td>overruns</td><td>0</td></tr>"));
+  // Margins with their limit's unit.
+  EXPECT_THAT(
+      h, ::testing::ContainsRegex("<td>min_bandwidth_hz</td><td>pass</td><td>[0-9.]+ Hz</td>"));
+  EXPECT_THAT(
+      h, ::testing::ContainsRegex("<td>gains\\[0\\][^<]*</td><td>pass</td><td>[0-9.]+ dB</td>"));
+  // The traceability block.
+  const auto& t = run.report["traceability"];
+  EXPECT_THAT(h, HasSubstr("<h2>Traceability</h2>"));
+  EXPECT_THAT(
+      h, HasSubstr("<tr><th>Run UUID</th><td>" + t["run_uuid"].get<std::string>() + "</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Station</th><td>ST-03</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Fixture</th><td>FX-12</td></tr>"));
+  EXPECT_THAT(h,
+              HasSubstr("<tr><th>Operator</th><td>alice (uid 1000); stated: A. Smith</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Bench config hash</th><td>" +
+                           t["config_hashes"]["bench"].get<std::string>() + "</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><th>Override</th><td>run with expired calibrations, reason: "
+                           "recalibration booked for 2026-12-20; expired: adc s/n ADC-9 (due "
+                           "2026-12-01)</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><td>angle sensor</td><td>AS-778</td><td>DKD-2026-0456</td>"
+                           "<td>2026-01-15</td><td>2027-01-15</td><td>valid</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><td>adc</td><td>ADC-9</td><td>none</td><td>not given</td>"
+                           "<td>2026-12-01</td><td>EXPIRED</td></tr>"));
+  ExpectNoRawValues(h);
+
+  // A sweep without its rolls says so in words; a report without traceability says it has none.
+  nlohmann::json r = run.report;
+  r["test"]["sweep"].erase("preroll_s");
+  r["test"]["sweep"].erase("postroll_s");
+  r["test"]["sweep"]["law"] = "linear";
+  r.erase("traceability");
+  const std::string h2 = report_html(r);
+  EXPECT_THAT(h2, HasSubstr("<td>linear, 2 - 40 Hz in 4 s, pre-roll and post-roll as the test "
+                            "config defaults them</td>"));
+  EXPECT_THAT(h2, HasSubstr("Not recorded in this report."));
+  ExpectNoRawValues(h2);
+}
+
+TEST(ReportHtml, CrossAxisWithoutSignalIsBelowTheNoiseFloorNotMinusInfinity) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("sweepbench-report-noise-" + std::to_string(::getpid()));
+  const ShortRun run = RunShortSimulatedTest(dir);
+  fs::remove_all(dir);
+  nlohmann::json r = run.report;
+  const double inf = std::numeric_limits<double>::infinity();
+  // y: nothing at all (a noiseless channel: ratio and floor exactly 0, "resolved", -inf dB);
+  // z: below a real floor (no resolved point, the bound only).
+  r["steps"][0]["coupling"] = {
+      {"y",
+       {{"axis", "y"},
+        {"noise_floor_pct", 0.0},
+        {"bound_pct", 0.0},
+        {"max", {{"f_hz", 10.0}, {"ratio_pct", 0.0}, {"ratio_db", -inf}}},
+        {"at",
+         {{{"f_hz", 10.0},
+           {"ratio_pct", 0.0},
+           {"ratio_db", -inf},
+           {"noise_floor_pct", 0.0},
+           {"resolved", true},
+           {"bound_pct", 0.0}}}},
+        {"statement", "max 0 % (-inf dB) at 10 Hz over 3-35 Hz"}}},
+      {"z",
+       {{"axis", "z"},
+        {"noise_floor_pct", 0.21},
+        {"bound_pct", 0.84},
+        {"max", nullptr},
+        {"at",
+         {{{"f_hz", 10.0},
+           {"ratio_pct", 0.1},
+           {"ratio_db", -60.0},
+           {"noise_floor_pct", 0.2},
+           {"resolved", false},
+           {"bound_pct", 0.7}}}},
+        {"statement", "below the noise floor (0.21 % median) over 3-35 Hz: coupling < 0.84 %"}}}};
+  const std::string h = report_html(r);
+  EXPECT_THAT(h, HasSubstr("<tr><td>y</td><td>no signal (0 %)</td><td>no signal (0 %)</td>"
+                           "<td>0 %</td><td>no coupling resolved over the band</td></tr>"));
+  EXPECT_THAT(h, HasSubstr("<tr><td>z</td><td>below the noise floor (&lt; 0.7 %)</td>"
+                           "<td>below the noise floor (&lt; 0.84 %)</td><td>0.21 %</td>"));
+  ExpectNoRawValues(h);
+}
+
+}  // namespace

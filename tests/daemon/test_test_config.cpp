@@ -251,6 +251,130 @@ TEST(TestConfig, SerialNumberLengthIsLimited) {
   EXPECT_THAT(error_of(j), HasSubstr("unit.serial_number: longer than 64 characters (got 200)"));
 }
 
+// Issue 12: spec masks, peaking, a bandwidth maximum, the guard band and the unit's firmware and
+// revision, with their defaults.
+Json acceptance() {
+  Json j = valid();
+  j["unit"]["firmware"] = "fw 2.4.1-rc1 (build 7)";
+  j["unit"]["revision"] = "C";
+  j["limits"]["max_bandwidth_hz"] = 30;
+  j["limits"]["max_peaking_db"] = 1.5;
+  j["limits"]["guard_sigma"] = 3;
+  j["limits"]["magnitude_mask"] = Json::parse(R"([
+    {"f_hz": 3, "min_db": -0.5, "max_db": 0.5},
+    {"f_hz": 10, "max_db": 0.3},
+    {"f_hz": 35, "min_db": -3, "max_db": 1}])");
+  j["limits"]["phase_mask"] = Json::parse(R"([
+    {"f_hz": 3, "min_deg": -5, "max_deg": 5},
+    {"f_hz": 20, "min_deg": -25},
+    {"f_hz": 35, "min_deg": -40, "max_deg": 5}])");
+  return j;
+}
+
+TEST(TestConfig, AcceptanceFieldsParse) {
+  const auto t = parse_test_config(acceptance(), "t.json");
+  EXPECT_EQ(t.firmware, "fw 2.4.1-rc1 (build 7)");
+  EXPECT_EQ(t.revision, "C");
+  ASSERT_TRUE(t.limits.max_bandwidth_hz);
+  EXPECT_DOUBLE_EQ(*t.limits.max_bandwidth_hz, 30);
+  ASSERT_TRUE(t.limits.max_peaking_db);
+  EXPECT_DOUBLE_EQ(*t.limits.max_peaking_db, 1.5);
+  EXPECT_DOUBLE_EQ(t.limits.guard_sigma, 3);
+  ASSERT_EQ(t.limits.magnitude_mask.size(), 3u);
+  EXPECT_DOUBLE_EQ(t.limits.magnitude_mask[1].f_hz, 10);
+  EXPECT_FALSE(t.limits.magnitude_mask[1].min);
+  EXPECT_DOUBLE_EQ(*t.limits.magnitude_mask[1].max, 0.3);
+  ASSERT_EQ(t.limits.phase_mask.size(), 3u);
+  EXPECT_DOUBLE_EQ(*t.limits.phase_mask[1].min, -25);
+  EXPECT_FALSE(t.limits.phase_mask[1].max);
+  EXPECT_DOUBLE_EQ(*t.limits.phase_mask[2].max, 5);
+
+  const auto d = parse_test_config(valid(), "t.json");  // defaults
+  EXPECT_TRUE(d.firmware.empty());
+  EXPECT_TRUE(d.revision.empty());
+  EXPECT_DOUBLE_EQ(d.limits.guard_sigma, 2.0);
+  EXPECT_TRUE(d.limits.magnitude_mask.empty());
+  EXPECT_TRUE(d.limits.phase_mask.empty());
+  EXPECT_FALSE(d.limits.max_peaking_db);
+  EXPECT_FALSE(d.limits.max_bandwidth_hz);
+
+  // Each alone is a limit; guard_sigma alone is not.
+  for (const char* key : {"magnitude_mask", "phase_mask", "max_peaking_db", "max_bandwidth_hz"}) {
+    Json j = acceptance();
+    j["limits"] = {{key, acceptance()["limits"][key]}};
+    EXPECT_NO_THROW(parse_test_config(j, "t.json")) << key;
+  }
+  Json j = valid();
+  j["limits"] = {{"guard_sigma", 1}};
+  EXPECT_THAT(error_of(j), HasSubstr("no acceptance limit"));
+  j = acceptance();
+  j["limits"]["guard_sigma"] = 0;
+  EXPECT_DOUBLE_EQ(parse_test_config(j, "t.json").limits.guard_sigma, 0.0);
+}
+
+TEST(TestConfig, EachAcceptanceMistakeNamesItsPath) {
+  const struct {
+    const char* pointer;
+    Json value;
+    const char* expected;
+  } cases[] = {
+      {"/unit/firmware", 5, "unit.firmware"},
+      {"/unit/revision", std::string(65, 'r'), "unit.revision: longer than 64 characters (got 65)"},
+      {"/unit/firmware", "2.4\n", "unit.firmware: control characters"},
+      {"/unit/serial", "x", "unit.serial: unknown key"},
+      {"/limits/guard_sigma", -1, "limits.guard_sigma: must be >= 0"},
+      {"/limits/guard_sigma", "2", "limits.guard_sigma"},
+      {"/limits/max_bandwidth_hz", 0, "limits.max_bandwidth_hz: must be > 0"},
+      {"/limits/max_bandwidth_hz", 9, "limits.max_bandwidth_hz: 9 Hz is below limits.min_bandwidth_hz 10 Hz"},
+      {"/limits/max_bandwidth_hz", 3, "limits.max_bandwidth_hz: 3 Hz is not above analysis.f_min_hz"},
+      {"/limits/max_peaking_db", "1", "limits.max_peaking_db"},
+      {"/limits/max_peaking_dB", 1, "limits.max_peaking_dB: unknown key"},
+      {"/limits/magnitude_mask", Json::object(), "limits.magnitude_mask"},
+      {"/limits/magnitude_mask", Json::array(), "limits.magnitude_mask: at least two breakpoints"},
+      {"/limits/magnitude_mask/0/f_hz", 2, "limits.magnitude_mask[0].f_hz: 2 Hz is outside the analysis range 3-35 Hz"},
+      {"/limits/magnitude_mask/2/f_hz", 36, "limits.magnitude_mask[2].f_hz: 36 Hz is outside the analysis range"},
+      {"/limits/magnitude_mask/1/f_hz", 3, "limits.magnitude_mask[1].f_hz: 3 Hz is not above the previous"},
+      {"/limits/magnitude_mask/1/f_hz", 0, "limits.magnitude_mask[1].f_hz: must be > 0"},
+      {"/limits/magnitude_mask/1/f_hz", "10", "limits.magnitude_mask[1].f_hz"},
+      {"/limits/magnitude_mask/1/max_db", "x", "limits.magnitude_mask[1].max_db"},
+      {"/limits/magnitude_mask/1/min_deg", -1, "limits.magnitude_mask[1].min_deg: unknown key"},
+      {"/limits/magnitude_mask/0/min_db", 0.6, "limits.magnitude_mask[0].min_db: 0.6 is above max_db 0.5"},
+      {"/limits/magnitude_mask/1", Json::parse(R"({"f_hz": 10})"), "limits.magnitude_mask[1]: give min_db, max_db or both"},
+      {"/limits/magnitude_mask/1", 7, "limits.magnitude_mask[1]"},
+      // Interpolated min at 10 Hz is -1.725 dB (-0.5 -> -3 in log f): a max of -2 there crosses it.
+      {"/limits/magnitude_mask/1/max_db", -2, "limits.magnitude_mask[1]: min_db -1.72518 is above max_db -2 at 10 Hz"},
+      {"/limits/phase_mask/0/max_deg", -6, "limits.phase_mask[0].min_deg: -5 is above max_deg -6"},
+      {"/limits/phase_mask/1/min_deg", "-40", "limits.phase_mask[1].min_deg"},
+      {"/limits/phase_mask/1/max_db", 0, "limits.phase_mask[1].max_db: unknown key"},
+      {"/limits/phase_mask/2/f_hz", 40, "limits.phase_mask[2].f_hz: 40 Hz is outside the analysis range"},
+      {"/limits/phase_mask/1/f_hz", 40, "limits.phase_mask[1].f_hz: 40 Hz is outside the analysis range"},
+      {"/limits/phase_mask/1/f_hz", 3, "limits.phase_mask[1].f_hz: 3 Hz is not above the previous"},
+  };
+  for (const auto& c : cases) {
+    Json j = acceptance();
+    j[Json::json_pointer(c.pointer)] = c.value;
+    const std::string e = error_of(j);
+    EXPECT_THAT(e, HasSubstr(c.expected)) << c.pointer << " = " << c.value.dump();
+    EXPECT_THAT(e, HasSubstr("t.json")) << c.pointer;
+  }
+  // A bound carried by one breakpoint only spans no band.
+  Json j = acceptance();
+  j["limits"]["phase_mask"] = Json::parse(R"([{"f_hz": 3, "min_deg": -5, "max_deg": 5},
+                                              {"f_hz": 35, "min_deg": -40}])");
+  j["limits"]["phase_mask"][0].erase("min_deg");
+  EXPECT_THAT(error_of(j), HasSubstr("limits.phase_mask[1].min_deg: the only breakpoint"));
+  // Too many breakpoints.
+  j = acceptance();
+  Json many = Json::array();
+  for (std::size_t i = 0; i <= sweepbench::daemon::kMaxMaskBreakpoints; ++i)
+    many.push_back({{"f_hz", 3.0 + 32.0 * static_cast<double>(i) / 1001.0}, {"max_db", 1}});
+  j["limits"]["magnitude_mask"] = many;
+  EXPECT_THAT(error_of(j), HasSubstr("limits.magnitude_mask: at most 1000 breakpoints (got 1001)"));
+  many.erase(many.size() - 1);
+  j["limits"]["magnitude_mask"] = many;
+  EXPECT_NO_THROW(parse_test_config(j, "t.json"));
+}
+
 TEST(TestConfig, NumberBeyondDoubleRangeInAFileIsAClearError) {
   const std::string file = (std::filesystem::temp_directory_path() /
                             ("sweepbench-test-config-" + std::to_string(::getpid()) + ".json"))

@@ -64,7 +64,7 @@ TEST_F(DaemonTest, ShortSweepReachesPassVerdictWithReportsAndNotifications) {
   EXPECT_FALSE(report["software_version"].get<std::string>().empty());
   ASSERT_EQ(report["steps"].size(), 1u);
   const Json& step = report["steps"][0];
-  EXPECT_EQ(step["verdicts"].size(), 3u);
+  EXPECT_EQ(step["verdicts"].size(), 4u);  // the test's three and the polarity check
   for (const auto& v : step["verdicts"]) EXPECT_TRUE(v["pass"].get<bool>()) << v.dump();
   EXPECT_EQ(step["counters"]["imu"]["lost_samples"], 0);
   EXPECT_GT(step["imu_samples"].get<int>(), 1500);

@@ -16,7 +16,8 @@ namespace sweepbench::accuracy {
 namespace {
 
 nlohmann::json load_json(const std::string& file) {
-  std::ifstream in(std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/" + file);
+  std::ifstream in(file.starts_with("/") ? file
+                                         : std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/" + file);
   return nlohmann::json::parse(in);
 }
 
@@ -87,7 +88,10 @@ SigmaStats monte_carlo(const NoisyScenario& scenario, const dsp::BodeOptions& op
     o.reference = sc.reference.quantity == sim::ReferenceQuantity::angle
                       ? dsp::ReferenceQuantity::angle
                       : dsp::ReferenceQuantity::rate;
-    const auto result = analyze_recording(rec, o);
+    const auto result =
+        daemon::analyze_recordings(to_stream(rec.reference, "reference"),
+                                   to_stream(rec.response, "response"), o, {},
+                                   daemon::BandCoverage::overlap);
     if (std::getenv("SWEEPBENCH_MC_REASONS") && i == 0) {
       std::map<std::string, int> reasons;
       for (const auto& p : result.summary.rejected) ++reasons[p.reason];

@@ -21,6 +21,8 @@ int main(int argc, char** argv) {
   app.add_flag("--plain", plain, "no envelope correction (the plain same-instant ratio)");
   app.add_option("--only", only, "only the scenarios whose label contains this");
   std::string scenario_file;
+  double min_coverage = 0.995;
+  app.add_option("--min-coverage", min_coverage, "window weight a point needs inside the record");
   app.add_option("--scenario", scenario_file, "a file of sim/scenarios/ instead of the noisy set");
   CLI11_PARSE(app, argc, argv);
   using namespace sweepbench;
@@ -31,6 +33,7 @@ int main(int argc, char** argv) {
     dsp::BodeOptions o;
     o.w0 = w0;
     o.envelope_correction = !plain;
+    o.min_coverage = min_coverage;
     std::printf("%s", accuracy::format_sigma_stats(sc.label, accuracy::monte_carlo(sc, o, seeds)).c_str());
     if (comparator) {
       std::printf("%s", accuracy::format_sigma_stats("  (fixed w0 = 12)",
