@@ -39,34 +39,8 @@ std::string own_user_name() {
 // One request line on a fresh connection to the daemon's socket, its reply line back (null
 // after 10 s or when the daemon closes).
 Json request(const std::string& socket_path, const Json& req) {
-  const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  sockaddr_un a{};
-  a.sun_family = AF_UNIX;
-  std::strncpy(a.sun_path, socket_path.c_str(), sizeof a.sun_path - 1);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-    ::close(fd);
-    return Json();
-  }
-  const std::string line = req.dump() + "\n";
-  std::size_t sent = 0;
-  while (sent < line.size()) {
-    const ssize_t n = ::send(fd, line.data() + sent, line.size() - sent, MSG_NOSIGNAL);
-    if (n <= 0) break;
-    sent += static_cast<std::size_t>(n);
-  }
-  std::string reply;
-  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-  while (reply.find('\n') == std::string::npos && std::chrono::steady_clock::now() < end) {
-    pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, 100) <= 0) continue;
-    char buf[4096];
-    const ssize_t n = ::read(fd, buf, sizeof buf);
-    if (n <= 0) break;
-    reply.append(buf, static_cast<std::size_t>(n));
-  }
-  ::close(fd);
-  if (reply.find('\n') == std::string::npos) return Json();
-  return Json::parse(reply.substr(0, reply.find('\n')));
+  const std::string reply = raw_request(socket_path, req.dump() + "\n", 10000);
+  return reply.empty() ? Json() : Json::parse(reply);
 }
 
 // The serial sim bench with a station, a fixture and its reference chain's calibrations: the
