@@ -124,9 +124,9 @@ void pool_noise(std::vector<BodePoint>& points) {
     resp_values.clear();
     for (const auto& p : points) {
       if (p.f_hz < f / span || p.f_hz > f * span) continue;
-      if (p.noise.reference_probes > 0)
+      if (p.noise.reference_probes > 0 && std::isfinite(p.noise.reference_psd))
         ref_values.emplace_back(p.noise.reference_psd, p.noise.reference_probes);
-      if (p.noise.response_probes > 0)
+      if (p.noise.response_probes > 0 && std::isfinite(p.noise.response_psd))
         resp_values.emplace_back(p.noise.response_psd, p.noise.response_probes);
     }
     const double ref_pooled = robust_mean(ref_values);

@@ -180,8 +180,11 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
   auto timing_phase_sigma_deg = [&](double f_hz, double t_s) {
     return 360.0 * f_hz * std::hypot(ref.summary.time_sigma_s(t_s), resp.summary.time_sigma_s(t_s));
   };
+  // A clock fit without an uncertainty (fewer than 3 points used, a singular fit: infinite)
+  // says nothing about the phase: the points keep their noise sigma.
   for (auto& p : result.summary.points)
-    p.phase_sigma_deg = std::hypot(p.phase_sigma_deg, timing_phase_sigma_deg(p.f_hz, p.t_s));
+    if (const double timing = timing_phase_sigma_deg(p.f_hz, p.t_s); std::isfinite(timing))
+      p.phase_sigma_deg = std::hypot(p.phase_sigma_deg, timing);
   for (double f : at_hz) {
     GainAt g{f, false, 0.0, 0.0, 0.0, 0.0};
     if (const auto gp = dsp::interpolate_bode(result.summary.points, f)) {
@@ -202,7 +205,8 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
     if (it != pts.end()) {
       result.timing_phase_sigma_at_bandwidth_deg = timing_phase_sigma_deg(*bw, it->t_s);
       auto& sigma = result.summary.phase_at_bandwidth_sigma_deg;
-      if (sigma) sigma = std::hypot(*sigma, *result.timing_phase_sigma_at_bandwidth_deg);
+      if (sigma && std::isfinite(*result.timing_phase_sigma_at_bandwidth_deg))
+        sigma = std::hypot(*sigma, *result.timing_phase_sigma_at_bandwidth_deg);
     }
   }
   dsp::ScalogramOptions picture;
