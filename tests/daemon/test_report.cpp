@@ -19,10 +19,10 @@
 #include <fstream>
 #include <limits>
 #include <numbers>
-#include <regex>
 #include <set>
 #include <sstream>
 
+#include "tests/support/text_shapes.h"
 #include "daemon/report/report.h"
 #include "drivers/crc32.h"
 #include "sim/recording.h"
@@ -476,11 +476,10 @@ TEST(Traceability, BlockRecordsStationCalibrationsOperatorHashesAndOverride) {
 }
 
 TEST(Traceability, RunUuidsAreRandomVersion4) {
-  const std::regex v4("^[0-9a-f]{8}-[0-9a-f]{4}-4[0-9a-f]{3}-[89ab][0-9a-f]{3}-[0-9a-f]{12}$");
   std::set<std::string> seen;
   for (int i = 0; i < 200; ++i) {
     const std::string u = random_uuid_v4();
-    EXPECT_TRUE(std::regex_match(u, v4)) << u;
+    EXPECT_TRUE(sweepbench::testing::is_uuid_v4(u)) << u;
     seen.insert(u);
   }
   EXPECT_EQ(seen.size(), 200u);

@@ -19,9 +19,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <string>
 
+#include "tests/support/text_shapes.h"
 #include "tests/support/daemon_fixture.h"
 
 namespace {
@@ -109,14 +109,12 @@ TEST_F(TraceabilityTest, OverriddenRunGoesAheadAndReportRecordsTheTraceability) 
   EXPECT_FALSE(own_user_name().empty());
   EXPECT_EQ(t["operator"]["stated"], "QA night shift");
   const std::string uuid = t["run_uuid"];
-  EXPECT_TRUE(std::regex_match(
-      uuid, std::regex("^[0-9a-f]{8}-[0-9a-f]{4}-4[0-9a-f]{3}-[89ab][0-9a-f]{3}-[0-9a-f]{12}$")))
-      << uuid;
+  EXPECT_TRUE(sweepbench::testing::is_uuid_v4(uuid)) << uuid;
   EXPECT_EQ(report["run_id"], run_id);  // the run id stays beside the UUID
   EXPECT_EQ(t["software"]["version"], report["software_version"]);
   EXPECT_FALSE(t["software"]["build_id"].get<std::string>().empty());
-  const std::regex hex16("^[0-9a-f]{16}$");
-  EXPECT_TRUE(std::regex_match(t["config_hashes"]["bench"].get<std::string>(), hex16));
+  EXPECT_TRUE(sweepbench::testing::is_lower_hex_of_length(
+      t["config_hashes"]["bench"].get<std::string>(), 16));
   EXPECT_EQ(t["config_hashes"]["test"], report["config_hash"]);
   ASSERT_EQ(t["calibrations"].size(), 2u);
   EXPECT_EQ(t["calibrations"][0]["serial_number"], "AS-1");
