@@ -42,7 +42,7 @@ sweepbench_room(sweepbench_run run sweepbench_session sweepbench_analysis sweepb
 # service/: the control protocol (requests, replies: its own target, the CLI speaks it too),
 # the socket, sd_notify.
 sweepbench_layer_library(sweepbench_protocol SOURCES service/control_request.cpp
-  LINKS nlohmann_json::nlohmann_json)
+  LINKS sweepbench_wire nlohmann_json::nlohmann_json)
 sweepbench_room(sweepbench_service service sweepbench_protocol sweepbench_run PkgConfig::SYSTEMD)
 # cli/: the sweepbench command's client of the socket.
 sweepbench_room(sweepbench_cli cli sweepbench_protocol CLI11::CLI11)

@@ -31,6 +31,9 @@ namespace sweepbench::drivers::config_json {
 using Json = nlohmann::json;
 
 // "fields" + 2 -> "fields[2]"; "fields[2]" + "type" -> "fields[2].type"; "" + "sync" -> "sync".
+// text with every byte that is not printable ASCII written as \xNN and '\' as "\\": safe to
+// put into a log line, an error message or a JSON reply whatever bytes it came from.
+std::string escape_bytes(std::string_view text);
 std::string index_path(const std::string& path, std::size_t index);
 std::string key_path(const std::string& path, std::string_view key);
 

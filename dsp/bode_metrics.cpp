@@ -117,13 +117,20 @@ void pool_noise(std::vector<BodePoint>& points) {
   const std::size_t n = points.size();
   std::vector<double> ref(n), resp(n);
   std::vector<std::pair<double, int>> ref_values, resp_values;
+  // points are sorted by f: the pool is the run [lo, hi) around each point.
+  std::size_t lo = 0, hi = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const double f = points[i].f_hz;
     const double span = 1.0 + kNoisePoolSigmas / std::max(points[i].w0, 1.0);
     ref_values.clear();
     resp_values.clear();
-    for (const auto& p : points) {
-      if (p.f_hz < f / span || p.f_hz > f * span) continue;
+    while (lo < i && points[lo].f_hz < f / span) ++lo;
+    while (lo > 0 && points[lo - 1].f_hz >= f / span) --lo;
+    hi = std::max(hi, i + 1);
+    while (hi < n && points[hi].f_hz <= f * span) ++hi;
+    while (hi > i + 1 && points[hi - 1].f_hz > f * span) --hi;
+    for (std::size_t k = lo; k < hi; ++k) {
+      const BodePoint& p = points[k];
       if (p.noise.reference_probes > 0 && std::isfinite(p.noise.reference_psd))
         ref_values.emplace_back(p.noise.reference_psd, p.noise.reference_probes);
       if (p.noise.response_probes > 0 && std::isfinite(p.noise.response_psd))

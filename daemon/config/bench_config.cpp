@@ -23,20 +23,10 @@ using drivers::config_json::Reader;
 // Calibration records a bench may list: a reference chain has a handful of instruments.
 constexpr std::size_t kMaxCalibrationRecords = 64;
 
-// text for a message: printable ASCII as is, other bytes as \xNN, at most 24 bytes shown.
+// text for a message, quoted: escaped (drivers/config_json.h escape_bytes), at most 24 bytes shown.
 std::string message_quote(std::string_view text) {
-  std::string out = "'";
-  for (std::size_t i = 0; i < text.size() && i < 24; ++i) {
-    const auto c = static_cast<unsigned char>(text[i]);
-    if (c >= 0x20 && c < 0x7F && c != '\\') {
-      out += static_cast<char>(c);
-    } else {
-      char hex[8];
-      std::snprintf(hex, sizeof hex, "\\x%02X", static_cast<unsigned>(c));
-      out += hex;
-    }
-  }
-  return out + (text.size() > 24 ? "...'" : "'");
+  return "'" + drivers::config_json::escape_bytes(text.substr(0, 24)) +
+         (text.size() > 24 ? "...'" : "'");
 }
 
 // A traceability text: 1-64 printable ASCII characters.

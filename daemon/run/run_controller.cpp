@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <utility>
 
+#include "drivers/config_json.h"
 #include "daemon/record/disk.h"
 #include "daemon/record/recorder.h"
 #include "daemon/report/report.h"
@@ -27,21 +28,6 @@ namespace fs = std::filesystem;
 using drivers::RateSample;
 using Clock = std::chrono::steady_clock;
 
-// A request's text for the log: printable ASCII as is, other bytes as \xNN.
-std::string escape_text(const std::string& text) {
-  std::string out;
-  for (const char ch : text) {
-    const auto c = static_cast<unsigned char>(ch);
-    if (c >= 0x20 && c < 0x7F) {
-      out += ch;
-    } else {
-      char hex[8];
-      std::snprintf(hex, sizeof hex, "\\x%02X", static_cast<unsigned>(c));
-      out += hex;
-    }
-  }
-  return out;
-}
 
 std::string utc_now(const char* format) {
   const std::time_t now = std::time(nullptr);
@@ -186,7 +172,7 @@ std::string RunController::start(const nlohmann::json& test_json, const std::str
   if (trace.calibration_override && !trace.calibration_override->expired.empty())
     spdlog::warn("run {}: going ahead with {} expired calibration(s), overridden: {}", run_id,
                  trace.calibration_override->expired.size(),
-                 escape_text(trace.calibration_override->reason));
+                 drivers::config_json::escape_bytes(trace.calibration_override->reason));
   thread_ = std::thread(&RunController::drive_run, this, std::move(test), std::move(trace), run_id,
                         run_dir);
   return run_id;

@@ -114,23 +114,6 @@ std::string read_run_extras(const Json& req, ControlRequest& r) {
 
 }  // namespace
 
-std::string escape_bytes(std::string_view text) {
-  std::string out;
-  out.reserve(text.size());
-  for (const char ch : text) {
-    const auto c = static_cast<unsigned char>(ch);
-    if (c == '\\') {
-      out += "\\\\";
-    } else if (c >= 0x20 && c < 0x7F) {
-      out += ch;
-    } else {
-      char hex[5];
-      std::snprintf(hex, sizeof hex, "\\x%02X", static_cast<unsigned>(c));
-      out += hex;
-    }
-  }
-  return out;
-}
 
 std::string check_json_limits(std::string_view text) {
   if (text.size() > kMaxRequestBytes)

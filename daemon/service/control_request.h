@@ -25,6 +25,8 @@
 #include <string>
 #include <string_view>
 
+#include "drivers/config_json.h"
+
 namespace sweepbench::daemon {
 
 // One request line, without its '\n'.
@@ -39,7 +41,7 @@ inline constexpr std::size_t kMaxJsonArrayElements = 10000;
 
 // text with every byte that is not printable ASCII written as \xNN and '\' as "\\": safe to
 // log and to put in a reply whatever the client sent.
-std::string escape_bytes(std::string_view text);
+using drivers::config_json::escape_bytes;  // drivers/config_json.h
 
 // The first violation of the limits above in raw JSON text ("" when none), e.g.
 // "nesting deeper than 32 levels at byte 123". Linear time, constant stack; does not check
