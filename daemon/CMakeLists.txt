@@ -1,6 +1,7 @@
 # daemon/: the service and the CLI, in rooms (docs/architecture.md "Folders and targets").
 # Each room is one library; the arrows run one way:
 #   cli, service -> run -> session, analysis, report -> record, config -> drivers, dsp
+#   cli, run -> results -> record, config
 # sweepbench_daemon is all of them, for tests and tools that use several.
 function(sweepbench_room name dir)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
@@ -36,9 +37,15 @@ set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/report/traceability.cpp 
 # session/: one bench's device set (build, configure, activate, settle, drain, teardown), capture.
 sweepbench_room(sweepbench_session session sweepbench_record sweepbench_config sweepbench_drivers
                 spdlog::spdlog Threads::Threads)
+# results/: the bench's results index (SQLite), its outbox and the fleet database (libpq):
+# docs/results.md.
+find_package(SQLite3 REQUIRED)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
+sweepbench_room(sweepbench_results results sweepbench_record sweepbench_config SQLite::SQLite3
+                PkgConfig::LIBPQ nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 # run/: the daemon's run state machine, its live Bode worker.
 sweepbench_room(sweepbench_run run sweepbench_session sweepbench_analysis sweepbench_report
-                spdlog::spdlog Threads::Threads)
+                sweepbench_results spdlog::spdlog Threads::Threads)
 # service/: the control protocol (requests, replies: its own target, the CLI speaks it too),
 # the socket, sd_notify.
 sweepbench_layer_library(sweepbench_protocol SOURCES service/control_request.cpp
@@ -49,10 +56,11 @@ sweepbench_room(sweepbench_cli cli sweepbench_protocol CLI11::CLI11)
 
 add_library(sweepbench_daemon INTERFACE)
 target_link_libraries(sweepbench_daemon INTERFACE sweepbench_cli sweepbench_service sweepbench_protocol sweepbench_run
-  sweepbench_session sweepbench_report sweepbench_analysis sweepbench_record sweepbench_config)
+  sweepbench_session sweepbench_report sweepbench_analysis sweepbench_record sweepbench_config
+  sweepbench_results)
 
 add_executable(sweepbench cli/sweepbench_main.cpp)
 target_link_libraries(sweepbench PRIVATE sweepbench_cli sweepbench_session sweepbench_analysis
-  sweepbench_report CLI11::CLI11)
+  sweepbench_report sweepbench_results CLI11::CLI11)
 add_executable(sweepbenchd service/sweepbenchd_main.cpp)
 target_link_libraries(sweepbenchd PRIVATE sweepbench_service CLI11::CLI11)

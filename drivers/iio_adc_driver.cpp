@@ -71,32 +71,64 @@ std::string IioAdcDriver::attr_path(const std::string& rel) const {
   return (fs::path(options_.sysfs_dir) / rel).string();
 }
 
+// The kernel's generic name of a channel: "voltage0" -> "voltage" (its type, without the index).
+static std::string channel_type_name(const std::string& channel) {
+  std::size_t end = channel.size();
+  while (end > 0 && channel[end - 1] >= '0' && channel[end - 1] <= '9') --end;
+  return channel.substr(0, end);
+}
+
+std::optional<std::string> IioAdcDriver::first_attr(const std::vector<std::string>& names,
+                                                    std::string& used) const {
+  for (const std::string& n : names) {
+    if (auto v = read_attr(attr_path(n))) {
+      used = n;
+      return v;
+    }
+  }
+  return std::nullopt;
+}
+
 DeviceStatus IioAdcDriver::configure() {
   try {
     if (!fs::is_directory(options_.sysfs_dir))
       throw std::runtime_error(options_.sysfs_dir + ": no such IIO device directory");
-    if (options_.use_timestamp) {
+    const fs::path scan_dir = fs::path(options_.sysfs_dir) / "scan_elements";
+    if (!fs::is_directory(scan_dir))
+      throw std::runtime_error(scan_dir.string() + ": no scan_elements directory");
+    // Channels and the length can only change while the buffer is disabled (the kernel answers
+    // EBUSY otherwise), so disable it first: a previous user may have left it running.
+    write_attr(attr_path("buffer/enable"), "0");
+    const bool has_timestamp = fs::exists(scan_dir / "in_timestamp_en");
+    if (options_.timestamp == IioTimestampMode::required && !has_timestamp)
+      throw std::runtime_error((scan_dir / "in_timestamp_en").string() +
+                               ": no such channel (adc.timestamp is \"required\")");
+    uses_timestamp_ = has_timestamp && options_.timestamp != IioTimestampMode::off;
+    if (uses_timestamp_) {
       const std::string clock_file = attr_path("current_timestamp_clock");
       const std::string clock = require_attr(clock_file);
       if (clock != "monotonic")
         throw std::runtime_error(clock_file + ": timestamp clock is '" + clock +
-                                 "', sweepbench needs 'monotonic' (write it there first)");
+                                 "', sweepbench needs 'monotonic' (write it there first, or set "
+                                 "adc.timestamp \"off\" to time scans by their reads)");
     }
-    // Known layout: only our channels enabled.
-    const fs::path scan_dir = fs::path(options_.sysfs_dir) / "scan_elements";
-    if (!fs::is_directory(scan_dir))
-      throw std::runtime_error(scan_dir.string() + ": no scan_elements directory");
+    // Enable what the run needs, and only that, so the scan layout is known: our voltage
+    // channel, the timestamp when used; every other *_en is written 0.
     const std::string voltage_en = "in_" + options_.channel + "_en";
+    if (!fs::exists(scan_dir / voltage_en))
+      throw std::runtime_error((scan_dir / voltage_en).string() + ": no such channel");
     for (const auto& entry : fs::directory_iterator(scan_dir)) {
       const std::string file = entry.path().filename().string();
       if (file.size() < 3 || file.substr(file.size() - 3) != "_en") continue;
-      const bool want = file == voltage_en || (options_.use_timestamp && file == "in_timestamp_en");
+      const bool want = file == voltage_en || (uses_timestamp_ && file == "in_timestamp_en");
       write_attr(entry.path().string(), want ? "1" : "0");
+      if (read_attr(entry.path().string()) != std::optional<std::string>(want ? "1" : "0"))
+        throw std::runtime_error(entry.path().string() + ": wrote " + (want ? "1" : "0") +
+                                 " but it reads back otherwise");
     }
     std::vector<IioChannel> channels;
     auto add_channel = [&](const std::string& ch) {
       const std::string prefix = (scan_dir / ("in_" + ch)).string();
-      if (!fs::exists(prefix + "_en")) throw std::runtime_error(prefix + "_en: no such channel");
       IioChannel c;
       c.name = ch;
       const std::string index_file = prefix + "_index";
@@ -110,30 +142,49 @@ DeviceStatus IioAdcDriver::configure() {
       channels.push_back(c);
     };
     add_channel(options_.channel);
-    if (options_.use_timestamp) add_channel("timestamp");
+    if (channels.back().type.repeat != 1)
+      throw std::runtime_error((scan_dir / ("in_" + options_.channel + "_type")).string() + ": " +
+                               format_iio_scan_type(channels.back().type) +
+                               " repeats the value; sweepbench reads one angle per scan");
+    if (uses_timestamp_) add_channel("timestamp");
     layout_.emplace(channels);
     voltage_value_ = layout_->find(options_.channel)->first_value;
     timestamp_value_.reset();
-    if (options_.use_timestamp) timestamp_value_ = layout_->find("timestamp")->first_value;
+    if (uses_timestamp_) timestamp_value_ = layout_->find("timestamp")->first_value;
 
-    const std::string freq_file = attr_path("sampling_frequency");
-    sampling_frequency_hz_ = parse_number(freq_file, require_attr(freq_file));
+    // The kernel's names, most specific first: per channel, per channel type, per device.
+    const std::string type = channel_type_name(options_.channel);
+    const std::vector<std::string> freq_names = {"in_" + options_.channel + "_sampling_frequency",
+                                                 "in_" + type + "_sampling_frequency",
+                                                 "sampling_frequency"};
+    const auto freq = first_attr(freq_names, sampling_frequency_attr_);
+    if (!freq)
+      throw std::runtime_error(options_.sysfs_dir + ": no sampling frequency (none of " +
+                               freq_names[0] + ", " + freq_names[1] + ", " + freq_names[2] + ")");
+    const std::string freq_file = attr_path(sampling_frequency_attr_);
+    sampling_frequency_hz_ = parse_number(freq_file, *freq);
     if (sampling_frequency_hz_ <= 0.0)
       throw std::runtime_error(freq_file + ": sampling frequency must be > 0");
     if (options_.scale_mv_per_lsb) {
       scale_mv_per_lsb_ = *options_.scale_mv_per_lsb;
     } else {
-      const std::string f = attr_path("in_" + options_.channel + "_scale");
-      scale_mv_per_lsb_ = parse_number(f, require_attr(f));
+      const std::vector<std::string> names = {"in_" + options_.channel + "_scale",
+                                              "in_" + type + "_scale"};
+      std::string used;
+      const auto v = first_attr(names, used);
+      if (!v)
+        throw std::runtime_error(options_.sysfs_dir + ": no scale (none of " + names[0] + ", " +
+                                 names[1] + "; or set adc.scale_mv_per_lsb)");
+      scale_mv_per_lsb_ = parse_number(attr_path(used), *v);
     }
     if (options_.offset_lsb) {
       offset_lsb_ = *options_.offset_lsb;
     } else {
-      const std::string f = attr_path("in_" + options_.channel + "_offset");
-      const auto v = read_attr(f);
-      offset_lsb_ = v ? parse_number(f, *v) : 0.0;
+      std::string used;
+      const auto v = first_attr({"in_" + options_.channel + "_offset", "in_" + type + "_offset"},
+                                used);
+      offset_lsb_ = v ? parse_number(attr_path(used), *v) : 0.0;
     }
-    write_attr(attr_path("buffer/enable"), "0");  // length can only change while disabled
     write_attr(attr_path("buffer/length"), std::to_string(options_.buffer_length_scans));
   } catch (const std::exception& e) {
     state_ = LifecycleState::error;

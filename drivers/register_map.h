@@ -33,6 +33,8 @@
 namespace sweepbench::drivers {
 
 // ---- The generic table protocol (DESIGN.md) --------------------------------------------------
+// The contract a table implements, register by register and state by state, with the fault
+// codes, the heartbeat and the keep-alive: docs/table-interface.md.
 
 // Holding register `command`. The table acts on each write of a nonzero value.
 enum class TableCommand : std::uint16_t {

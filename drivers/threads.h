@@ -38,6 +38,7 @@ enum class ThreadId : std::size_t {
   analysis,
   control,
   sd_notify,
+  results_outbox,
   daemon_main,
   // benchsim
   sim_gpio,
@@ -96,6 +97,10 @@ inline constexpr std::array kThreadTable = {
                "daemon/service/sd_notify.cpp Sender::post (started at the first message)",
                "sends the queued sd_notify messages, so a stalled manager never blocks the "
                "main loop"},
+    ThreadSpec{ThreadId::results_outbox, "results-outbox", SchedPolicy::other, 0, -1,
+               "daemon/results/outbox_sender.cpp OutboxSender::start",
+               "delivers the outbox's finished runs to the fleet database, with backoff; a run "
+               "never waits for it"},
     ThreadSpec{ThreadId::daemon_main, "sweepbenchd", SchedPolicy::other, 0, -1,
                "daemon/service/sweepbenchd_main.cpp main (the process's own thread)",
                "signals, watchdog and status; not renamed (its name is the process's)"},

@@ -3,12 +3,16 @@
 # missing, so a prepared machine pays nothing). Used by scripts/demo.sh, scripts/test.sh, .ci/run.
 # chromium (and a font for it): the test that looks at report.html in a real browser
 # (scripts/check_report_html.sh); without it that test is skipped.
+# libsqlite3-dev, libpq-dev: the results index and the fleet database (docs/results.md);
+# postgresql: the server the fleet tests start themselves (tests/support/pg_server.h), skipped
+# without it.
 set -euo pipefail
 
 packages=(
   build-essential cmake pkg-config clang libclang-rt-14-dev
   libeigen3-dev libfftw3-dev libmodbus-dev libgpiod-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev libsystemd-dev
+  libsqlite3-dev libpq-dev postgresql
   chromium fonts-dejavu-core
 )
 missing=()

@@ -22,6 +22,7 @@ fi
 
 CC=clang CXX=clang++ cmake -S "$root" -B "$build" -DSWEEPBENCH_FUZZ=ON -DBUILD_TESTING=ON \
   -DSWEEPBENCH_BENCHMARKS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O2 -g1 -DNDEBUG" \
   "-DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined" \
   >/dev/null
 cmake --build "$build" -j"$(nproc)" --target "${targets[@]}"

@@ -24,6 +24,8 @@ const ImuSpec& validated(const ImuSpec& s) {
   if (!std::isfinite(s.scale_factor) || s.scale_factor == 0.0)
     fail("scale_factor must be finite and non-zero");
   if (!std::isfinite(s.cross_coupling)) fail("cross_coupling must be finite");
+  for (const auto& v : s.stuck_dps)
+    if (v && !std::isfinite(*v)) fail("a stuck axis' value must be finite");
   if (!std::isfinite(s.clock.offset_s)) fail("clock.offset_s must be finite");
   if (!std::isfinite(s.clock.drift_ppm) || !(s.clock.drift_ppm > -1e5) || s.clock.drift_ppm > 1e5)
     fail("clock.drift_ppm must be in (-1e5, 1e5)");
@@ -121,7 +123,7 @@ void ImuSimulator::advance_to(double t_host_s, const Emit& emit) {
       for (const auto& w : window_) sum += w[a];
       double v = sum / static_cast<double>(n);
       if (q > 0.0) v = std::nearbyint(v / q) * q;
-      out.rate_dps[a] = v;
+      out.rate_dps[a] = spec_.stuck_dps[static_cast<std::size_t>(a)].value_or(v);
     }
     emit(out);
   }

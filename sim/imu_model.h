@@ -20,7 +20,8 @@
 // the average spans N internal samples, which are Th host seconds apart; the stamp is the
 // newest sample's exact host time, so the window's (N-1)/2 * Th delay is part of the truth and
 // the clock offset is not (it only moves the sampling grid). For drift 0, Th = Ts.
-// Noise, quantisation and transport latency/jitter are not in the truth (zero-mean or applied by
+// Noise (with its bias), quantisation, a stuck axis and transport latency/jitter are not in the
+// truth (zero-mean or applied by
 // the recorder).
 //
 // Re-mount (remount(), benchsim's magic register inject 7): the operator turns the IMU so that
@@ -39,6 +40,7 @@
 #include <complex>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <vector>
 
 #include "sim/channel_model.h"
@@ -61,6 +63,9 @@ struct ImuSpec {
   double scale_factor = 1.0;      // sensitivity of the sensitive axis (1 = ideal)
   double cross_coupling = 0.0;    // cross axes' fraction of the table rate
   int quadrature_nodes = 0;       // 0 = automatic (see SampledSystem)
+  // A dead channel: an axis with a value here outputs exactly it (deg/s), whatever moves or
+  // the noise (a stuck sensor). Not in the truth: an output fault.
+  std::array<std::optional<double>, 3> stuck_dps{};
 };
 
 // The analytic whole-chain response of an IMU axis (see the file comment).

@@ -46,10 +46,11 @@ NoiseGenerator::NoiseGenerator(NoiseSpec spec, std::uint64_t seed)
   if (!(spec_.random_walk_per_sqrt_s >= 0.0) || !std::isfinite(spec_.random_walk_per_sqrt_s))
     throw std::invalid_argument("noise: random walk must be >= 0");
   if (!std::isfinite(spec_.drift_per_s)) throw std::invalid_argument("noise: drift must be finite");
+  if (!std::isfinite(spec_.bias)) throw std::invalid_argument("noise: bias must be finite");
 }
 
 double NoiseGenerator::next(double t_s) {
-  double v = spec_.drift_per_s * t_s;
+  double v = spec_.bias + spec_.drift_per_s * t_s;
   if (spec_.white_rms > 0.0) v += spec_.white_rms * white_.normal();
   if (spec_.random_walk_per_sqrt_s > 0.0) {
     if (started_) {

@@ -35,8 +35,9 @@ struct NoiseSpec {
   double white_rms = 0.0;               // rms of independent per-sample white noise
   double random_walk_per_sqrt_s = 0.0;  // rate random walk: rms grows as this * sqrt(t)
   double drift_per_s = 0.0;             // linear drift: drift_per_s * t_s, zero at t_s = 0
+  double bias = 0.0;                    // constant offset (an IMU's zero-rate bias)
   bool is_zero() const {
-    return white_rms == 0.0 && random_walk_per_sqrt_s == 0.0 && drift_per_s == 0.0;
+    return bias == 0.0 && white_rms == 0.0 && random_walk_per_sqrt_s == 0.0 && drift_per_s == 0.0;
   }
 };
 
@@ -46,7 +47,7 @@ class NoiseGenerator {
   NoiseGenerator(NoiseSpec spec, std::uint64_t seed);
 
   // The noise of the next sample, taken at t_s (non-decreasing between calls):
-  //   white_rms * N(0,1)  +  walk  +  drift_per_s * t_s,
+  //   bias  +  white_rms * N(0,1)  +  walk  +  drift_per_s * t_s,
   // where the walk is 0 at the first sample and then steps by
   // random_walk_per_sqrt_s * sqrt(t_s - t_previous) * N(0,1) (a discretised Wiener process).
   double next(double t_s);

@@ -124,7 +124,8 @@ FieldRead clock_reader(DeviceClock& c) {
 FieldRead imu_noise_reader(NoiseSpec& n) {
   return [&n](const Reader& r, const json& v, const std::string& path) {
     r.read_object(v, path,
-                  {number_field("white_dps", n.white_rms, NumberRange::non_negative()),
+                  {number_field("bias_dps", n.bias),
+                   number_field("white_dps", n.white_rms, NumberRange::non_negative()),
                    number_field("random_walk_dps_per_sqrt_s", n.random_walk_per_sqrt_s,
                                 NumberRange::non_negative()),
                    number_field("drift_dps_per_s", n.drift_per_s)});
@@ -210,6 +211,15 @@ void read_table(const Reader& r, const json& v, const std::string& path, TableSp
        choice_field("amplitude_unit", t.motion.amplitude_unit, "amplitude unit", kAmplitudeUnits),
        number_field("ramp_s", t.motion.ramp_s, NumberRange::positive()),
        number_field("servo_bandwidth_hz", t.motion.servo_bandwidth_hz, NumberRange::non_negative()),
+       number_field("amplitude_error_pct", t.motion.amplitude_error_pct, {-99.0, 1000.0}),
+       object_field("harmonics",
+                    [&t](const Reader& rh, const json& h, const std::string& p) {
+                      std::vector<drivers::config_json::Field> fields;
+                      for (std::size_t k = 2; k < t.motion.harmonics.size(); ++k)
+                        fields.push_back(number_field("h" + std::to_string(k),
+                                                      t.motion.harmonics[k], {0.0, 0.5}));
+                      rh.read_object(h, p, fields);
+                    }),
        number_field("feedback_noise_deg", t.feedback_noise_deg, NumberRange::non_negative()),
        object_field("limits", [&t](const Reader& rl, const json& l, const std::string& p) {
          rl.read_object(
@@ -289,7 +299,17 @@ void read_imu(const Reader& r, const json& v, const std::string& path, Scenario&
                                           imu_noise_reader(imu.cross_axis_noise)(rn, n, q);
                                         })});
                     }),
-       integer_field("quadrature_nodes", imu.quadrature_nodes, 0, 12)});
+       integer_field("quadrature_nodes", imu.quadrature_nodes, 0, 12),
+       object_field("stuck_axes",
+                    [&imu](const Reader& rs, const json& s, const std::string& p) {
+                      std::array<double, 3> value{};
+                      rs.read_object(s, p,
+                                     {number_field("x", value[0]), number_field("y", value[1]),
+                                      number_field("z", value[2])});
+                      for (const auto& [name, axis] : kAxes)
+                        if (s.contains(std::string(name))) imu.stuck_dps[static_cast<std::size_t>(axis)] =
+                            value[static_cast<std::size_t>(axis)];
+                    })});
   if (!cross_noise_given) imu.cross_axis_noise = imu.noise;
 }
 

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "drivers/config_json.h"
+#include "drivers/iio_scan.h"
 
 namespace sweepbench::sim {
 namespace {
@@ -55,6 +56,56 @@ std::string resolve_file(const Reader& r, const std::string& file, const std::st
                    SWEEPBENCH_SOURCE_DIR + ")");
 }
 
+// faults.table.nonconforming: an array of deviation names (scenario_devices.h TableDeviations).
+FieldRead read_table_deviations(TableFaults& table) {
+  return [&table](const Reader& r, const json& v, const std::string& p) {
+    if (!v.is_array()) r.fail(p, "expected an array of names");
+    TableDeviations& d = table.nonconforming;
+    const std::pair<const char*, bool*> names[] = {
+        {"command_not_cleared", &d.command_not_cleared}, {"stop_ends_done", &d.stop_ends_done},
+        {"start_restarts", &d.start_restarts},           {"reset_keeps_estop", &d.reset_keeps_estop},
+        {"freq_held_at_rest", &d.freq_held_at_rest},     {"heartbeat_frozen", &d.heartbeat_frozen},
+        {"ignore_keepalive", &d.ignore_keepalive}};
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::string path = p + "[" + std::to_string(i) + "]";
+      const std::string& name = r.string(v[i], path);
+      bool found = false;
+      std::string known;
+      for (const auto& [n, flag] : names) {
+        known += (known.empty() ? "" : ", ") + std::string(n);
+        if (name == n) *flag = found = true;
+      }
+      if (!found) r.fail(path, "unknown deviation '" + name + "' (known: " + known + ")");
+    }
+  };
+}
+
+// The IIO variant knobs (scenario_devices.h IioTransport): names the kernel uses, a voltage
+// type that holds the ADC's bits.
+void check_iio_variant(const Reader& r, const IioTransport& iio, int adc_bits) {
+  const std::string& f = iio.sampling_frequency_attr;
+  if (f != "sampling_frequency" && f != "in_voltage_sampling_frequency" &&
+      f != "in_voltage0_sampling_frequency")
+    r.fail("transports.iio.sampling_frequency_attr",
+           "must be \"sampling_frequency\", \"in_voltage_sampling_frequency\" or "
+           "\"in_voltage0_sampling_frequency\" (got \"" + f + "\")");
+  if (iio.scale_attr != "in_voltage0_scale" && iio.scale_attr != "in_voltage_scale")
+    r.fail("transports.iio.scale_attr",
+           "must be \"in_voltage0_scale\" or \"in_voltage_scale\" (got \"" + iio.scale_attr +
+               "\")");
+  if (iio.voltage_type.empty() || adc_bits == 0) return;
+  drivers::IioScanType type;
+  try {
+    type = drivers::parse_iio_scan_type(iio.voltage_type);
+  } catch (const std::invalid_argument& e) {
+    r.fail("transports.iio.voltage_type", e.what());
+  }
+  if (!type.is_signed || type.repeat != 1 || static_cast<int>(type.real_bits) < adc_bits)
+    r.fail("transports.iio.voltage_type",
+           "'" + iio.voltage_type + "' must be signed, without repeat, with at least the " +
+               std::to_string(adc_bits) + " real bits of reference.adc.bits");
+}
+
 void read_stream_faults(const Reader& r, const json& v, const std::string& p, ImuStreamFaults& f,
                         bool serial) {
   std::vector<Field> fields = {
@@ -92,8 +143,14 @@ DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_d
           device_section(t.imu_serial.enabled, {string_field("layout", t.imu_serial.layout, true)})},
          {"imu_can",
           device_section(t.imu_can.enabled, {string_field("layout", t.imu_can.layout, true)})},
-         {"iio", device_section(t.iio.enabled, {integer_field("buffer_length",
-                                                              t.iio.buffer_length, 2, 1 << 20)})},
+         {"iio", device_section(
+                     t.iio.enabled,
+                     {integer_field("buffer_length", t.iio.buffer_length, 2, 1 << 20),
+                      string_field("sampling_frequency_attr", t.iio.sampling_frequency_attr, true),
+                      string_field("scale_attr", t.iio.scale_attr, true),
+                      boolean_field("timestamp", t.iio.timestamp),
+                      string_field("voltage_type", t.iio.voltage_type),
+                      integer_field("extra_channels", t.iio.extra_channels, 0, 8)})},
          {"gpio", device_section(t.gpio.enabled, {})}});
     t.modbus_tcp.register_map =
         resolve_file(r, t.modbus_tcp.register_map, base_dir, "transports.modbus_tcp.register_map");
@@ -104,6 +161,7 @@ DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_d
       r.fail("transports.iio",
               "needs reference.quantity \"angle\" with reference.adc (the IIO device is the "
               "angle-feedback ADC)");
+    check_iio_variant(r, t.iio, has_adc ? scenario.reference.adc->bits : 0);
   }
 
   DeviceFaults& f = d.faults;
@@ -126,7 +184,8 @@ DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_d
                                     {boolean_field("refuse_start", f.table.refuse_start),
                                      number_field("fault_after_start_s",
                                                   f.table.fault_after_start_s,
-                                                  NumberRange::non_negative())});
+                                                  NumberRange::non_negative()),
+                                     {"nonconforming", read_table_deviations(f.table)}});
                       }),
          object_field("imu_serial",
                       [&f](const Reader& rs, const json& v, const std::string& p) {

@@ -43,6 +43,16 @@ struct ImuCanTransport {
 struct IioTransport {
   bool enabled = false;  // default: on when the reference is an angle through an ADC
   int buffer_length = 4096;  // initial buffer/length, scans (the client may change it)
+  // How the device presents itself, to exercise each of the kernel's variants (docs/benchsim.md
+  // "ADC variants"):
+  // the sampling frequency's file: "sampling_frequency" (shared by the device),
+  // "in_voltage_sampling_frequency" (by type) or "in_voltage0_sampling_frequency" (by channel);
+  std::string sampling_frequency_attr = "sampling_frequency";
+  // the scale's file: "in_voltage0_scale" (by channel) or "in_voltage_scale" (by type);
+  std::string scale_attr = "in_voltage0_scale";
+  bool timestamp = true;   // false: no in_timestamp channel (the reader times scans by reads)
+  std::string voltage_type;  // in_voltage0_type; "" = le:s16/16>>0 (bits <= 16) or le:s<bits>/32>>0
+  int extra_channels = 0;  // in_voltage1..N (le:s16/16>>0), enabled at power-on
 };
 
 struct GpioTransport {
@@ -71,9 +81,21 @@ struct ModbusFaults {
   std::uint64_t drop_at_request = 0;  // the connection is closed instead of replying
 };
 
+// A table that breaks one rule of docs/table-interface.md, for `sweepbench table-check`.
+struct TableDeviations {
+  bool command_not_cleared = false;  // `command` reads back the last command, not 0
+  bool stop_ends_done = false;       // a stop while running ends in done, not idle
+  bool start_restarts = false;       // a start while running restarts the sweep
+  bool reset_keeps_estop = false;    // reset_fault does not clear an e-stop
+  bool freq_held_at_rest = false;    // current_freq_hz holds its last value at rest, not 0
+  bool heartbeat_frozen = false;     // the heartbeat never advances
+  bool ignore_keepalive = false;     // accepts keepalive/comm_timeout_ms but never trips
+};
+
 struct TableFaults {
   bool refuse_start = false;             // every start -> fault servo_fault, no motion
   double fault_after_start_s = kNever;   // servo fault this long after a start (mid-sweep)
+  TableDeviations nonconforming;         // faults.table.nonconforming: [names]
 };
 
 // Frame numbers count frames of the IMU output from 1 (output index + 1).

@@ -1,23 +1,9 @@
 // The sim GPIO backend: a Unix stream socket standing in for a GPIO chip, so drivers' sim
 // backend (and tests) see e-stop and IMU-strobe edges with kernel-like timestamps.
 //
-// Protocol: newline-delimited JSON, one object per line, both ways. Times are ns of
-// CLOCK_MONOTONIC (what libgpiod v1 reports for line events by default).
-//   server -> client, on connect:
-//     {"class":"hello","clock":"monotonic","lines":[{"name":"estop","direction":"input"},
-//       {"name":"imu_strobe","direction":"input"},{"name":"table_enable","direction":"output"}]}
-//   server -> client, every edge on an input line (to every client):
-//     {"class":"edge","line":"estop","edge":"falling","t_ns":N,"seq":K}
-//       (the e-stop is active low: pressing it is a falling edge; seq counts presses from 1)
-//     {"class":"edge","line":"imu_strobe","edge":"rising","t_ns":N,"seq":K}
-//       (one per IMU output sample when gpio.imu_strobe is on; t_ns is the sample instant,
-//        seq is the output index, so seq mod 65536 is the frame counter)
-//   client -> server:
-//     {"cmd":"press","line":"estop"}                 an e-stop edge now (operator, tests)
-//     {"cmd":"set","line":"table_enable","value":0|1} -> {"class":"value","line":..,"value":v}
-//     {"cmd":"get","line":"table_enable"}             -> the same reply
-//   anything else -> {"class":"error","message":"..."} and the connection stays open.
-// A client that does not read its events (more than 1 MiB pending) is disconnected.
+// Protocol: newline-delimited JSON, one object per line, both ways (a hello, `edge` events for
+// estop and imu_strobe, commands press/set/get), times in ns of CLOCK_MONOTONIC: documented in
+// docs/benchsim.md "GPIO socket protocol".
 #pragma once
 
 #include <atomic>

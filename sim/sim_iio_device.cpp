@@ -41,24 +41,39 @@ SimIioDevice::SimIioDevice(BenchWorld& world, const Scenario& scenario,
   if (scenario.reference.quantity != ReferenceQuantity::angle || !scenario.reference.adc)
     throw std::runtime_error("iio: the scenario's reference is not an angle through an ADC");
   const AdcSpec& adc = *scenario.reference.adc;
-  voltage_type_.is_signed = true;
-  voltage_type_.real_bits = static_cast<unsigned>(adc.bits);
-  voltage_type_.storage_bits = adc.bits <= 16 ? 16 : 32;
+  const IioTransport& variant = devices.transports.iio;
+  if (!variant.voltage_type.empty()) {
+    voltage_type_ = drivers::parse_iio_scan_type(variant.voltage_type);  // checked by the parser
+  } else {
+    voltage_type_.is_signed = true;
+    voltage_type_.real_bits = static_cast<unsigned>(adc.bits);
+    voltage_type_.storage_bits = adc.bits <= 16 ? 16 : 32;
+  }
+  with_timestamp_channel_ = variant.timestamp;
+  extra_channels_ = variant.extra_channels;
   std::error_code ec;
   fs::create_directories(fs::path(dir_) / "scan_elements", ec);
   fs::create_directories(fs::path(dir_) / "buffer", ec);
   fs::create_directories(fs::path(device_path_).parent_path(), ec);
   write_attr("name", "benchsim-adc");
-  write_attr("sampling_frequency", format_g(scenario.reference.rate_hz));
-  write_attr("in_voltage0_scale", format_g(adc.scale_mv_per_lsb()));
+  write_attr(variant.sampling_frequency_attr, format_g(scenario.reference.rate_hz));
+  write_attr(variant.scale_attr, format_g(adc.scale_mv_per_lsb()));
   write_attr("in_voltage0_offset", "0");
   write_attr("current_timestamp_clock", "monotonic");
   write_attr("scan_elements/in_voltage0_en", "1");
   write_attr("scan_elements/in_voltage0_index", "0");
   write_attr("scan_elements/in_voltage0_type", drivers::format_iio_scan_type(voltage_type_));
-  write_attr("scan_elements/in_timestamp_en", "1");
-  write_attr("scan_elements/in_timestamp_index", "1");
-  write_attr("scan_elements/in_timestamp_type", "le:s64/64>>0");
+  for (int k = 1; k <= extra_channels_; ++k) {
+    const std::string ch = "scan_elements/in_voltage" + std::to_string(k);
+    write_attr(ch + "_en", "1");  // as a previous user of the device left it
+    write_attr(ch + "_index", std::to_string(k));
+    write_attr(ch + "_type", "le:s16/16>>0");
+  }
+  if (with_timestamp_channel_) {
+    write_attr("scan_elements/in_timestamp_en", "1");
+    write_attr("scan_elements/in_timestamp_index", std::to_string(extra_channels_ + 1));
+    write_attr("scan_elements/in_timestamp_type", "le:s64/64>>0");
+  }
   write_attr("buffer/enable", "0");
   write_attr("buffer/length", std::to_string(devices.transports.iio.buffer_length));
   unlink(device_path_.c_str());
@@ -107,11 +122,20 @@ bool SimIioDevice::enable_edge() {
   const bool now_enabled = read_attr("buffer/enable") == "1";
   if (now_enabled && !enabled_) {
     with_voltage_ = read_attr("scan_elements/in_voltage0_en") == "1";
-    with_timestamp_ = read_attr("scan_elements/in_timestamp_en") == "1";
+    with_timestamp_ =
+        with_timestamp_channel_ && read_attr("scan_elements/in_timestamp_en") == "1";
     std::vector<drivers::IioChannel> channels;
     if (with_voltage_) channels.push_back({"voltage0", 0, voltage_type_});
+    extras_enabled_ = 0;
+    for (int k = 1; k <= extra_channels_; ++k) {
+      if (read_attr("scan_elements/in_voltage" + std::to_string(k) + "_en") != "1") continue;
+      channels.push_back({"voltage" + std::to_string(k), static_cast<std::uint32_t>(k),
+                          drivers::parse_iio_scan_type("le:s16/16>>0")});
+      ++extras_enabled_;
+    }
     if (with_timestamp_)
-      channels.push_back({"timestamp", 1, drivers::parse_iio_scan_type("le:s64/64>>0")});
+      channels.push_back({"timestamp", static_cast<std::uint32_t>(extra_channels_ + 1),
+                          drivers::parse_iio_scan_type("le:s64/64>>0")});
     layout_.reset();
     if (!channels.empty()) layout_.emplace(channels);
     try {
@@ -160,9 +184,10 @@ void SimIioDevice::run() {
         ++overrun_;
         continue;
       }
-      std::int64_t values[2];
+      std::int64_t values[kMaxExtraChannels + 2];
       std::size_t n = 0;
       if (with_voltage_) values[n++] = raw;
+      for (int k = 0; k < extras_enabled_; ++k) values[n++] = -1 - k;  // a recognisable pattern
       if (with_timestamp_) values[n++] = world_.monotonic_ns(t_k);
       scan.resize(scan_bytes);
       layout_->encode(values, scan.data());

@@ -2,14 +2,22 @@
 // FIFO standing in for /dev/iio:deviceN (DESIGN.md "Angle feedback (ADC)").
 //
 //   <dir>/name                          "benchsim-adc"
-//   <dir>/sampling_frequency            nominal rate, Hz
-//   <dir>/in_voltage0_scale             mV per LSB;  <dir>/in_voltage0_offset  0 (raw units)
+//   <dir>/sampling_frequency            nominal rate, Hz (or in_voltage_sampling_frequency or
+//                                       in_voltage0_sampling_frequency: transports.iio
+//                                       .sampling_frequency_attr)
+//   <dir>/in_voltage0_scale             mV per LSB (or in_voltage_scale: .scale_attr);
+//   <dir>/in_voltage0_offset            0 (raw units)
 //   <dir>/current_timestamp_clock       "monotonic"
-//   <dir>/scan_elements/in_voltage0_{en,type,index}   type le:s16/16>>0 (bits <= 16) or
+//   <dir>/scan_elements/in_voltage0_{en,type,index}   index 0, type .voltage_type, default
+//                                                     le:s16/16>>0 (bits <= 16) or
 //                                                     le:s<bits>/32>>0
-//   <dir>/scan_elements/in_timestamp_{en,type,index}  le:s64/64>>0, ns of CLOCK_MONOTONIC
+//   <dir>/scan_elements/in_voltage<k>_{en,type,index} k = 1...extra_channels, index k,
+//                                                     le:s16/16>>0, enabled at power-on
+//   <dir>/scan_elements/in_timestamp_{en,type,index}  le:s64/64>>0, ns of CLOCK_MONOTONIC,
+//                                                     last index (absent: .timestamp false)
 //   <dir>/buffer/enable, <dir>/buffer/length          written by the client
-//   <fifo>                               binary scans (drivers/iio_scan.h layout)
+//   <fifo>                               binary scans (drivers/iio_scan.h layout) of the
+//                                        channels enabled at the 0 -> 1 edge of buffer/enable
 //
 // The ADC samples from power-on (world t = 0) on its own clock, the reference channel of the
 // scenario (angle through the ADC). While buffer/enable is 1 (re-read every 10 ms; the enabled
@@ -74,9 +82,13 @@ class SimIioDevice {
   RandomSource adc_noise_;
   std::int64_t next_k_ = 0;
 
+  static constexpr int kMaxExtraChannels = 8;  // scenario_devices.cpp allows 0..8
   bool enabled_ = false;
   bool with_voltage_ = true;
   bool with_timestamp_ = true;
+  bool with_timestamp_channel_ = true;  // the device has in_timestamp at all
+  int extra_channels_ = 0;
+  int extras_enabled_ = 0;
   std::optional<drivers::IioScanLayout> layout_;
   std::size_t capacity_scans_ = 4096;
   std::vector<std::uint8_t> pending_;  // buffered scans not yet in the FIFO

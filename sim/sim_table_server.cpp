@@ -148,8 +148,8 @@ void SimTableServer::enter_fault(TableFault fault, double /*t_s*/) {
 }
 
 void SimTableServer::start_sweep(double t_s) {
-  if (state_ == TableState::running || state_ == TableState::fault ||
-      state_ == TableState::estopped)
+  if (state_ == TableState::fault || state_ == TableState::estopped) return;
+  if (state_ == TableState::running && !devices_.faults.table.nonconforming.start_restarts)
     return;
   const double mode = holding(tp::sweep_mode);
   const double unit = holding(tp::amplitude_unit);
@@ -224,6 +224,7 @@ void SimTableServer::check_comm_watchdog(double t_s) {
   if (keepalive_ == nullptr || comm_timeout_s_ <= 0.0) return;
   if (state_ != TableState::running || !motion_ || stopping_motion_) return;
   if (mapping_->tab_registers[kMagicIgnoreKeepaliveRegister] != 0) return;
+  if (devices_.faults.table.nonconforming.ignore_keepalive) return;
   if (t_s - last_keepalive_s_ <= comm_timeout_s_) return;
   // A ramped stop, as the stop command's: losing the master says nothing about the table's
   // health, and the ramp spares the specimen the 50 ms fault fade's acceleration.
@@ -247,6 +248,8 @@ void SimTableServer::act_on_command(std::uint16_t command, double t_s) {
       }
       break;
     case drivers::TableCommand::reset_fault:
+      if (state_ == TableState::estopped && devices_.faults.table.nonconforming.reset_keeps_estop)
+        break;
       if (state_ == TableState::fault || state_ == TableState::estopped) {
         state_ = TableState::idle;
         fault_ = TableFault::none;
@@ -255,8 +258,8 @@ void SimTableServer::act_on_command(std::uint16_t command, double t_s) {
     case drivers::TableCommand::estop:
       enter_fault(TableFault::estop, t_s);
       break;
-    default:
-      enter_fault(TableFault::bad_parameters, t_s);
+    default:  // an undefined command; an e-stopped table stays e-stopped
+      if (state_ != TableState::estopped) enter_fault(TableFault::bad_parameters, t_s);
       break;
   }
 }
@@ -272,7 +275,8 @@ void SimTableServer::refresh_inputs(double t_s) {
     if (tau >= devices_.faults.table.fault_after_start_s) {
       enter_fault(TableFault::servo_fault, t_s);
     } else if (stopping_motion_ && t_s >= at_rest_s_) {
-      state_ = TableState::idle;
+      state_ = devices_.faults.table.nonconforming.stop_ends_done ? TableState::done
+                                                                  : TableState::idle;
       motion_.reset();
       stopping_motion_ = false;
     } else if (!stopping_motion_ && tau > motion_->end_s()) {
@@ -284,14 +288,18 @@ void SimTableServer::refresh_inputs(double t_s) {
     }
   }
   const bool moving = state_ == TableState::running && motion_.has_value();
-  const double freq =
+  double freq =
       moving ? motion_->frequency_hz(std::clamp(t_s - motion_t0_s_, 0.0, motion_->end_s())) : 0.0;
+  if (devices_.faults.table.nonconforming.freq_held_at_rest) {
+    if (moving) last_freq_hz_ = freq;
+    freq = last_freq_hz_;
+  }
   double angle = world_.table_state(t_s).angle_deg;
   if (scenario_.table.feedback_noise_deg > 0.0)
     angle += scenario_.table.feedback_noise_deg * feedback_noise_.normal();
   set_input(tp::state, static_cast<double>(state_));
   set_input(tp::fault_code, static_cast<double>(fault_));
-  if (t_s >= heartbeat_frozen_until_s_)
+  if (t_s >= heartbeat_frozen_until_s_ && !devices_.faults.table.nonconforming.heartbeat_frozen)
     set_input(tp::heartbeat, std::fmod(std::floor(std::max(t_s, 0.0) / 0.1), 65536.0));
   set_input(tp::current_freq_hz, freq);
   set_input(tp::elapsed_s, last_elapsed_s_);
@@ -325,6 +333,7 @@ void SimTableServer::run() {
     clients.erase(std::remove(clients.begin(), clients.end(), fd), clients.end());
     deferred.erase(fd);
   };
+  bool wrote_command = false;  // the request being answered wrote the command register
   auto after_reply = [&](double t_s) {
     note_keepalive(t_s);
     if (mapping_->tab_registers[kMagicInjectRegister] != 0) {
@@ -346,7 +355,13 @@ void SimTableServer::run() {
       }
     }
     const std::uint16_t command = mapping_->tab_registers[command_addr];
-    if (command != 0) {
+    if (devices_.faults.table.nonconforming.command_not_cleared) {
+      // The register keeps the last command: act only on a write that covers it.
+      if (command != 0 && wrote_command) {
+        act_on_command(command, t_s);
+        refresh_inputs(t_s);
+      }
+    } else if (command != 0) {
       mapping_->tab_registers[command_addr] = 0;
       act_on_command(command, t_s);
       refresh_inputs(t_s);
@@ -355,6 +370,18 @@ void SimTableServer::run() {
   // One received request (rc bytes in query) on `ctx` whose descriptor is `fd`.
   auto serve = [&](modbus_t* ctx, int fd, int rc, bool rtu) {
     const std::uint64_t n = ++requests_;
+    {
+      // Function 06 (one register) or 16 (several) whose range covers the command register.
+      const int h = modbus_get_header_length(ctx);
+      wrote_command = false;
+      if (rc > h + 4) {
+        const int function = query[h];
+        const int address = (query[h + 1] << 8) | query[h + 2];
+        const int count = function == 0x10 ? ((query[h + 3] << 8) | query[h + 4]) : 1;
+        wrote_command = (function == 0x06 || function == 0x10) && command_addr >= address &&
+                        command_addr < address + count;
+      }
+    }
     const double t_s = world_.now_s();
     Pending action = pending;
     pending = Pending::none;

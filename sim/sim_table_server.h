@@ -13,7 +13,8 @@
 //    e-stopped is ignored. stop: fades out over the scenario's ramp_s, state stays running
 //    until at rest, then idle. reset_fault: fault/e-stopped -> idle, fault_code 0. e-stop
 //    (command 4 or the GPIO e-stop line): stops within 50 ms, state e-stopped, fault_code 6.
-//    Any other value: fault bad_parameters.
+//    Any other value: fault bad_parameters (an e-stopped table stays e-stopped). The whole
+//    contract, state by state: docs/table-interface.md.
 //  - input registers: state, fault_code, heartbeat (+1 per 100 ms of world time, wraps),
 //    current_freq_hz, elapsed_s (since the start command's motion origin; held after the end),
 //    angle_deg (world angle + the scenario's feedback noise), the table's limits.
@@ -35,6 +36,8 @@
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
 //    107 (not an inject code, a level): nonzero = the table ignores the keep-alive (a
 //      non-conforming table: it accepts keepalive and comm_timeout_ms but never trips).
+//  - faults.table.nonconforming (docs/benchsim.md "A table that breaks the rules"): each
+//    named deviation breaks one rule of docs/table-interface.md, for `sweepbench table-check`.
 //  - Host keep-alive (only when the map has the points `keepalive` and `comm_timeout_ms`;
 //    generic map: holding 3 and 4): comm_timeout_ms is read at each start command: 0 = off,
 //    50..60000 accepted, anything else -> fault bad_parameters, no motion. The start command
@@ -138,6 +141,7 @@ class SimTableServer {
   double last_elapsed_s_ = 0.0;
   std::uint64_t estops_seen_ = 0;
   double heartbeat_frozen_until_s_ = -1.0;
+  double last_freq_hz_ = 0.0;  // faults.table.nonconforming freq_held_at_rest
   // Host keep-alive; keepalive_ is nullptr when the map has no such points.
   const drivers::RegisterPoint* keepalive_ = nullptr;
   const drivers::RegisterPoint* comm_timeout_ = nullptr;

@@ -20,6 +20,10 @@ TableMotion::TableMotion(dsp::SweepLaw sweep, TableMotionSpec spec)
     throw std::invalid_argument("table: ramp_s must be <= half the motion's duration");
   if (!(spec_.servo_bandwidth_hz >= 0.0) || !std::isfinite(spec_.servo_bandwidth_hz))
     throw std::invalid_argument("table: servo_bandwidth_hz must be >= 0");
+  if (!(spec_.amplitude_error_pct > -100.0) || !std::isfinite(spec_.amplitude_error_pct))
+    throw std::invalid_argument("table: amplitude_error_pct must be > -100");
+  for (double h : spec_.harmonics)
+    if (!(h >= 0.0 && h < 1.0)) throw std::invalid_argument("table: a harmonic must be in [0, 1)");
 
   breakpoints_s_ = {0.0,    spec_.ramp_s,           end_s_ - spec_.ramp_s,
                     end_s_, sweep_.sweep_start_s(), sweep_.sweep_end_s()};
@@ -81,7 +85,7 @@ TableMotion::State TableMotion::state(double t_s) const {
   }
 
   // Amplitude factor c(f) and dc/df.
-  const double a = spec_.amplitude;
+  const double a = spec_.amplitude * (1.0 + 0.01 * spec_.amplitude_error_pct);
   const bool in_dps = spec_.amplitude_unit == drivers::AmplitudeUnitCode::dps;
   const double c = in_dps ? a / (kTwoPi * f) : a;
   const double dc = in_dps ? -a / (kTwoPi * f * f) : 0.0;
@@ -92,10 +96,22 @@ TableMotion::State TableMotion::state(double t_s) const {
   const double d_big_e = de * k + e * dk * df;
   const double psi = phi + theta;
   const double dpsi = kTwoPi * f + dtheta * df;
-  const double s = std::sin(psi);
-  const double co = std::cos(psi);
-  if (in_dps) return {-big_e * co, -d_big_e * co + big_e * s * dpsi};
-  return {big_e * s, d_big_e * s + big_e * co * dpsi};
+  State out;
+  for (std::size_t order = 1; order < spec_.harmonics.size(); ++order) {
+    const double h = order == 1 ? 1.0 : spec_.harmonics[order];
+    if (h == 0.0) continue;
+    const double n = static_cast<double>(order);
+    const double s = std::sin(n * psi);
+    const double co = std::cos(n * psi);
+    if (in_dps) {
+      out.angle_deg += -h * big_e * co;
+      out.rate_dps += h * (-d_big_e * co + big_e * s * n * dpsi);
+    } else {
+      out.angle_deg += h * big_e * s;
+      out.rate_dps += h * (d_big_e * s + big_e * co * n * dpsi);
+    }
+  }
+  return out;
 }
 
 AnalyticSignal TableMotion::rate_signal() const {

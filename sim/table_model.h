@@ -15,6 +15,10 @@
 //   amplitude_unit deg:   c(f) = A,             angle = E sin(psi)    rate ~= A 2 pi f cos(psi)
 //   amplitude_unit deg/s: c(f) = A / (2 pi f),  angle = -E cos(psi)   rate ~= A sin(psi)
 //
+// with A = amplitude * (1 + amplitude_error_pct / 100). Harmonic distortion (a fixture fault)
+// adds sum_k h_k E w(k psi) to the angle (w = sin or -cos as above), its rate the exact
+// derivative h_k (E' w(k psi) + E w'(k psi) k psi').
+//
 // rate_dps is the EXACT time derivative of angle_deg (not the "~=" approximations above):
 //   rate = E' w(psi) + E w'(psi) psi',   E' = e' g c + e (g c)'(f) f',   psi' = 2 pi f + theta'(f)
 //   f'
@@ -24,6 +28,7 @@
 // proper); those instants are listed in breakpoints_s() so simulators split their quadrature.
 #pragma once
 
+#include <array>
 #include <complex>
 #include <vector>
 
@@ -40,6 +45,13 @@ struct TableMotionSpec {
   double ramp_s = 1.0;
   // First-order tracking bandwidth of the table's servo, Hz; 0 = perfect tracking.
   double servo_bandwidth_hz = 0.0;
+  // A fixture fault: the servo's gain error, %: the table moves (1 + this / 100) x the commanded
+  // amplitude at every frequency (before the servo lag). 0 = none; > -100.
+  double amplitude_error_pct = 0.0;
+  // A fixture fault: harmonic distortion of the motion. harmonics[k] (k = 2..9) is the angle's
+  // k-th harmonic as a fraction of its fundamental, in phase with it: angle += harmonics[k] *
+  // E w(k psi). 0 = none; each in [0, 1).
+  std::array<double, 10> harmonics{};
 };
 
 class TableMotion {

@@ -52,6 +52,10 @@ set_tests_properties(report_html_renders_in_chromium PROPERTIES
   LABELS e2e RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 300
   ENVIRONMENT SWEEPBENCH_REPORT_DIR=${report_html_dir})
 
+# docs/daemon.md's "Try it" block as written, then the operator commands the docs show.
+add_test(NAME docs_try_it COMMAND ${PROJECT_SOURCE_DIR}/scripts/docs_try_it.sh ${PROJECT_BINARY_DIR})
+set_tests_properties(docs_try_it PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 120)
+
 if(SWEEPBENCH_BENCHMARKS AND NOT SWEEPBENCH_SANITIZE)
   find_package(benchmark REQUIRED)
   file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
@@ -79,6 +83,30 @@ add_library(sweepbench_twins STATIC support/device_twins.cpp)
 target_include_directories(sweepbench_twins PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(sweepbench_twins PUBLIC sweepbench_daemon)
 sweepbench_add_test_dir(run "sweepbench_twins" unit)
+
+# The results index, the outbox and the fleet database (daemon/results/, docs/results.md), the
+# latter against real PostgreSQL servers the tests start themselves (tests/support/pg_server.h;
+# skipped, saying so, where Debian's postgresql is not installed). The CLI's history and stats
+# are run as the built `sweepbench`; results_sender_probe is the daemon's results side as a
+# process to kill -9.
+add_library(sweepbench_pg_server STATIC support/pg_server.cpp)
+target_include_directories(sweepbench_pg_server PUBLIC ${PROJECT_SOURCE_DIR})
+add_executable(results_sender_probe support/results_sender_probe.cpp)
+target_link_libraries(results_sender_probe PRIVATE sweepbench_results)
+set_target_properties(results_sender_probe PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+# Labelled e2e (one at a time): they start servers, benchsim and sweepbenchd.
+sweepbench_add_test_dir(results "sweepbench_twins;sweepbench_results;sweepbench_pg_server;sweepbench_sim" e2e)
+add_dependencies(test_results sweepbench sweepbenchd benchsim results_sender_probe)
+# The trend page of `sweepbench stats --html` looked at in headless Chromium, as report.html is:
+# the page HistoryTest.CliJsonShapesAndTheTrendPage writes (kept in trend-html/).
+set(trend_html_dir ${CMAKE_CURRENT_BINARY_DIR}/trend-html)
+add_test(NAME trend_html_renders_in_chromium
+  COMMAND bash -c "\"$1\" --gtest_brief=1 --gtest_filter='HistoryTest.CliJsonShapesAndTheTrendPage' && \"$2\" \"$3/trend.html\" \"$3/screenshot.png\""
+          bash $<TARGET_FILE:test_results> ${PROJECT_SOURCE_DIR}/scripts/check_report_html.sh
+          ${trend_html_dir})
+set_tests_properties(trend_html_renders_in_chromium PROPERTIES
+  LABELS e2e RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 300
+  ENVIRONMENT SWEEPBENCH_TREND_DIR=${trend_html_dir})
 
 # daemon/'s sizes (the structure issue): no function over 80 lines, no file over 600
 # (scripts/check_daemon_sizes.py, its allowlist for daemon/run/ and daemon/session/).

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <numbers>
 #include <sstream>
 
 namespace sweepbench::daemon {
@@ -79,6 +80,8 @@ struct Coverage {
   double f_max_hz = 0.0;
   double swept_f_min_hz = 0.0;
   double swept_f_max_hz = 0.0;
+  double motion_first_s = 0.0;
+  double motion_last_s = 0.0;
 };
 
 // The Bode points of resp against ref, after checking the sweep covers the options' range (or,
@@ -124,7 +127,9 @@ std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const Gridd
                              (tracker.knots().empty()
                                   ? std::string("no recognisable sweep")
                                   : format_hz(f_lo) + "-" + format_hz(f_hi) + " Hz");
-  Coverage band{options.f_min_hz, options.f_max_hz, f_lo, f_hi};
+  Coverage band{options.f_min_hz, options.f_max_hz, f_lo, f_hi,
+                tracker.knots().empty() ? 0.0 : tracker.knots().front().t_s,
+                tracker.knots().empty() ? 0.0 : tracker.knots().back().t_s};
   if (tracker.knots().empty() ||
       (coverage == BandCoverage::require && !(low_covered && high_covered)))
     throw InputError(ref.summary.path + covers + ", not the requested " +
@@ -159,6 +164,7 @@ std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const Gridd
   if (covered != nullptr) *covered = band;
   return points;
 }
+
 }  // namespace
 
 OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& resp,
@@ -172,7 +178,12 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
   result.covered_f_max_hz = band.f_max_hz;
   result.swept_f_min_hz = band.swept_f_min_hz;
   result.swept_f_max_hz = band.swept_f_max_hz;
+  result.motion_first_s = band.motion_first_s;
+  result.motion_last_s = band.motion_last_s;
   result.summary = dsp::summarise_bode(std::move(points));
+  const auto motion = dsp::motion_at_points(ref.values, ref.grid, result.summary.points, kMotionW0);
+  for (std::size_t i = 0; i < motion.size(); ++i)
+    result.motion.push_back({result.summary.points[i].f_hz, result.summary.points[i].t_s, motion[i]});
   result.reference = ref.summary;
   result.response = resp.summary;
   // The clock models' time sigma is a phase error too (common to neighbouring points, so it is

@@ -15,6 +15,7 @@
 #include "dsp/bode_analyzer.h"
 #include "dsp/bode_metrics.h"
 #include "dsp/clock_model.h"
+#include "dsp/reference_quality.h"
 #include "dsp/scalogram.h"
 
 namespace sweepbench::daemon {
@@ -50,6 +51,16 @@ struct GainAt {
   double phase_sigma_deg = 0.0;
 };
 
+// The table's motion as the reference saw it at one valid Bode point (dsp/reference_quality.h,
+// read with a window of w0 = kMotionW0 at the point's instant, frequency and sweep rate; the
+// rate's change from the neighbouring points' rates).
+struct MotionPoint {
+  double f_hz = 0.0;
+  double t_s = 0.0;
+  dsp::MotionAtPoint motion;
+};
+inline constexpr double kMotionW0 = 6.0;
+
 struct OfflineResult {
   dsp::BodeOptions options;
   dsp::BodeSummary summary;
@@ -69,6 +80,12 @@ struct OfflineResult {
   double covered_f_max_hz = 0.0;
   double swept_f_min_hz = 0.0;
   double swept_f_max_hz = 0.0;
+  // One per summary point (same order): the reference's amplitude and harmonics there.
+  std::vector<MotionPoint> motion;
+  // The instants of the sweep tracker's first and last knot: where the reference's motion
+  // begins and ends (a few periods inside), on the streams' common clock.
+  double motion_first_s = 0.0;
+  double motion_last_s = 0.0;
   bool band_cut() const {
     return covered_f_min_hz > options.f_min_hz || covered_f_max_hz < options.f_max_hz;
   }

@@ -35,6 +35,7 @@ struct ClientCommands {
   CLI::App* list = nullptr;
   CLI::App* report = nullptr;
   std::string run_id;
+  CLI::App* reset = nullptr;
 };
 
 namespace {
@@ -123,9 +124,17 @@ void print_summary(const Json& report) {
       std::printf("not analysed\n");
       continue;
     }
-    std::printf("%s, bandwidth %s Hz, phase there %s deg\n", st.value("verdict", "?").c_str(),
-                num(st["bandwidth_hz"], "%.3f").c_str(),
-                num(st["phase_at_bandwidth_deg"], "%.2f").c_str());
+    if (!st.value("swept", true))
+      std::printf("%s, sweep skipped: the unit failed at rest\n", st.value("verdict", "?").c_str());
+    else
+      std::printf("%s, bandwidth %s Hz, phase there %s deg\n", st.value("verdict", "?").c_str(),
+                  num(st.value("bandwidth_hz", Json()), "%.3f").c_str(),
+                  num(st.value("phase_at_bandwidth_deg", Json()), "%.2f").c_str());
+    // A failed validity check (the measurement is bad: the step is invalid) first.
+    for (const auto& c : st.value("validity", Json::array()))
+      if (!c.value("ok", true))
+        std::printf("    %-4s %-24s %s\n", "INV", c.value("check", "?").c_str(),
+                    c.value("text", "").c_str());
     // One line per limit: outcome, limit, margin +- its guard (guard_sigma x sigma), the text.
     for (const auto& v : st.value("verdicts", Json::array())) {
       std::string margin = "n/a";
@@ -247,6 +256,17 @@ int simple(ClientCommands& c, const Json& request) {
     for (const auto& r : reply["runs"])
       std::printf("%-40s %-12s %s\n", r.value("run_id", "").c_str(), r.value("state", "").c_str(),
                   r["verdict"].is_string() ? r["verdict"].get<std::string>().c_str() : "-");
+  } else if (cmd == "reset") {
+    auto text = [](const Json& t) {
+      return t.value("state", std::string("?")) + " (fault_code " +
+             std::to_string(t.value("fault_code", 0)) + " " + t.value("fault", std::string("?")) +
+             ")";
+    };
+    if (reply.value("reset_sent", false))
+      std::printf("table reset: %s -> %s\n", text(reply["before"]).c_str(),
+                  text(reply["after"]).c_str());
+    else
+      std::printf("table %s: nothing to reset\n", text(reply["before"]).c_str());
   } else if (cmd == "get") {
     if (reply["report"].is_object())
       print_summary(reply["report"]);
@@ -315,6 +335,9 @@ ClientCommands* add_client_commands(CLI::App& app) {
   c->report = app.add_subcommand("report", "print a run's summary");
   c->report->add_option("run_id", c->run_id, "run id (from list)")->required();
   add_common(c->report);
+  c->reset = app.add_subcommand(
+      "reset", "clear the table's fault or e-stop (once its cause is fixed); refused during a run");
+  add_common(c->reset);
   return c;
 }
 
@@ -326,6 +349,7 @@ int run_client_command(ClientCommands* c) {
     if (*c->confirm) return simple(*c, {{"cmd", "confirm"}});
     if (*c->list) return simple(*c, {{"cmd", "list"}});
     if (*c->report) return simple(*c, {{"cmd", "get"}, {"run_id", c->run_id}});
+    if (*c->reset) return simple(*c, {{"cmd", "reset"}});
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sweepbench: %s\n", e.what());
     return kExitError;

@@ -16,7 +16,7 @@ class App;
 
 namespace sweepbench::daemon {
 
-// Adds run, status, abort, confirm, list and report to app (before app.parse()).
+// Adds run, status, abort, confirm, list, report and reset to app (before app.parse()).
 struct ClientCommands;
 ClientCommands* add_client_commands(CLI::App& app);
 // After app.parse(): runs the chosen client command; -1 when none of them was chosen.

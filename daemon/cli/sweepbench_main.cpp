@@ -4,6 +4,8 @@
 //   capture   record a bench's streams to a run directory (no daemon needed)
 //   calibrate the bench's residual delay from a run with a reference IMU (docs/timing.md)
 //   analyze --run DIR  the same analysis on a run directory
+//   history, stats, outbox, db migrate  the results index and the fleet database
+//             (daemon/results/results_commands.h, docs/results.md)
 // Exit status: 0 success, 2 bad input or error (for `run --wait` and `report`: 0 pass, 1 fail,
 // 2 error, 3 invalid, 4 retest; daemon/cli/cli_client.h).
 #include <unistd.h>
@@ -21,9 +23,11 @@
 #include "daemon/analysis/offline_analysis.h"
 #include "daemon/analysis/run_analysis.h"
 #include "daemon/cli/cli_client.h"
+#include "daemon/cli/table_check_command.h"
 #include "daemon/config/bench_config.h"
 #include "daemon/record/disk.h"
 #include "daemon/report/report.h"
+#include "daemon/results/results_commands.h"
 #include "daemon/session/capture.h"
 
 namespace fs = std::filesystem;
@@ -373,6 +377,70 @@ void add_calibrate(CLI::App& app, CalibrateCommand& c) {
                         "rewrite this bench config with the calibrated latency (or strobe offset)");
 }
 
+// The results commands (daemon/results/results_commands.h): the bench's history index, its
+// statistics, the fleet outbox and the fleet database's schema.
+void add_results_source(CLI::App* sub, daemon::results::ResultsSource& s) {
+  sub->add_option("--data-dir", s.data_dir,
+                  "the bench's data directory (default /var/lib/sweepbench)");
+  sub->add_option("--bench", s.bench_file, "a bench config: its data_dir (and results.postgres)");
+}
+
+void add_results_filter(CLI::App* sub, daemon::results::HistoryFilter& f) {
+  sub->add_option("--serial", f.serial_number, "one unit's serial number");
+  sub->add_option("--part", f.part_number, "a part number");
+  sub->add_option("--since", f.since_utc, "runs started on or after DATE (YYYY-MM-DD, UTC)");
+  sub->add_option("--verdict", f.verdict, "pass, fail, invalid, retest or error");
+  sub->add_option("--station", f.station_id, "a station id");
+  sub->add_option("--test", f.test_name, "a test config's name");
+  sub->add_option("--axis", f.axis, "x, y or z: only that axis' steps");
+}
+
+CLI::App* add_history(CLI::App& app, daemon::results::HistoryOptions& o) {
+  auto* sub = app.add_subcommand("history", "the bench's runs from its results index");
+  add_results_source(sub, o.source);
+  add_results_filter(sub, o.filter);
+  sub->add_flag("--json", o.json, "print {\"runs\": [...]}");
+  sub->add_flag("--rebuild", o.rebuild, "recreate the index from the run directories first");
+  sub->add_flag("--requeue", o.requeue,
+                "with --rebuild: queue every run for the fleet database again");
+  return sub;
+}
+
+CLI::App* add_stats(CLI::App& app, daemon::results::StatsOptions& o) {
+  auto* sub = app.add_subcommand("stats", "statistics of a metric: mean, sd, Cpk, yields");
+  add_results_source(sub, o.source);
+  add_results_filter(sub, o.filter);
+  sub->add_option("--metric", o.metric,
+                  "bandwidth_hz (default), phase_at_bandwidth_deg, low_frequency_gain_db");
+  sub->add_flag("--json", o.json, "print {\"count\": N, ...}");
+  sub->add_option("--html", o.html_path, "write a trend page (the metric per run over time)");
+  sub->add_option("--postgres", o.source.postgres,
+                  "the fleet database (libpq CONNINFO) instead of the bench's index");
+  sub->add_flag("--by-station", o.by_station, "the statistics per station too");
+  return sub;
+}
+
+struct OutboxCommand {
+  daemon::results::ResultsSource source;
+  bool json = false;
+};
+
+CLI::App* add_outbox(CLI::App& app, OutboxCommand& o) {
+  auto* sub = app.add_subcommand("outbox", "results waiting for the fleet database, and why");
+  add_results_source(sub, o.source);
+  sub->add_flag("--json", o.json, "print {\"pending\": [...], \"sink\": {...}}");
+  return sub;
+}
+
+CLI::App* add_db(CLI::App& app, daemon::results::ResultsSource& s, CLI::App*& migrate) {
+  auto* sub = app.add_subcommand("db", "the fleet database (PostgreSQL)");
+  sub->require_subcommand(1);
+  migrate = sub->add_subcommand("migrate", "apply the schema migrations the database lacks");
+  migrate->add_option("--postgres", s.postgres, "libpq CONNINFO (else --bench's results.postgres)");
+  migrate->add_option("--bench", s.bench_file, "a bench config with results.postgres");
+  return sub;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -388,6 +456,24 @@ int main(int argc, char** argv) {
   add_calibrate(app, calibrate);
   // The daemon client: run, status, abort, confirm, list, report (daemon/cli/cli_client.h).
   daemon::ClientCommands* client = daemon::add_client_commands(app);
+  daemon::TableCheckArgs table_check;
+  CLI::App* table_check_sub = app.add_subcommand(
+      "table-check", "check a bench's table against docs/table-interface.md (tiny test motion)");
+  table_check_sub->add_option("--bench", table_check.bench_path, "bench config JSON")->required();
+  table_check_sub->add_option("--endpoints", table_check.endpoints_path,
+                              "benchsim endpoints file (overrides from_endpoints)");
+  table_check_sub->add_flag("--skip-estop", table_check.skip_estop,
+                            "do not exercise the e-stop command");
+  table_check_sub->add_flag("--json", table_check.json, "machine-readable output");
+  daemon::results::HistoryOptions history;
+  CLI::App* history_sub = add_history(app, history);
+  daemon::results::StatsOptions stats;
+  CLI::App* stats_sub = add_stats(app, stats);
+  OutboxCommand outbox;
+  CLI::App* outbox_sub = add_outbox(app, outbox);
+  daemon::results::ResultsSource db;
+  CLI::App* db_migrate = nullptr;
+  add_db(app, db, db_migrate);
 
   try {
     app.parse(argc, argv);
@@ -406,6 +492,11 @@ int main(int argc, char** argv) {
     return run_calibrate(calibrate.run_dir, calibrate.known, calibrate.f_min, calibrate.f_max,
                          calibrate.fmin_opt->count() > 0 && calibrate.fmax_opt->count() > 0,
                          calibrate.points, calibrate.json_path, calibrate.update_bench);
+  if (*history_sub) return daemon::results::history_command(history);
+  if (*stats_sub) return daemon::results::stats_command(stats);
+  if (*outbox_sub) return daemon::results::outbox_command(outbox.source, outbox.json);
+  if (*db_migrate) return daemon::results::db_migrate_command(db);
+  if (*table_check_sub) return daemon::table_check_command(table_check);
   if (const int code = daemon::run_client_command(client); code >= 0) return code;
   return kExitError;
 }

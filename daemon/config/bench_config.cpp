@@ -1,5 +1,6 @@
 #include "daemon/config/bench_config.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -19,6 +20,8 @@ using drivers::config_json::index_path;
 using drivers::config_json::Json;
 using drivers::config_json::key_path;
 using drivers::config_json::Reader;
+using drivers::config_json::NumberRange;
+using drivers::config_json::number_field;
 
 // Calibration records a bench may list: a reference chain has a handful of instruments.
 constexpr std::size_t kMaxCalibrationRecords = 64;
@@ -198,7 +201,7 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
 AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
   r.expect_object(j, "adc",
                   {"sysfs_dir", "device", "channel", "gain_deg_per_v", "offset_v",
-                   "scale_mv_per_lsb", "offset_lsb", "buffer_length", "latency_s"});
+                   "scale_mv_per_lsb", "offset_lsb", "buffer_length", "latency_s", "timestamp"});
   AdcConfig c;
   c.iio.sysfs_dir = string_or_endpoint(r, j, "adc", "sysfs_dir", ep, "iio_dir");
   c.iio.device_path = string_or_endpoint(r, j, "adc", "device", ep, "iio_device");
@@ -222,11 +225,23 @@ AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
     c.latency_s = r.number(*v, "adc.latency_s");
     if (c.latency_s < 0 || c.latency_s > 1) r.fail("adc.latency_s", "must be in [0, 1] s");
   }
+  if (const Json* v = Reader::optional(j, "timestamp")) {
+    const std::string& mode = r.string(*v, "adc.timestamp");
+    if (mode == "auto")
+      c.iio.timestamp = drivers::IioTimestampMode::automatic;
+    else if (mode == "required")
+      c.iio.timestamp = drivers::IioTimestampMode::required;
+    else if (mode == "off")
+      c.iio.timestamp = drivers::IioTimestampMode::off;
+    else
+      r.fail("adc.timestamp", "must be \"auto\", \"required\" or \"off\" (got \"" + mode + "\")");
+  }
   return c;
 }
 
 TableConfig parse_table(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
-  r.expect_object(j, "table", {"modbus_tcp", "register_map", "keepalive_timeout_ms"});
+  r.expect_object(j, "table",
+                  {"modbus_tcp", "register_map", "keepalive_timeout_ms", "heartbeat_timeout_ms"});
   TableConfig c;
   static const Json kEmpty = Json::object();
   const Json* m = Reader::optional(j, "modbus_tcp");
@@ -259,6 +274,15 @@ TableConfig parse_table(const Reader& r, const Json& j, const std::string& base,
       r.fail("table.keepalive_timeout_ms",
              "must be 0 (off) or above the table driver's response timeout (" +
                  std::to_string(response_ms) + " ms)");
+  }
+  if (const Json* v = Reader::optional(j, "heartbeat_timeout_ms")) {
+    c.heartbeat_timeout_ms =
+        static_cast<int>(r.unsigned_integer(*v, "table.heartbeat_timeout_ms", 60000));
+    if (c.heartbeat_timeout_ms < kMinHeartbeatTimeout_ms)
+      r.fail("table.heartbeat_timeout_ms",
+             "must be at least " + std::to_string(kMinHeartbeatTimeout_ms) +
+                 " ms (the heartbeat steps every 100 ms; one poll may take the 300 ms response "
+                 "timeout)");
   }
   return c;
 }
@@ -345,12 +369,46 @@ std::vector<CalibrationRecord> expired_calibrations(const BenchConfig& config,
   return out;
 }
 
+namespace {
+
+// "results": {"postgres": {...}} (bench_config.h PostgresSinkConfig).
+ResultsConfig parse_results(const Reader& r, const Json& j, const std::string& base_dir) {
+  r.expect_object(j, "results", {"postgres"});
+  ResultsConfig c;
+  const Json* pg = Reader::optional(j, "postgres");
+  if (!pg) return c;
+  r.expect_object(*pg, "results.postgres",
+                  {"conninfo", "conninfo_file", "retry_initial_s", "retry_max_s"});
+  PostgresSinkConfig p;
+  const Json* info = Reader::optional(*pg, "conninfo");
+  const Json* file = Reader::optional(*pg, "conninfo_file");
+  if (info && file)
+    r.fail("results.postgres", "give conninfo or conninfo_file, not both");
+  if (!info && !file)
+    r.fail("results.postgres", "needs conninfo (a libpq connection string) or conninfo_file");
+  if (info) p.conninfo = r.non_empty_string(*info, "results.postgres.conninfo");
+  if (file)
+    p.conninfo_file =
+        resolve(r.non_empty_string(*file, "results.postgres.conninfo_file"), base_dir);
+  if (const Json* v = Reader::optional(*pg, "retry_initial_s"))
+    p.retry_initial_s = r.number(*v, "results.postgres.retry_initial_s",
+                                 {0.0, 3600.0, true, false, false});
+  if (const Json* v = Reader::optional(*pg, "retry_max_s"))
+    p.retry_max_s = r.number(*v, "results.postgres.retry_max_s",
+                             {p.retry_initial_s, 86400.0, false, false, false});
+  else p.retry_max_s = std::max(p.retry_max_s, p.retry_initial_s);
+  c.postgres = p;
+  return c;
+}
+
+}  // namespace
+
 BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
                                const std::string& context, const std::string& endpoints_file) {
   const Reader r(context);
   r.expect_object(j, "",
                   {"name", "station_id", "fixture_id", "calibrations", "data_dir", "storage",
-                   "from_endpoints", "imu", "adc", "table", "gpio"});
+                   "validity", "from_endpoints", "imu", "adc", "table", "gpio", "results"});
   BenchConfig c;
   c.name = r.string(r.required(j, "", "name"), "name");
   if (const Json* v = Reader::optional(j, "station_id"))
@@ -369,6 +427,21 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
     if (const Json* v = Reader::optional(*st, "reserve_mb"))
       c.storage.reserve_mb = r.unsigned_integer(*v, "storage.reserve_mb", 4096);
   }
+  if (const Json* v = Reader::optional(j, "validity")) {
+    ValidityLimits& l = c.validity;
+    r.read_object(*v, "validity",
+                  {number_field("max_tracking_error_pct", l.max_tracking_error_pct,
+                                NumberRange::positive()),
+                   number_field("table_ramp_s", l.table_ramp_s, {0.0, 600.0}),
+                   number_field("max_thd_pct", l.max_thd_pct, NumberRange::positive()),
+                   number_field("max_low_snr_points_pct", l.max_low_snr_points_pct, {0.0, 100.0}),
+                   {"max_lost_samples",
+                    [&l](const Reader& rl, const Json& x, const std::string& p) {
+                      l.max_lost_samples = rl.unsigned_integer(x, p, std::uint64_t{1} << 40);
+                    }},
+                   number_field("max_clock_residual_us", l.max_clock_residual_us,
+                                NumberRange::positive())});
+  }
   Json endpoints = Json::object();
   std::string ep_file = endpoints_file;
   if (ep_file.empty() && Reader::optional(j, "from_endpoints"))
@@ -382,6 +455,7 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   if (const Json* v = Reader::optional(j, "table"))
     c.table = parse_table(r, *v, base_dir, endpoints);
   if (const Json* v = Reader::optional(j, "gpio")) c.gpio = parse_gpio(r, *v, endpoints);
+  if (const Json* v = Reader::optional(j, "results")) c.results = parse_results(r, *v, base_dir);
   return c;
 }
 
@@ -393,6 +467,19 @@ BenchConfig load_bench_config(const std::string& file, const std::string& endpoi
   c.file = fs::absolute(file).string();
   return c;
 }
+
+namespace {
+
+Json validity_json(const ValidityLimits& v) {
+  return {{"max_tracking_error_pct", v.max_tracking_error_pct},
+          {"table_ramp_s", v.table_ramp_s},
+          {"max_thd_pct", v.max_thd_pct},
+          {"max_low_snr_points_pct", v.max_low_snr_points_pct},
+          {"max_lost_samples", v.max_lost_samples},
+          {"max_clock_residual_us", v.max_clock_residual_us}};
+}
+
+}  // namespace
 
 Json to_json(const BenchConfig& c) {
   Json imu = {
@@ -416,6 +503,7 @@ Json to_json(const BenchConfig& c) {
       {"name", c.name},
       {"data_dir", c.data_dir},
       {"storage", {{"min_free_mb", c.storage.min_free_mb}, {"reserve_mb", c.storage.reserve_mb}}},
+      {"validity", validity_json(c.validity)},
       {"imu", imu}};
   if (!c.station_id.empty()) j["station_id"] = c.station_id;
   if (!c.fixture_id.empty()) j["fixture_id"] = c.fixture_id;
@@ -440,12 +528,16 @@ Json to_json(const BenchConfig& c) {
         {"scale_mv_per_lsb", a.scale_mv_per_lsb ? Json(*a.scale_mv_per_lsb) : Json(nullptr)},
         {"offset_lsb", a.offset_lsb ? Json(*a.offset_lsb) : Json(nullptr)},
         {"buffer_length", a.buffer_length_scans},
-        {"latency_s", c.adc->latency_s}};
+        {"latency_s", c.adc->latency_s},
+        {"timestamp", a.timestamp == drivers::IioTimestampMode::required ? "required"
+                      : a.timestamp == drivers::IioTimestampMode::off    ? "off"
+                                                                         : "auto"}};
   }
   if (c.table) {
     j["table"] = {{"modbus_tcp", {{"host", c.table->host}, {"port", c.table->port}}},
                   {"register_map", c.table->register_map_file},
-                  {"keepalive_timeout_ms", c.table->keepalive_timeout_ms}};
+                  {"keepalive_timeout_ms", c.table->keepalive_timeout_ms},
+                  {"heartbeat_timeout_ms", c.table->heartbeat_timeout_ms}};
   }
   if (c.gpio) {
     const auto& g = *c.gpio;

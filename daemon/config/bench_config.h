@@ -33,13 +33,16 @@
 //       "sysfs_dir": "/sys/bus/iio/devices/iio:device0", "device": "/dev/iio:device0",
 //       "channel": "voltage0", "gain_deg_per_v": 1.0, "offset_v": 0.0,
 //       "scale_mv_per_lsb": null, "offset_lsb": null,   // null/absent: read from sysfs
-//       "buffer_length": 4096, "latency_s": 0.0     // latency: the ADC filter's group delay
-//     },
+//       "buffer_length": 4096, "latency_s": 0.0,    // latency: the ADC filter's group delay
+//       "timestamp": "auto"                        // auto | required | off: the IIO timestamp
+//     },                                           //   channel (auto: used when it exists)
 //     "table": {                                   // optional: the table over Modbus TCP
 //       "modbus_tcp": {"host": "127.0.0.1", "port": 502},
 //       "register_map": "config/tables/generic.json",
-//       "keepalive_timeout_ms": 500                // the table stops itself this long after
-//     },                                           //   the daemon's keep-alive stops; 0 = off
+//       "keepalive_timeout_ms": 500,               // the table stops itself this long after
+//                                                  //   the daemon's keep-alive stops; 0 = off
+//       "heartbeat_timeout_ms": 1000               // the table's heartbeat unchanged this long
+//     },                                           //   = table hung: the run ends as a fault
 //     "gpio": {                                    // optional: e-stop and IMU strobe inputs
 //       "backend": "libgpiod" | "sim",
 //       "chip": "/dev/gpiochip0",                  // libgpiod
@@ -104,7 +107,12 @@ struct TableConfig {
   // drivers::TableDriverConfig::keepalive_timeout_ms (its default): 0 off, else above the
   // driver's response timeout and at most 60000.
   int keepalive_timeout_ms = 500;
+  // drivers::TableDriverConfig::heartbeat_stall_ms: the table's heartbeat unchanged this long
+  // (or unread: link lost) ends a run as a fault (docs/table-interface.md "Heartbeat").
+  // kMinHeartbeatTimeout_ms..60000.
+  int heartbeat_timeout_ms = 1000;
 };
+inline constexpr int kMinHeartbeatTimeout_ms = 500;
 
 struct GpioBenchConfig {
   enum class Backend { libgpiod, sim };
@@ -115,6 +123,24 @@ struct GpioBenchConfig {
   double strobe_offset_s = 0.0;
 };
 
+// A step's validity checks (docs/daemon.md "Validity checks"): a step whose measurement fails
+// one is "invalid", never "fail" (a fixture fault must not reject a good unit).
+struct ValidityLimits {
+  // The reference's amplitude against the commanded one at every valid point, |A/A_cmd - 1|.
+  double max_tracking_error_pct = 20.0;
+  // The table's fade in and out, s: points whose window reaches within this of the motion's
+  // first or last instant are not judged for tracking.
+  double table_ramp_s = 1.0;
+  // The reference's harmonics 2-5 at every valid point, sqrt(sum h_k^2) / h_1.
+  double max_thd_pct = 5.0;
+  // Analysis points inside the limits' band rejected for a low SNR, in % of those points.
+  double max_low_snr_points_pct = 10.0;
+  // Samples missing from either stream's clock grid over the step.
+  std::uint64_t max_lost_samples = 0;
+  // Each stream's timestamp residual around its clock model (robust sigma), us.
+  double max_clock_residual_us = 5000.0;
+};
+
 // The data disk's margins (docs/daemon.md "Disk").
 struct StorageConfig {
   // A run is refused unless its estimated recording plus this much is free on data_dir.
@@ -122,6 +148,24 @@ struct StorageConfig {
   // Held back (a preallocated file in the run directory) for the report files; recording
   // stops as a fault ("no space left on device ...") when less than this is left free.
   std::uint64_t reserve_mb = 4;
+};
+
+// Where the bench's results go beyond its own index (docs/results.md): the fleet database.
+//   "results": {"postgres": {"conninfo_file": "/etc/sweepbench/fleet.conninfo",  // or
+//                            "conninfo": "host=db.factory port=5432 dbname=results user=bench",
+//                            "retry_initial_s": 1, "retry_max_s": 60}}
+// Exactly one of conninfo (a libpq connection string or URI) and conninfo_file (a file holding
+// one, so no password sits in the bench config; read at each connection). A failed delivery is
+// retried after retry_initial_s, doubling up to retry_max_s. Not part of to_json(): where results
+// go is not a fact of the bench as run (its hash, config.json), and a conninfo may hold a password.
+struct PostgresSinkConfig {
+  std::string conninfo;       // "" when conninfo_file is given
+  std::string conninfo_file;  // resolved; "" when conninfo is given
+  double retry_initial_s = 1.0;  // (0, 3600]
+  double retry_max_s = 60.0;     // [retry_initial_s, 86400]
+};
+struct ResultsConfig {
+  std::optional<PostgresSinkConfig> postgres;
 };
 
 // station_id, fixture_id and the texts of a calibration record: at most this many bytes.
@@ -162,6 +206,8 @@ struct BenchConfig {
   std::string file;  // where it was read from ("" when parsed from memory)
   std::string data_dir;
   StorageConfig storage;
+  ValidityLimits validity;
+  ResultsConfig results;  // "results" (daemon/results/): the fleet database, if any
   ImuConfig imu;
   std::optional<AdcConfig> adc;
   std::optional<TableConfig> table;

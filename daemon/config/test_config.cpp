@@ -3,6 +3,7 @@
 #include <cfloat>
 #include <cinttypes>
 #include <cmath>
+#include <numbers>
 #include <cstdio>
 #include <stdexcept>
 
@@ -76,6 +77,11 @@ std::optional<double> mask_bound_at(const SpecMask& mask, double f_hz, bool uppe
 const char* axis_name(int axis) {
   static const char* const names[] = {"x", "y", "z"};
   return axis >= 0 && axis < 3 ? names[axis] : "?";
+}
+
+double SweepPlan::commanded_angle_deg(double f_hz) const {
+  return amplitude_unit == drivers::AmplitudeUnitCode::deg ? amplitude
+                                                            : amplitude / (2.0 * std::numbers::pi * f_hz);
 }
 
 drivers::SweepCommand SweepPlan::command() const {
@@ -166,7 +172,8 @@ std::vector<AxisStep> parse_steps(const Reader& r, const Json& j) {
 void parse_sweep(const Reader& r, const Json& j, SweepPlan& s) {
   const Json& sweep = r.required(j, "", "sweep");
   r.expect_object(sweep, "sweep",
-                  {"law", "f_start_hz", "f_end_hz", "duration_s", "preroll_s", "postroll_s"});
+                  {"law", "f_start_hz", "f_end_hz", "duration_s", "preroll_s", "postroll_s",
+                   "rest_s", "sweep_after_rest_failure"});
   const std::string& law = r.string(r.required(sweep, "sweep", "law"), "sweep.law");
   if (law == "log")
     s.law = drivers::SweepModeCode::logarithmic;
@@ -193,6 +200,12 @@ void parse_sweep(const Reader& r, const Json& j, SweepPlan& s) {
   else
     s.postroll_s = 0.5;
   at_most(r, s.postroll_s, kMaxRollS, "s", "sweep.postroll_s");
+  if (const Json* v = Reader::optional(sweep, "rest_s")) {
+    s.rest_s = non_negative(r, *v, "sweep.rest_s");
+    at_most(r, s.rest_s, kMaxRestS, "s", "sweep.rest_s");
+  }
+  if (const Json* v = Reader::optional(sweep, "sweep_after_rest_failure"))
+    s.sweep_after_rest_failure = r.boolean(*v, "sweep.sweep_after_rest_failure");
   // Up-sweeps only: the analysis and the bandwidth definition read the curve from the low end.
   if (!(s.f_end_hz > s.f_start_hz))
     r.fail("sweep.f_end_hz", "must be above sweep.f_start_hz (" + fmt(s.f_start_hz) + " Hz)");
@@ -373,7 +386,8 @@ AcceptanceLimits parse_limits(const Reader& r, const Json& j, const AnalysisPlan
   r.expect_object(lim, "limits",
                   {"min_bandwidth_hz", "max_bandwidth_hz", "phase_at_bandwidth_deg", "gains",
                    "max_cross_coupling_pct", "magnitude_mask", "phase_mask", "max_peaking_db",
-                   "guard_sigma"});
+                   "guard_sigma", "max_bias_dps", "max_noise_density_dps_per_rthz",
+                   "min_noise_density_dps_per_rthz"});
   AcceptanceLimits l;
   parse_bandwidth_limits(r, lim, a, l);
   if (const Json* v = Reader::optional(lim, "phase_at_bandwidth_deg")) parse_phase_limit(r, *v, l);
@@ -392,9 +406,21 @@ AcceptanceLimits parse_limits(const Reader& r, const Json& j, const AnalysisPlan
     l.max_peaking_db = r.number(*v, "limits.max_peaking_db");
   if (const Json* v = Reader::optional(lim, "guard_sigma"))
     l.guard_sigma = non_negative(r, *v, "limits.guard_sigma");
+  if (const Json* v = Reader::optional(lim, "max_bias_dps"))
+    l.max_bias_dps = non_negative(r, *v, "limits.max_bias_dps");
+  if (const Json* v = Reader::optional(lim, "max_noise_density_dps_per_rthz"))
+    l.max_noise_density_dps_per_rthz = positive(r, *v, "limits.max_noise_density_dps_per_rthz");
+  if (const Json* v = Reader::optional(lim, "min_noise_density_dps_per_rthz"))
+    l.min_noise_density_dps_per_rthz = positive(r, *v, "limits.min_noise_density_dps_per_rthz");
+  if (l.min_noise_density_dps_per_rthz && l.max_noise_density_dps_per_rthz &&
+      *l.min_noise_density_dps_per_rthz > *l.max_noise_density_dps_per_rthz)
+    r.fail("limits.min_noise_density_dps_per_rthz",
+           "must not be above limits.max_noise_density_dps_per_rthz (" +
+               fmt(*l.max_noise_density_dps_per_rthz) + ")");
   if (!l.min_bandwidth_hz && !l.max_bandwidth_hz && !l.phase_at_bandwidth_min_deg &&
       !l.phase_at_bandwidth_max_deg && l.gains.empty() && !l.max_cross_coupling_pct &&
-      l.magnitude_mask.empty() && l.phase_mask.empty() && !l.max_peaking_db)
+      l.magnitude_mask.empty() && l.phase_mask.empty() && !l.max_peaking_db &&
+      !l.has_rest_limits())
     r.fail("limits", "no acceptance limit given: a test without limits cannot pass or fail");
   return l;
 }
@@ -417,6 +443,9 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
   parse_amplitude(r, j, t.sweep);
   t.analysis = parse_analysis(r, j, t.sweep);
   t.limits = parse_limits(r, j, t.analysis);
+  if (t.limits.has_rest_limits() && t.sweep.rest_s == 0.0)
+    r.fail("sweep.rest_s", "is 0, but the limits judge the unit at rest (max_bias_dps, "
+                           "max/min_noise_density_dps_per_rthz)");
   return t;
 }
 

@@ -41,6 +41,9 @@ inline constexpr std::size_t kMaxUnitTextBytes = 64;
 inline constexpr std::size_t kMaxMaskBreakpoints = 1000;
 // limits.guard_sigma when absent.
 inline constexpr double kDefaultGuardSigma = 2.0;
+// sweep.rest_s: the unit at rest before each step's sweep (default, most).
+inline constexpr double kDefaultRestS = 2.0;
+inline constexpr double kMaxRestS = 600.0;
 
 struct AxisStep {
   int axis = 0;  // 0 x, 1 y, 2 z: the IMU axis aligned with the table for this step
@@ -56,6 +59,12 @@ struct SweepPlan {
   double postroll_s = 0.0;
   double amplitude = 0.0;
   drivers::AmplitudeUnitCode amplitude_unit = drivers::AmplitudeUnitCode::dps;
+  // The unit at rest before each step's sweep, s (0 = none): bias and noise density per axis.
+  double rest_s = kDefaultRestS;
+  // A step whose unit fails at rest still sweeps (false: the sweep is skipped, the step fails).
+  bool sweep_after_rest_failure = false;
+  // The angle amplitude (deg) the table is commanded to at f_hz.
+  double commanded_angle_deg(double f_hz) const;
   // Total table time: pre-roll + sweep + post-roll.
   double total_s() const { return preroll_s + duration_s + postroll_s; }
   drivers::SweepCommand command() const;
@@ -105,6 +114,15 @@ struct AcceptanceLimits {
   SpecMask phase_mask;      // deg (the unwrapped phase of the report), likewise
   // max over the valid points of mag_db - low_frequency_gain_db must be at most this.
   std::optional<double> max_peaking_db;
+  // The unit at rest (sweep.rest_s), each axis: |bias| (deg/s) at most max_bias_dps; noise
+  // density (deg/s/sqrt(Hz), over the analysis band) at most max_noise_density_dps_per_rthz and
+  // at least min_noise_density_dps_per_rthz (a dead or stuck axis has none).
+  std::optional<double> max_bias_dps;
+  std::optional<double> max_noise_density_dps_per_rthz;
+  std::optional<double> min_noise_density_dps_per_rthz;
+  bool has_rest_limits() const {
+    return max_bias_dps || max_noise_density_dps_per_rthz || min_noise_density_dps_per_rthz;
+  }
   // Guard band, in sigmas of each limit's measured value (daemon/report/verdict.h): pass when
   // inside by at least guard_sigma x sigma, fail when outside by at least that, else
   // indeterminate.

@@ -20,6 +20,7 @@
 #include "daemon/analysis/offline_analysis.h"
 #include "daemon/config/test_config.h"
 #include "daemon/report/traceability.h"
+#include "daemon/report/validity.h"
 #include "daemon/report/verdict.h"
 
 namespace sweepbench::daemon {
@@ -29,7 +30,15 @@ struct StepReport {
   std::string dir;  // the step's recording
   bool analysed = false;
   OfflineResult result;  // when analysed
-  std::vector<LimitVerdict> verdicts;
+  std::vector<LimitVerdict> verdicts;  // the limits', then the unit at rest's ("rest.*")
+  // The measurement's own checks (validity.h); empty when the step did not sweep.
+  std::vector<ValidityCheck> validity;
+  // The unit at rest before the sweep (empty when sweep.rest_s is 0 or it could not be read).
+  std::vector<AxisRest> rest;
+  std::string rest_problem;  // why the rest could not be read ("" when it was, or none asked)
+  // False when the sweep was skipped: the unit failed at rest (sweep.sweep_after_rest_failure
+  // false). Then analysed is true and only the rest verdicts exist.
+  bool swept = true;
   // The two axes not aligned with the table, against the same reference (report.json "coupling").
   std::vector<CouplingResult> coupling;
   std::string time_source_reference;
@@ -64,9 +73,14 @@ std::string report_json_text(const nlohmann::json& report);
 
 // <run_dir>/report.json for a run that ended without its analysis (interrupted, or an escape
 // the last-resort handler caught): {"run_id", "state", "verdict": "error", "reason",
-// "software_version", "steps": []}. Throws DiskWriteError (daemon/record/disk.h).
+// "software_version", "traceability", "steps": []}, the traceability block as the run recorded
+// it in its (first step's) config.json (null when no step got that far). Throws DiskWriteError
+// (daemon/record/disk.h).
 void write_short_report(const std::string& run_dir, const std::string& run_id,
                         const std::string& state, const std::string& reason);
+// The "traceability" a run's recorders wrote into config.json (the run directory's, or its first
+// step directory's), or null.
+nlohmann::json recorded_traceability(const std::string& run_dir);
 
 // Writes report.json, report.html and bode.csv (of the first analysed step; every step's
 // bode.csv also in its own directory when there are several) into run_dir, atomically.

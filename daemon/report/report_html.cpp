@@ -359,6 +359,49 @@ std::string step_name(const Json& r, std::size_t k, const Json& st) {
   return several ? "step " + std::to_string(k + 1) + ": " + axis : axis;
 }
 
+// The measurement's own checks (validity.h): a row each, "INVALID" where one failed.
+std::string validity_html(const Json& st) {
+  if (!st.contains("validity") || !st["validity"].is_array() || st["validity"].empty()) return "";
+  std::string h = "<h3>Validity of the measurement</h3>\n<table><tr><th>check</th><th>result"
+                  "</th><th>measured</th><th>limit</th><th></th></tr>";
+  for (const auto& c : st["validity"]) {
+    const std::string unit = " " + escape_html(text_at(c, "unit", ""));
+    h += "<tr><td>" + escape_html(text_at(c, "check", "")) + "</td><td>" +
+         (c.value("ok", false) ? "valid" : "INVALID") + "</td><td>" +
+         (c.value("evaluated", false) ? number_text(c.value("measured", Json()), "%.4g") + unit
+                                      : std::string("n/a")) +
+         "</td><td>" + number_text(c.value("limit", Json()), "%.4g") + unit + "</td><td>" +
+         escape_html(text_at(c, "text", "")) + "</td></tr>";
+  }
+  return h + "</table>\n";
+}
+
+// The unit at rest before the sweep: bias and noise density per axis.
+std::string rest_html(const Json& st) {
+  if (!st.contains("rest") || !st["rest"].is_object()) return "";
+  const Json& rest = st["rest"];
+  std::string h = "<h3>The unit at rest</h3>\n";
+  if (rest.contains("problem") && rest["problem"].is_string())
+    h += "<p>" + escape_html(rest["problem"]) + "</p>\n";
+  if (!rest.contains("axes") || !rest["axes"].is_array() || rest["axes"].empty()) return h;
+  h += "<table><tr><th>axis</th><th>bias</th><th>noise density</th><th>band</th><th>samples"
+       "</th><th></th></tr>";
+  for (const auto& a : rest["axes"]) {
+    const Json& band = a.contains("band_hz") ? a["band_hz"] : Json();
+    h += "<tr><td>" + escape_html(text_at(a, "axis", "")) + "</td><td>" +
+         number_text(a.value("bias_dps", Json()), "%+.4g deg/s") + " &plusmn; " +
+         number_text(a.value("bias_sigma_dps", Json()), "%.2g") + "</td><td>" +
+         number_text(a.value("noise_density_dps_per_rthz", Json()), "%.4g deg/s/&radic;Hz") +
+         "</td><td>" +
+         (band.is_array() && band.size() == 2
+              ? number_text(band[0], "%.3g") + "-" + number_text(band[1], "%.4g Hz")
+              : std::string("n/a")) +
+         "</td><td>" + scalar_text(a.value("samples", Json())) + "</td><td>" +
+         (a.value("stuck", false) ? "STUCK: every sample the same" : "") + "</td></tr>";
+  }
+  return h + "</table>\n";
+}
+
 // One step's section: its verdicts, coupling, timing and sample counts.
 std::string step_section(std::string name, const Json& st) {
   name[0] = static_cast<char>(std::toupper(static_cast<unsigned char>(name[0])));
@@ -381,7 +424,11 @@ std::string step_section(std::string name, const Json& st) {
               : "n/a") +
          "</td><td>" + escape_html(v["text"]) + "</td></tr>";
   }
-  h += "</table>\n" + coupling_html(st) + timing_html(st) + "<p>Samples recorded: IMU " +
+  h += "</table>\n" + rest_html(st);
+  if (!st.value("swept", true))
+    return h + "<p>Sweep skipped: the unit failed at rest.</p>\n" +
+           counters_table(st.value("counters", Json()));
+  h += validity_html(st) + coupling_html(st) + timing_html(st) + "<p>Samples recorded: IMU " +
        scalar_text(st.value("imu_samples", Json())) + ", ADC " +
        scalar_text(st.value("adc_samples", Json())) + "</p>\n" +
        counters_table(st.value("counters", Json()));

@@ -31,6 +31,37 @@ Json verdict_json(const LimitVerdict& lv) {
   return v;
 }
 
+Json validity_json(const ValidityCheck& c) {
+  return {{"check", c.check},
+          {"ok", c.ok},
+          {"evaluated", c.evaluated},
+          {"measured", c.evaluated ? Json(c.measured) : Json(nullptr)},
+          {"limit", c.limit},
+          {"unit", c.unit},
+          {"f_hz", c.f_hz ? Json(*c.f_hz) : Json(nullptr)},
+          {"text", c.text}};
+}
+
+// {"axes": [{"axis", "samples", "bias_dps", "bias_sigma_dps", "sd_dps",
+//   "noise_density_dps_per_rthz", "noise_density_sigma_dps_per_rthz", "band_hz", "stuck"}],
+//  "problem"}; null when the step had no rest.
+Json rest_json(const StepReport& st) {
+  if (st.rest.empty() && st.rest_problem.empty()) return nullptr;
+  Json axes = Json::array();
+  for (const auto& a : st.rest)
+    axes.push_back({{"axis", axis_name(a.axis)},
+                    {"samples", a.noise.samples},
+                    {"bias_dps", a.noise.bias},
+                    {"bias_sigma_dps", a.noise.bias_sigma},
+                    {"sd_dps", a.noise.sd},
+                    {"noise_density_dps_per_rthz", a.noise.noise_density},
+                    {"noise_density_sigma_dps_per_rthz", a.noise.noise_density_sigma},
+                    {"band_hz", {a.noise.band_f_lo_hz, a.noise.band_f_hi_hz}},
+                    {"stuck", a.noise.stuck}});
+  return {{"axes", axes},
+          {"problem", st.rest_problem.empty() ? Json(nullptr) : Json(st.rest_problem)}};
+}
+
 Json step_json(const StepReport& st) {
   Json s;
   s["axis"] = axis_name(st.step.axis);
@@ -41,15 +72,28 @@ Json step_json(const StepReport& st) {
   s["adc_samples"] = st.adc_samples;
   s["counters"] = st.counters;
   s["verdict"] = step_verdict(st);  // "error" when not analysed
+  s["rest"] = rest_json(st);
+  s["swept"] = st.swept;
   if (!st.analysed) return s;
-  // The same fields as `sweepbench analyze` (points, bandwidth_hz, ...), then the verdicts.
+  // Why the verdict is not "pass": the failed checks, then the limits that were not passed.
+  Json why = Json::array();
+  for (const auto& c : st.validity)
+    if (!c.ok) why.push_back(c.text);
+  for (const auto& lv : st.verdicts)
+    if (lv.outcome != LimitOutcome::pass) why.push_back(lv.text);
+  s["verdict_reasons"] = why;
+  Json v = Json::array();
+  for (const auto& lv : st.verdicts) v.push_back(verdict_json(lv));
+  s["verdicts"] = v;
+  Json checks = Json::array();
+  for (const auto& c : st.validity) checks.push_back(validity_json(c));
+  s["validity"] = checks;
+  if (!st.swept) return s;
+  // The same fields as `sweepbench analyze` (points, bandwidth_hz, ...).
   s.update(result_to_json(st.result));
   s["time_source"] = {{"reference", st.time_source_reference},
                       {"response", st.time_source_response}};
   s["notes"] = st.notes;
-  Json v = Json::array();
-  for (const auto& lv : st.verdicts) v.push_back(verdict_json(lv));
-  s["verdicts"] = v;
   Json coupling = Json::object();
   for (const auto& c : st.coupling) coupling[c.axis] = coupling_to_json(c);
   s["coupling"] = coupling;
@@ -120,7 +164,15 @@ Json report_json(const RunFacts& facts, const TestConfig& test,
   j["steps"] = arr;
   j["verdict"] = run_verdict(facts.state, steps);
   Json summary = {{"verdict", j["verdict"]}, {"state", facts.state}, {"reason", facts.reason}};
-  if (!arr.empty() && arr[0].value("analysed", false)) {
+  // Why the verdict is not "pass", every step's reasons ("axis x: ..." when several).
+  Json reasons = Json::array();
+  for (const auto& st : arr)
+    for (const auto& why : st.value("verdict_reasons", Json::array()))
+      reasons.push_back(arr.size() > 1 ? "axis " + st["axis"].get<std::string>() + ": " +
+                                             why.get<std::string>()
+                                       : why.get<std::string>());
+  summary["verdict_reasons"] = reasons;
+  if (!arr.empty() && arr[0].value("analysed", false) && arr[0].value("swept", true)) {
     summary["bandwidth_hz"] = arr[0]["bandwidth_hz"];
     summary["phase_at_bandwidth_deg"] = arr[0]["phase_at_bandwidth_deg"];
   }

@@ -381,14 +381,24 @@ std::vector<LimitVerdict> judge_coupling(const AcceptanceLimits& limits,
   return out;
 }
 
+bool is_unit_defect(const LimitVerdict& v) {
+  return v.limit == "polarity" || v.limit.rfind("rest.", 0) == 0;
+}
+
 std::string step_verdict(const StepReport& step) {
   if (!step.analysed) return "error";
-  bool failed = false, invalid = false, retest = false;
+  bool defect = false, failed = false, invalid = false, retest = false;
   for (const auto& lv : step.verdicts) {
+    defect = defect || (lv.outcome == LimitOutcome::fail && is_unit_defect(lv));
     failed = failed || lv.outcome == LimitOutcome::fail;
     invalid = invalid || lv.outcome == LimitOutcome::not_evaluated;
     retest = retest || lv.outcome == LimitOutcome::indeterminate;
   }
+  if (defect) return "fail";
+  // A measurement that failed its own checks says nothing about the unit's limits.
+  if (std::any_of(step.validity.begin(), step.validity.end(),
+                  [](const ValidityCheck& c) { return !c.ok; }))
+    return "invalid";
   return failed ? "fail" : invalid ? "invalid" : retest ? "retest" : "pass";
 }
 

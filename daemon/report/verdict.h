@@ -17,8 +17,11 @@
 // fail when one point fails, else indeterminate when one is, else pass; its worst point is the
 // one with the worst outcome, and among those the least margin.
 //
-// Step verdict: fail > invalid > retest > pass: "fail" when a limit fails, else "invalid" when
-// one was not evaluated, else "retest" when one is indeterminate, else "pass". A run's verdict
+// Step verdict: a unit defect the fixture cannot cause ("polarity" or a "rest.*" limit failing)
+// is "fail"; else a failed validity check (validity.h: the measurement itself is bad) is
+// "invalid" whatever the limits say; else fail > invalid > retest > pass: "fail" when a limit
+// fails, else "invalid" when one was not evaluated, else "retest" when one is indeterminate,
+// else "pass". A run's verdict
 // is its steps' by the same order, "error" when it did not finish or a step was not analysed.
 #pragma once
 
@@ -90,6 +93,9 @@ std::vector<LimitVerdict> judge_coupling(const AcceptanceLimits& limits,
                                          const std::vector<CouplingResult>& coupling);
 
 struct StepReport;  // daemon/report/report.h
+
+// "polarity" and the unit at rest's "rest.*" limits: a failure is the unit's, never the fixture's.
+bool is_unit_defect(const LimitVerdict& v);
 
 // A step's verdict (report.json steps[].verdict): "fail", "invalid", "retest" or "pass" by the
 // order above; "error" when the step was not analysed.

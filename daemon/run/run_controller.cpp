@@ -16,6 +16,7 @@
 #include "daemon/record/disk.h"
 #include "daemon/record/recorder.h"
 #include "daemon/report/report.h"
+#include "daemon/results/results_service.h"
 #include "daemon/run/step_recording.h"
 #include "daemon/session/bench_devices.h"
 #include "drivers/threads.h"
@@ -71,6 +72,7 @@ RunController::RunController(BenchConfig bench, EventSink sink,
   // Built here, not by the caller: the factory keeps a reference to bench_.
   if (!factory_) factory_ = std::make_unique<BenchDeviceFactory>(bench_);
   status_ = {{"state", "idle"}, {"run_id", nullptr}};
+  results_ = std::make_unique<results::ResultsService>(bench_);
 }
 
 RunController::~RunController() {
@@ -290,6 +292,9 @@ void RunController::drive_run(TestConfig test, Traceability trace, std::string r
 
 void RunController::finished(const std::string& run_id, const std::string& run_dir,
                              const RunEnd& end) {
+  // report.json is written: the run into the results index (and the fleet outbox) before
+  // clients hear it finished, so `sweepbench history` after `run --wait` shows it. Never throws.
+  if (results_) results_->run_ended(run_dir, runs_dir());
   {
     std::lock_guard lock(mutex_);
     status_ = {{"state", "idle"},
@@ -351,6 +356,104 @@ void RunController::last_resort(const std::string& run_id, const std::string& ru
     finished(run_id, run_dir, RunEnd{RunState::fault, reason});
   } catch (...) {
   }
+}
+
+// ---- Operator recovery: the table's state before a run, and reset -------------------------
+
+namespace {
+
+nlohmann::json table_state_json(const drivers::TableSnapshot& s) {
+  const auto fault = drivers::table_fault_from_register(s.fault_code);
+  return {{"state", s.state ? drivers::to_string(*s.state) : "unknown"},
+          {"state_code", s.state_raw},
+          {"fault_code", s.fault_code},
+          {"fault", fault ? drivers::to_string(*fault) : "unknown"}};
+}
+
+// "fault servo_fault (fault_code 7)", "e-stopped (fault_code 6 estop)".
+std::string table_state_text(const drivers::TableSnapshot& s) {
+  const auto fault = drivers::table_fault_from_register(s.fault_code);
+  const std::string code = "fault_code " + std::to_string(s.fault_code) + " " +
+                           (fault ? drivers::to_string(*fault) : "unknown");
+  if (!s.state) return "in an unknown state " + std::to_string(s.state_raw) + " (" + code + ")";
+  if (*s.state == drivers::TableState::estopped) return "e-stopped (" + code + ")";
+  return std::string(drivers::to_string(*s.state)) + " (" + code + ")";
+}
+
+bool needs_operator(const drivers::TableSnapshot& s) {
+  if (s.state == drivers::TableState::estopped) return true;
+  return s.state == drivers::TableState::fault &&
+         drivers::table_fault_from_register(s.fault_code) != drivers::TableFault::comm_loss;
+}
+
+}  // namespace
+
+std::string RunController::table_refusal() {
+  if (active()) return "";  // start() refuses naming the active run
+  std::unique_ptr<drivers::TableDevice> table;
+  try {
+    table = factory_->make_table();
+  } catch (const std::exception&) {
+    return "";
+  }
+  if (!table || !table->configure().ok) return "";
+  drivers::TableSnapshot s;
+  if (table->read_status(s) != drivers::IoStatus::ok || !needs_operator(s)) return "";
+  const bool estopped = s.state == drivers::TableState::estopped;
+  return "the table is " + table_state_text(s) + ": no run until it is cleared (" +
+         (estopped ? "release the e-stop, then `sweepbench reset`"
+                   : "fix the cause, then `sweepbench reset`") +
+         ")";
+}
+
+nlohmann::json RunController::reset_table(const std::string& who) {
+  {
+    std::lock_guard lock(mutex_);
+    if (active_)
+      throw std::runtime_error("refused: run " + status_.value("run_id", std::string()) +
+                               " is active (sweepbench abort ends it; its end stops the table)");
+  }
+  const auto table = factory_->make_table();
+  if (!table) throw std::runtime_error("the bench has no table");
+  drivers::throw_if_failed(table->configure());
+  drivers::TableSnapshot before;
+  if (table->read_status(before) != drivers::IoStatus::ok)
+    throw std::runtime_error("cannot read the table's state: " + before.last_error);
+  nlohmann::json reply = {{"before", table_state_json(before)}, {"reset_sent", false}};
+  if (before.state == drivers::TableState::running)
+    throw std::runtime_error("the table is running (no run of this daemon drives it): nothing "
+                             "to reset");
+  if (before.state != drivers::TableState::fault &&
+      before.state != drivers::TableState::estopped) {
+    spdlog::info("reset by {}: the table is {}: nothing to reset", who, table_state_text(before));
+    reply["after"] = reply["before"];
+    return reply;
+  }
+  drivers::throw_if_failed(table->reset_fault());
+  reply["reset_sent"] = true;
+  drivers::TableSnapshot after = before;
+  const auto deadline = Clock::now() + std::chrono::seconds(1);
+  do {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (table->read_status(after) != drivers::IoStatus::ok)
+      throw std::runtime_error("reset_fault sent, but the table's state cannot be read: " +
+                               after.last_error);
+  } while ((after.state == drivers::TableState::fault ||
+            after.state == drivers::TableState::estopped) &&
+           Clock::now() < deadline);
+  reply["after"] = table_state_json(after);
+  if (after.state == drivers::TableState::fault || after.state == drivers::TableState::estopped) {
+    spdlog::warn("reset by {}: the table was {}; reset_fault sent, but it is still {}", who,
+                 table_state_text(before), table_state_text(after));
+    throw std::runtime_error("reset_fault sent, but the table is still " +
+                             table_state_text(after) +
+                             (after.state == drivers::TableState::estopped
+                                  ? " (is the e-stop released?)"
+                                  : " (the fault's cause may persist)"));
+  }
+  spdlog::warn("reset by {}: the table was {}; reset_fault sent, now {}", who,
+               table_state_text(before), table_state_text(after));
+  return reply;
 }
 
 // ---- RunHost -------------------------------------------------------------------------------

@@ -14,6 +14,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -28,6 +29,10 @@
 #include "daemon/session/bench_session.h"
 
 namespace sweepbench::daemon {
+
+namespace results {
+class ResultsService;  // daemon/results/results_service.h
+}
 
 // What a run request says beyond its test: who runs it, and whether it goes ahead with a
 // calibration past due (the reason). From the control socket (daemon/service/control_request.h).
@@ -72,6 +77,18 @@ class RunController final : private RunHost {
   bool abort(const std::string& reason);
   // Releases a run waiting for the operator between steps; false when none is waiting.
   bool confirm();
+  // Operator recovery (docs/daemon.md "Operator recovery"), both on a table link of their own
+  // and only while no run is active:
+  // Why a run must not start now because of the table's state ("" when it may): the table in
+  // fault (other than comm_loss, which arming clears) or e-stopped, named with its fault code
+  // and what clears it. A table that cannot be reached gives "" (arming names the problem).
+  std::string table_refusal();
+  // `sweepbench reset`: sends reset_fault to a table in fault or e-stopped and waits (up to
+  // 1 s) for it to leave that state; logged with `who`. Returns {"before": {...}, "after":
+  // {...}, "reset_sent": bool} (each {"state", "fault_code", "fault"}). Throws
+  // std::runtime_error while a run is active, when the table cannot be reached, when it is
+  // running, or when it is still faulted or e-stopped after the reset (naming the state).
+  nlohmann::json reset_table(const std::string& who);
   bool active() const;
   // {"state", "run_id", "elapsed_s", "total_s", "current_freq_hz", "imu_samples", ...}.
   nlohmann::json status() const;
@@ -132,6 +149,8 @@ class RunController final : private RunHost {
   bool awaiting_confirm_ = false;
   bool confirmed_ = false;
   std::thread thread_;
+  // The results index and the fleet outbox: told in finished() (docs/results.md).
+  std::unique_ptr<results::ResultsService> results_;
 };
 
 }  // namespace sweepbench::daemon

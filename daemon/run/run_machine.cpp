@@ -58,56 +58,6 @@ nlohmann::json sweep_json(const SweepPlan& sw) {
 
 }  // namespace
 
-const char* to_string(Phase phase) {
-  switch (phase) {
-    case Phase::confirm:
-      return "confirm";
-    case Phase::arm:
-      return "arm";
-    case Phase::stream_start:
-      return "stream_start";
-    case Phase::sweep:
-      return "sweep";
-    case Phase::settle:
-      return "settle";
-    case Phase::analyse:
-      return "analyse";
-    case Phase::report:
-      return "report";
-    case Phase::done:
-      return "done";
-    case Phase::aborted:
-      return "aborted";
-    case Phase::fault:
-      return "fault";
-  }
-  return "unknown";
-}
-
-std::optional<RunState> public_state(Phase phase) {
-  switch (phase) {
-    case Phase::confirm:
-    case Phase::arm:
-    case Phase::stream_start:
-      return RunState::arming;
-    case Phase::sweep:
-      return RunState::sweeping;
-    case Phase::settle:
-      return RunState::settling;
-    case Phase::analyse:
-      return RunState::analysing;
-    case Phase::report:
-      return std::nullopt;
-    case Phase::done:
-      return RunState::done;
-    case Phase::aborted:
-      return RunState::aborted;
-    case Phase::fault:
-      return RunState::fault;
-  }
-  return std::nullopt;
-}
-
 RunMachine::RunMachine(RunSetup setup, RunHost& host)
     : setup_(std::move(setup)),
       host_(host),
@@ -153,6 +103,9 @@ void RunMachine::step() {
       case Phase::stream_start:
         next = step_stream_start();
         break;
+      case Phase::rest:
+        next = step_rest();
+        break;
       case Phase::sweep:
         next = step_sweep();
         break;
@@ -173,7 +126,7 @@ void RunMachine::step() {
   } catch (const DiskWriteError& e) {
     // The run directory could not be written (at arming, or between steps).
     end_as(RunState::fault, e.disk_full() ? no_space_reason(setup_.bench.data_dir) : e.what());
-    next = phase_ == Phase::stream_start || phase_ == Phase::sweep ? Phase::settle : Phase::report;
+    next = live_phase() ? Phase::settle : Phase::report;
   } catch (const std::exception& e) {
     // A device, the recorder: in the live phases the table is stopped in settle; before them
     // nothing moved.
@@ -181,7 +134,7 @@ void RunMachine::step() {
       end_as(RunState::aborted, *why);
     else
       end_as(RunState::fault, e.what());
-    next = phase_ == Phase::stream_start || phase_ == Phase::sweep ? Phase::settle : Phase::report;
+    next = live_phase() ? Phase::settle : Phase::report;
   }
   if (next != phase_) go(next);
 }
@@ -303,7 +256,9 @@ void RunMachine::open_recorder() {
           {"run_uuid", setup_.traceability.run_uuid},
           {"step", {{"index", step_index_}, {"axis", axis_name(step.axis)}, {"sign", step.sign}}},
           {"config_hash", hash_},
-          {"software_version", SWEEPBENCH_VERSION}},
+          {"software_version", SWEEPBENCH_VERSION},
+          // For a short report should the run never write its own (report.h).
+          {"traceability", traceability_json(setup_.traceability)}},
       streams);
   for (auto& e : pending_events_) recorder_->event("state", e);
   pending_events_.clear();
@@ -328,6 +283,42 @@ Phase RunMachine::step_stream_start() {
     spdlog::warn("run {}: the streams did not settle to their rates within 3 s", setup_.run_id);
   recorder_->event("streams_live", {{"imu_discarded", session.imu_discarded()},
                                     {"adc_discarded", session.adc_discarded()}});
+  if (setup_.test.sweep.rest_s > 0.0) {
+    recording_->start_rest();
+    recorder_->event("rest_started", {{"rest_s", setup_.test.sweep.rest_s}});
+    return Phase::rest;
+  }
+  return start_sweep();
+}
+
+// ---- rest: the unit still, before its sweep -----------------------------------------------
+
+Phase RunMachine::step_rest() {
+  std::this_thread::sleep_for(kSweepTick);
+  recording_->drain();
+  recording_->watch_disk();
+  if (interrupted()) return Phase::settle;
+  if (std::chrono::duration<double>(Clock::now() - phase_start_).count() <
+      setup_.test.sweep.rest_s)
+    return Phase::rest;
+  nlohmann::json rest = analyse_rest_window(setup_.test, recording_->take_rest(), report_);
+  recorder_->event("rest", rest);
+  nlohmann::json event = rest;
+  event["event"] = "rest";
+  event["step"] = step_index_;
+  host_.emit(std::move(event));
+  const auto& failed = rest["failed"];
+  if (!failed.empty() && !setup_.test.sweep.sweep_after_rest_failure) {
+    spdlog::warn("run {}: step {}: the unit failed at rest ({}): its sweep is skipped",
+                 setup_.run_id, step_index_, failed.front().get<std::string>());
+    report_.swept = false;
+    recorder_->event("sweep_skipped", {{"reason", "the unit failed at rest"}});
+    return Phase::settle;
+  }
+  return start_sweep();
+}
+
+Phase RunMachine::start_sweep() {
   drivers::throw_if_failed(recording_->table().start_sweep(setup_.test.sweep.command()));
   recorder_->event("sweep_started", sweep_json(setup_.test.sweep));
   next_progress_ = Clock::now();
@@ -471,7 +462,7 @@ void RunMachine::close_step() {
 Phase RunMachine::step_analyse() {
   if (analysed_ == reports_.size()) return Phase::report;
   try {
-    analyse_step(setup_.test, reports_[analysed_]);
+    analyse_step(setup_.test, setup_.bench.validity, reports_[analysed_]);
   } catch (const std::exception& e) {
     end_as(RunState::fault, std::string("analysis: ") + e.what());
     return Phase::report;

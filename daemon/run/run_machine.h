@@ -7,8 +7,13 @@
 //                               operator's confirm (step 0: none)
 //   arm           arming        build and configure the step's devices,  stream_start | report
 //                               open its recorder: nothing moves
-//   stream_start  arming        activate (first), then one 50 ms settle  sweep | settle
-//                               window; when settled, start the sweep
+//   stream_start  arming        activate (first), then one 50 ms settle  rest | sweep |
+//                               window; when settled, start the rest     settle
+//                               (sweep.rest_s > 0) or the sweep
+//   rest          arming        sleep 5 ms, drain, check every abort     rest | sweep | settle
+//                               source; after rest_s judge the unit at
+//                               rest, then start the sweep (or skip it:
+//                               the unit failed at rest)
 //   sweep         sweeping      sleep 5 ms, drain, check every abort     sweep | settle
 //                               source, publish progress (5 per s)
 //   settle        settling      stop the table (first), drain 10 ms      settle | confirm (next
@@ -51,6 +56,7 @@ enum class Phase {
   confirm,
   arm,
   stream_start,
+  rest,
   sweep,
   settle,
   analyse,
@@ -70,7 +76,9 @@ struct Transition {
 inline constexpr Transition kTransitions[] = {
     {Phase::confirm, Phase::arm},        {Phase::confirm, Phase::report},
     {Phase::arm, Phase::stream_start},   {Phase::arm, Phase::report},
-    {Phase::stream_start, Phase::sweep}, {Phase::stream_start, Phase::settle},
+    {Phase::stream_start, Phase::rest},  {Phase::stream_start, Phase::sweep},
+    {Phase::stream_start, Phase::settle}, {Phase::rest, Phase::sweep},
+    {Phase::rest, Phase::settle},
     {Phase::sweep, Phase::settle},       {Phase::settle, Phase::confirm},
     {Phase::settle, Phase::analyse},     {Phase::settle, Phase::report},
     {Phase::analyse, Phase::report},     {Phase::report, Phase::done},
@@ -142,6 +150,8 @@ class RunMachine {
   Phase step_confirm();
   Phase step_arm();
   Phase step_stream_start();
+  Phase step_rest();
+  Phase start_sweep();
   Phase step_sweep();
   Phase step_settle();
   Phase step_analyse();
@@ -153,6 +163,10 @@ class RunMachine {
   void end_as(RunState state, std::string reason);
   // The first abort source that fired ("" when none), ending the step as aborted or fault.
   bool interrupted();
+  // stream_start, rest, sweep: an exception there goes through settle (the table may move).
+  bool live_phase() const {
+    return phase_ == Phase::stream_start || phase_ == Phase::rest || phase_ == Phase::sweep;
+  }
   bool sweep_finished_or_failed();
   void open_recorder();
   void close_step();

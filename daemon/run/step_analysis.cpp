@@ -14,7 +14,29 @@ dsp::BodeOptions bode_options(const AnalysisPlan& a) {
   return o;
 }
 
-void analyse_step(const TestConfig& test, StepReport& r) {
+namespace {
+
+// The unit at rest's verdicts, or one not evaluated when its limits could not be judged.
+std::vector<LimitVerdict> rest_verdicts(const TestConfig& test, const StepReport& r) {
+  if (!test.limits.has_rest_limits()) return {};
+  if (r.rest.empty()) {
+    LimitVerdict v;
+    v.limit = "rest";
+    v.guard_sigma = test.limits.guard_sigma;
+    v.text = r.rest_problem.empty() ? "the unit at rest was not recorded" : r.rest_problem;
+    return {v};
+  }
+  return judge_rest(test.limits, r.rest);
+}
+
+}  // namespace
+
+void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& r) {
+  if (!r.swept) {
+    r.analysed = true;
+    r.verdicts = rest_verdicts(test, r);
+    return;
+  }
   RunStreams streams = load_run_streams(r.dir);
   for (double& v : streams.response.values) v *= r.step.sign;
   std::vector<double> at_hz;
@@ -23,6 +45,7 @@ void analyse_step(const TestConfig& test, StepReport& r) {
       analyze_gridded(streams.reference, streams.response, bode_options(test.analysis), at_hz);
   r.analysed = true;
   r.verdicts = judge(test.limits, r.result);
+  r.validity = check_validity(validity, test.sweep, r.result);
   // Cross-axis coupling: unsigned ratios against the same reference over the sensitive axis'
   // valid band (no mounting sign).
   std::vector<std::string> coupling_problems;
@@ -46,10 +69,31 @@ void analyse_step(const TestConfig& test, StepReport& r) {
   }
   const auto coupling_verdicts = judge_coupling(test.limits, r.coupling);
   r.verdicts.insert(r.verdicts.end(), coupling_verdicts.begin(), coupling_verdicts.end());
+  const auto at_rest = rest_verdicts(test, r);
+  r.verdicts.insert(r.verdicts.end(), at_rest.begin(), at_rest.end());
   r.time_source_reference = streams.time_source_reference;
   r.time_source_response = streams.time_source_response;
   r.notes = streams.notes;
   r.notes.insert(r.notes.end(), coupling_problems.begin(), coupling_problems.end());
+}
+
+nlohmann::json analyse_rest_window(const TestConfig& test, const RestCapture& capture,
+                                   StepReport& r) {
+  try {
+    r.rest = analyse_rest(capture, test.analysis.f_min_hz, test.analysis.f_max_hz);
+  } catch (const std::exception& e) {
+    r.rest_problem = std::string("the unit at rest could not be read: ") + e.what();
+  }
+  nlohmann::json axes = nlohmann::json::array();
+  for (const auto& a : r.rest)
+    axes.push_back({{"axis", axis_name(a.axis)},
+                    {"bias_dps", a.noise.bias},
+                    {"noise_density_dps_per_rthz", a.noise.noise_density},
+                    {"stuck", a.noise.stuck}});
+  nlohmann::json failed = nlohmann::json::array();
+  for (const auto& v : judge_rest(test.limits, r.rest))
+    if (v.outcome == LimitOutcome::fail) failed.push_back(v.text);
+  return {{"axes", axes}, {"problem", r.rest_problem}, {"failed", failed}};
 }
 
 }  // namespace sweepbench::daemon

@@ -12,10 +12,19 @@ namespace sweepbench::daemon {
 // The analyser's options of a test's analysis plan (reference: the table's angle).
 dsp::BodeOptions bode_options(const AnalysisPlan& plan);
 
-// Fills `step`'s result, verdicts, coupling, time sources and notes from its recording in
+// Fills `step`'s result, verdicts, validity, coupling, time sources and notes from its recording in
 // step.dir. Throws (InputError, std::runtime_error) when the sensitive axis cannot be analysed;
 // a cross axis that cannot be analysed costs only its own coupling figure (a coupling limit is
 // then not evaluated, so the step is invalid, not failed), noted in step.notes.
-void analyse_step(const TestConfig& test, StepReport& step);
+// The bench's validity limits judge the measurement (daemon/report/validity.h); the unit at
+// rest (step.rest, recorded before the sweep) is judged with the test's limits. A step whose
+// sweep was skipped (step.swept false) gets only its rest verdicts.
+void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& step);
+
+// The rest window just recorded (sweep.rest_s): step.rest (or step.rest_problem) from it, and
+// what the "rest" event says: {"axes": [{axis, bias_dps, noise_density_dps_per_rthz, stuck}],
+// "problem", "failed": [the texts of the rest limits that failed]}.
+nlohmann::json analyse_rest_window(const TestConfig& test, const RestCapture& capture,
+                                   StepReport& step);
 
 }  // namespace sweepbench::daemon

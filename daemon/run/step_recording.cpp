@@ -2,6 +2,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include <cmath>
+
 #include "daemon/record/disk.h"
 
 namespace sweepbench::daemon {
@@ -21,7 +23,8 @@ StepRecording::StepRecording(const BenchConfig& bench, DeviceFactory& factory, d
                              TableIoLog& io_log, std::string run_id)
     : bench_(bench),
       run_id_(std::move(run_id)),
-      session_(bench, factory, {.table = true, .adc = true, .imu_rate_hz = imu_rate_hz}) {
+      session_(bench, factory, {.table = true, .adc = true, .imu_rate_hz = imu_rate_hz}),
+      imu_rate_hz_(imu_rate_hz) {
   if (session_.table() == nullptr) throw std::runtime_error("bench config: no table");
   if (session_.adc() == nullptr) throw std::runtime_error("bench config: no adc");
   session_.table()->set_io_event_callback(
@@ -87,6 +90,7 @@ SampleSink StepRecording::sink() {
   return {[this](const drivers::RateSample* s, std::size_t n) {
             on_disk([&] { recorder_->stream("imu").append(s, n); });
             live_->add(s, n);
+            if (resting_) rest_samples_.insert(rest_samples_.end(), s, s + n);
           },
           [this](const drivers::AngleSample* s, std::size_t n) {
             on_disk([&] { recorder_->stream("adc").append(s, n); });
@@ -121,6 +125,33 @@ nlohmann::json StepRecording::finish() {
     spdlog::warn("run {}: the live curve missed {} samples (its ring was full)", run_id_,
                  live_->dropped());
   return session_.counters();
+}
+
+void StepRecording::start_rest() {
+  rest_samples_.clear();
+  resting_ = true;
+}
+
+RestCapture StepRecording::take_rest() {
+  resting_ = false;
+  RestCapture out;
+  if (rest_samples_.empty()) return out;
+  const std::uint32_t c0 = rest_samples_.front().counter;
+  const std::uint32_t span = rest_samples_.back().counter - c0;
+  for (auto& v : out.values) v.assign(static_cast<std::size_t>(span) + 1, std::nan(""));
+  for (const auto& s : rest_samples_) {
+    const std::uint32_t i = s.counter - c0;
+    if (i > span) continue;  // counters are increasing within a stream
+    for (int a = 0; a < 3; ++a) out.values[a][i] = s.rate_dps[a];
+  }
+  const double t_s =
+      1e-9 * static_cast<double>(rest_samples_.back().t_host_after_ns -
+                                 rest_samples_.front().t_host_after_ns);
+  out.rate_hz = imu_rate_hz_ > 0.0 ? imu_rate_hz_
+                : t_s > 0.0       ? static_cast<double>(span) / t_s
+                                  : 0.0;
+  rest_samples_.clear();
+  return out;
 }
 
 void StepRecording::flush() {

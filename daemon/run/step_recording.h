@@ -18,6 +18,7 @@
 #include "daemon/config/bench_config.h"
 #include "daemon/config/test_config.h"
 #include "daemon/record/recorder.h"
+#include "daemon/report/validity.h"
 #include "daemon/run/live_bode.h"
 #include "daemon/run/table_io_log.h"
 #include "daemon/session/bench_session.h"
@@ -56,6 +57,10 @@ class StepRecording {
   nlohmann::json finish();
   // Flushes the recorder (a disk error latches disk_problem()).
   void flush();
+  // The unit at rest: from start_rest() on, drain() also keeps the IMU's samples (all three
+  // axes) until take_rest() hands them over on their counter grid (daemon/report/validity.h).
+  void start_rest();
+  RestCapture take_rest();
 
  private:
   void raise_fault(const std::string& why);
@@ -72,6 +77,9 @@ class StepRecording {
   std::string fault_;
   std::string disk_problem_;
   bool finished_ = false;
+  double imu_rate_hz_ = 0.0;  // nominal, 0 when unknown
+  bool resting_ = false;
+  std::vector<drivers::RateSample> rest_samples_;
 };
 
 // A table in fault comm_loss stopped itself because its host went silent (a daemon that died,

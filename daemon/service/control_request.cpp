@@ -54,7 +54,7 @@ ParsedControlRequest refuse(std::string_view message) {
   return {std::nullopt, error_reply(message)};
 }
 
-const char* const kCommandList = "run, status, abort, confirm, list, get, subscribe";
+const char* const kCommandList = "run, status, abort, confirm, list, get, subscribe, reset";
 const char* const kRunKeys[] = {"cmd", "test", "source", "subscribe", "override", "operator"};
 
 // Why text cannot be a bounded human text ("" when it can): empty, blank, longer than
@@ -204,6 +204,8 @@ ParsedControlRequest parse_control_request(std::string_view line) {
     r.command = ControlCommand::list;
   } else if (cmd == "subscribe") {
     r.command = ControlCommand::subscribe;
+  } else if (cmd == "reset") {
+    r.command = ControlCommand::reset;
   } else if (cmd == "get") {
     r.command = ControlCommand::get;
     const auto id = req.find("run_id");

@@ -59,7 +59,7 @@ inline constexpr std::size_t kMaxOperatorBytes = 64;
 // past due): at most this many bytes.
 inline constexpr std::size_t kMaxOverrideReasonBytes = 512;
 
-enum class ControlCommand { run, status, abort, confirm, list, get, subscribe };
+enum class ControlCommand { run, status, abort, confirm, list, get, subscribe, reset };
 
 struct ControlRequest {
   ControlCommand command = ControlCommand::status;

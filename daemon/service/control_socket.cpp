@@ -53,6 +53,8 @@ const char* command_name(ControlCommand command) {
       return "get";
     case ControlCommand::subscribe:
       return "subscribe";
+    case ControlCommand::reset:
+      return "reset";
   }
   return "?";
 }
@@ -216,6 +218,9 @@ Json ControlSocket::execute(const ControlRequest& req, bool* subscribe,
         }
         info.operator_identity.stated = req.operator_name;
         info.expired_calibration_override = req.expired_calibration_override;
+        // Up front, before the run exists: a table waiting for the operator (fault, e-stop).
+        if (const std::string why = controller_.table_refusal(); !why.empty())
+          return error_reply("run: " + why);
         const std::string id = controller_.start(req.test, req.source, info);
         if (req.subscribe) *subscribe = true;
         return {{"ok", true},
@@ -235,6 +240,16 @@ Json ControlSocket::execute(const ControlRequest& req, bool* subscribe,
       case ControlCommand::subscribe:
         *subscribe = true;
         return {{"ok", true}, {"subscribed", true}};
+      case ControlCommand::reset: {
+        std::string who = "a client";
+        if (peer_uid) {
+          const auto name = user_name(static_cast<std::uint32_t>(*peer_uid));
+          who = "uid " + std::to_string(*peer_uid) + (name ? " (" + *name + ")" : "");
+        }
+        Json reply = controller_.reset_table(who);
+        reply["ok"] = true;
+        return reply;
+      }
     }
   } catch (const std::exception& e) {
     return error_reply(std::string(command_name(req.command)) + ": " + e.what());

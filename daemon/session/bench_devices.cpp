@@ -26,6 +26,7 @@ drivers::TableDriverConfig table_driver_config(const TableConfig& t) {
   tc.port = t.port;
   tc.register_map_file = t.register_map_file;
   tc.keepalive_timeout_ms = t.keepalive_timeout_ms;
+  tc.heartbeat_stall_ms = t.heartbeat_timeout_ms;
   return tc;
 }
 

@@ -391,6 +391,70 @@ TEST(Verdict, StepAndRunVerdictsOrderFailInvalidRetestPass) {
   EXPECT_EQ(run_verdict("done", {pass, not_analysed}), "error");
 }
 
+TEST(Verdict, AFailedValidityCheckIsInvalidUnlessTheUnitItselfFails) {
+  using O = LimitOutcome;
+  ValidityCheck bad;
+  bad.check = "thd_pct";
+  bad.ok = false;
+  StepReport st = step_with({O::pass, O::fail});  // a limit failed on a bad measurement
+  st.validity.push_back(bad);
+  EXPECT_EQ(step_verdict(st), "invalid");
+  // Polarity and the unit at rest are the unit's own: fail whatever the fixture did.
+  for (const char* defect : {"polarity", "rest.max_bias_dps.y"}) {
+    StepReport d = st;
+    d.verdicts[1].limit = defect;
+    EXPECT_TRUE(is_unit_defect(d.verdicts[1]));
+    EXPECT_EQ(step_verdict(d), "fail") << defect;
+  }
+  st.validity[0].ok = true;
+  EXPECT_EQ(step_verdict(st), "fail");
+  st.verdicts[1].set_outcome(O::pass);
+  EXPECT_EQ(step_verdict(st), "pass");
+}
+
+TEST(Verdict, RestLimitsJudgeEveryAxisAndAStuckAxisFailsTheMinimum) {
+  AcceptanceLimits l;
+  l.max_bias_dps = 0.5;
+  l.max_noise_density_dps_per_rthz = 0.01;
+  l.min_noise_density_dps_per_rthz = 1e-4;
+  std::vector<AxisRest> rest(3);
+  for (int a = 0; a < 3; ++a) {
+    rest[a].axis = a;
+    rest[a].noise.samples = 800;
+    rest[a].noise.bias = 0.1;
+    rest[a].noise.bias_sigma = 0.001;
+    rest[a].noise.noise_density = 0.002;
+    rest[a].noise.noise_density_sigma = 0.0001;
+  }
+  rest[1].noise.bias = -0.6;  // y: too much bias
+  rest[2].noise.noise_density = 0.0;  // z: stuck
+  rest[2].noise.stuck = true;
+  // A stuck axis fails whatever the guard (here one no measurement could clear).
+  l.guard_sigma = 1e9;
+  rest[2].noise.noise_density_sigma = 1.0;
+  const auto v = judge_rest(l, rest);
+  ASSERT_EQ(v.size(), 9u);
+  auto outcome = [&](const std::string& name) {
+    for (const auto& x : v)
+      if (x.limit == name) return x.outcome;
+    ADD_FAILURE() << name;
+    return LimitOutcome::not_evaluated;
+  };
+  EXPECT_EQ(outcome("rest.max_bias_dps.x"), LimitOutcome::indeterminate);  // huge guard
+  EXPECT_EQ(outcome("rest.min_noise_density_dps_per_rthz.z"), LimitOutcome::fail);
+  l.guard_sigma = 2.0;
+  rest[2].noise.noise_density_sigma = 0.0;
+  const auto w = judge_rest(l, rest);
+  for (const auto& x : w) {
+    const bool bad = x.limit == "rest.max_bias_dps.y" ||
+                     x.limit == "rest.min_noise_density_dps_per_rthz.z";
+    EXPECT_EQ(x.outcome, bad ? LimitOutcome::fail : LimitOutcome::pass) << x.limit << ": " << x.text;
+    if (x.limit == "rest.min_noise_density_dps_per_rthz.z") {
+      EXPECT_NE(x.text.find("stuck"), std::string::npos) << x.text;
+    }
+  }
+}
+
 TEST(Verdict, ReportJsonCarriesOutcomesNumbersAndWorstPoint) {
   const TestConfig t = parse_test_config(nlohmann::json::parse(R"({
     "name": "t", "unit": {"serial_number": "S", "part_number": "P"},

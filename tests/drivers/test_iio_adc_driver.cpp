@@ -104,6 +104,7 @@ TEST(IioAdcDriver, NonMonotonicTimestampClockAndMissingFilesAreClearErrors) {
   std::filesystem::create_directories(root / "scan_elements");
   std::filesystem::create_directories(root / "buffer");
   std::ofstream(root / "current_timestamp_clock") << "realtime\n";
+  std::ofstream(root / "scan_elements" / "in_timestamp_en") << "0\n";  // a timestamp channel
   IioAdcOptions o;
   o.sysfs_dir = root.string();
   o.device_path = (dir.path() / "dev").string();

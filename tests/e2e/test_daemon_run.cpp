@@ -229,6 +229,13 @@ TEST_F(DaemonTest, KillNineMidSweepKeepsIntactDataAndRestartReportsInterrupted) 
     }
   EXPECT_TRUE(found);
   EXPECT_NE(slurp(run / "events.jsonl").find("interrupted"), std::string::npos);
+  // The short report still says who, where and with what (the run's config.json kept it).
+  const Json short_report = Json::parse(std::ifstream(run / "report.json"));
+  const Json& trace = short_report["traceability"];
+  ASSERT_TRUE(trace.is_object()) << short_report.dump();
+  EXPECT_EQ(trace["run_uuid"].get<std::string>().size(), 36u);
+  EXPECT_TRUE(trace.contains("operator")) << trace.dump();
+  EXPECT_TRUE(trace.contains("config_hashes")) << trace.dump();
   EXPECT_EQ(cli("report " + run_id).code, 2);
   // And it serves the next run.
   const Cmd next = cli("run " + write_test(shipped_test()) + " --wait");
@@ -544,7 +551,12 @@ class DaemonTimingTest : public DaemonTest, public ::testing::WithParamInterface
     sc["reference"]["clock"] = {{"offset_s", 0.0}, {"drift_ppm", 50.0}};
     return sc;
   }
-  void adjust_bench(Json& b) const override { b["imu"]["latency_s"] = GetParam().latency_hint_s; }
+  void adjust_bench(Json& b) const override {
+    b["imu"]["latency_s"] = GetParam().latency_hint_s;
+    // physics-short's ADC reads 0.2 deg per volt: the bench must say so, or the reference reads
+    // 5x the table's motion (the tracking-error check calls such a step invalid).
+    b["adc"]["gain_deg_per_v"] = 0.2;
+  }
 
   Json sweep_test() const {
     Json t = shipped_test();
@@ -603,7 +615,8 @@ TEST_P(DaemonTimingTest, StrobeKeepsBandwidthAndPhaseExactThroughDriftLatencyAnd
   EXPECT_NEAR(resp["drift_ppm"].get<double>(), GetParam().imu_drift_ppm, 0.5);
   ASSERT_TRUE(ref["drift_ppm"].is_number()) << ref.dump();
   EXPECT_NEAR(ref["drift_ppm"].get<double>(), 50.0, 0.5);
-  ASSERT_TRUE(step["timing_phase_sigma_at_bandwidth_deg"].is_number());
+  ASSERT_TRUE(step["timing_phase_sigma_at_bandwidth_deg"].is_number())
+      << step["streams"].dump() << " " << step["timing_phase_sigma_at_bandwidth_deg"].dump();
   EXPECT_LT(step["timing_phase_sigma_at_bandwidth_deg"].get<double>(), 0.01);
   std::printf("  fitted drift: IMU %+.3f ppm, ADC %+.3f ppm; timing phase sigma at the "
               "bandwidth %.2g deg\n",

@@ -1,0 +1,43 @@
+// What the daemon does with a finished run beyond its run directory: the bench's results index
+// (<data_dir>/results.sqlite) and, with results.postgres in the bench config, the outbox to the
+// fleet database and its sender thread. RunController (daemon/run/run_controller.h) owns one
+// and calls run_ended() once the run's report.json is written.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "daemon/config/bench_config.h"
+
+namespace sweepbench::daemon::results {
+
+class HistoryIndex;
+class OutboxSender;
+
+class ResultsService {
+ public:
+  // Starts the sender when the bench has results.postgres (it opens the index itself and
+  // delivers what a previous daemon left in the outbox). No other I/O here.
+  explicit ResultsService(const BenchConfig& bench);
+  ~ResultsService();
+  ResultsService(const ResultsService&) = delete;
+  ResultsService& operator=(const ResultsService&) = delete;
+
+  // The run's rows (from <run_dir>/report.json) and, with a fleet database, its outbox entry,
+  // in one SQLite transaction; first any run directory under runs_dir the index does not hold
+  // yet (a daemon that died before indexing, runs marked interrupted at start-up). Takes
+  // milliseconds and never waits for the fleet database. Never throws: a failure is logged and
+  // `sweepbench history --rebuild` recovers it from the run directories.
+  void run_ended(const std::string& run_dir, const std::string& runs_dir);
+
+  bool has_sink() const { return sender_ != nullptr; }
+
+ private:
+  std::string index_file_;
+  std::mutex mutex_;  // run_ended is called from the run thread; one at a time
+  std::unique_ptr<HistoryIndex> index_;
+  std::unique_ptr<OutboxSender> sender_;
+};
+
+}  // namespace sweepbench::daemon::results

@@ -1,0 +1,120 @@
+// sweepbenchd's results end to end: benchsim, the daemon as a process with results.postgres in
+// its bench config, a real PostgreSQL server (tests/support/pg_server.h), the CLI. A run's
+// history row is there when `run --wait` returns; with the server down the run does not wait,
+// its result waits in the outbox (shown with the error); the daemon killed with -9 and started
+// again after the server is back delivers it, once.
+#include <gtest/gtest.h>
+
+#include <functional>
+
+#include "daemon/results/pg_sink.h"
+#include "tests/support/daemon_fixture.h"
+#include "tests/support/pg_server.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+namespace r = sweepbench::daemon::results;
+using namespace sweepbench::testing::daemon_e2e;
+using sweepbench::testing::PgTestServer;
+using namespace std::chrono_literals;
+
+bool eventually(const std::function<bool()>& done, std::chrono::seconds limit = 60s) {
+  const auto end = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < end) {
+    if (done()) return true;
+    std::this_thread::sleep_for(100ms);
+  }
+  return done();
+}
+
+class DaemonResultsTest : public DaemonTest {
+ protected:
+  void SetUp() override {
+    if (const std::string why = PgTestServer::unavailable(); !why.empty())
+      GTEST_SKIP() << "skipped: " << why;
+    server_ = std::make_unique<PgTestServer>();
+    r::PgConnection db(server_->conninfo());
+    r::migrate(db);
+    DaemonTest::SetUp();
+  }
+  void TearDown() override {
+    if (!server_) return;
+    DaemonTest::TearDown();
+    server_.reset();
+  }
+  void adjust_bench(Json& bench) const override {
+    const fs::path info = dir_.path() / "fleet.conninfo";
+    std::ofstream(info) << server_->conninfo() << "\n";
+    bench["station_id"] = "ST-E2E";
+    bench["results"] = {
+        {"postgres",
+         {{"conninfo_file", info.string()}, {"retry_initial_s", 0.2}, {"retry_max_s", 0.5}}}};
+  }
+  std::string data_arg() const { return "--data-dir " + (dir_.path() / "data").string(); }
+  // The results commands read the data directory, not the socket (the fixture's cli() adds one).
+  Cmd results_cli(const std::string& args) {
+    const auto out = dir_.path() / "results.out", err = dir_.path() / "results.err";
+    const std::string cmd = "timeout 60 " + kBin + "sweepbench " + args + " " + data_arg() + " > " +
+                            out.string() + " 2> " + err.string();
+    const int rc = std::system(cmd.c_str());
+    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out), slurp(err)};
+  }
+  Json outbox_json() {
+    const Cmd c = results_cli("outbox --json");
+    return c.code == 0 ? Json::parse(c.out) : Json();
+  }
+  int fleet_rows() {
+    r::PgConnection db(server_->conninfo());
+    return std::stoi(*db.exec("SELECT count(*) FROM sweepbench.runs", {}, "count").rows[0][0]);
+  }
+
+  std::unique_ptr<PgTestServer> server_;
+};
+
+TEST_F(DaemonResultsTest, KilledWithARunInItsOutboxTheRunArrivesOnceAfterARestart) {
+  server_->stop();
+  const Cmd run = cli("run " + write_test(shipped_test()) + " --wait");
+  ASSERT_NE(run.code, 2) << run.out << run.err << slurp(dir_.path() / "daemon.log");
+  // The history row is there when run --wait returns.
+  const Cmd history = results_cli("history --json");
+  ASSERT_EQ(history.code, 0) << history.err;
+  const Json h = Json::parse(history.out);
+  ASSERT_EQ(h["runs"].size(), 1u);
+  const Json report = Json::parse(
+      std::ifstream(fs::path(h["runs"][0]["run_dir"].get<std::string>()) / "report.json"));
+  EXPECT_EQ(h["runs"][0]["run_uuid"], report["traceability"]["run_uuid"]);
+  EXPECT_EQ(h["runs"][0]["station_id"], "ST-E2E");
+  EXPECT_EQ(h["runs"][0]["verdict"], report["verdict"]);
+  // The server is down: the result waits, with the reason.
+  ASSERT_TRUE(eventually([&] {
+    const Json o = outbox_json();
+    return o.is_object() && o["pending"].size() == 1 && o["pending"][0]["attempts"] >= 1;
+  }));
+  EXPECT_NE(outbox_json()["pending"][0]["last_error"].get<std::string>().find("cannot connect"),
+            std::string::npos);
+
+  stop_daemon(SIGKILL);
+  server_->start();
+  start_daemon();
+  ASSERT_TRUE(eventually([&] {
+    const Json o = outbox_json();
+    return o.is_object() && o["pending"].empty();
+  })) << outbox_json().dump()
+      << slurp(dir_.path() / "daemon.log");
+  EXPECT_EQ(fleet_rows(), 1);
+
+  // The next run goes straight through.
+  const Cmd second = cli("run " + write_test(shipped_test()) + " --wait");
+  ASSERT_NE(second.code, 2) << second.out << second.err;
+  ASSERT_TRUE(eventually([&] { return fleet_rows() == 2; }));
+  EXPECT_TRUE(outbox_json()["pending"].empty());
+  r::PgConnection db(server_->conninfo());
+  EXPECT_EQ(*db.exec("SELECT count(DISTINCT run_uuid) FROM sweepbench.runs WHERE station_id = "
+                     "'ST-E2E'",
+                     {}, "count")
+                 .rows[0][0],
+            "2");
+}
+
+}  // namespace
