@@ -41,7 +41,7 @@ sweepbench_room(sweepbench_session session sweepbench_record sweepbench_config s
 # docs/results.md.
 find_package(SQLite3 REQUIRED)
 pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
-sweepbench_room(sweepbench_results results sweepbench_record sweepbench_config SQLite::SQLite3
+sweepbench_room(sweepbench_results results sweepbench_report sweepbench_record sweepbench_config SQLite::SQLite3
                 PkgConfig::LIBPQ nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 # run/: the daemon's run state machine, its live Bode worker.
 sweepbench_room(sweepbench_run run sweepbench_session sweepbench_analysis sweepbench_report

@@ -15,10 +15,14 @@ echo "== tests (build/)"
 
 [[ ${SKIP_SANITIZERS:-0} == 1 ]] && exit 0
 
-echo "== AddressSanitizer + UBSan: parsers, codecs, dsp (build-asan/)"
-TARGETS="test_dsp test_daemon test_drivers benchsim" BUILD_DIR=$root/build-asan \
+# The drivers' codecs (frames, CAN, register maps, IIO scans, stream CSV) run under ASan + UBSan
+# in the fuzzing stage below, and the drivers themselves under TSan: test_drivers is not built a
+# third time here (its build and its live tests were about a third of this stage on the
+# 2-core machine).
+echo "== AddressSanitizer + UBSan: config and request parsers, reports, dsp (build-asan/)"
+TARGETS="test_dsp test_daemon benchsim" BUILD_DIR=$root/build-asan \
   "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=address,undefined -DSWEEPBENCH_BENCHMARKS=OFF
-for t in test_dsp test_daemon test_drivers; do
+for t in test_dsp test_daemon; do
   "$root/build-asan/tests/$t" --gtest_brief=1
 done
 

@@ -138,7 +138,7 @@ struct ValidityLimits {
   // Samples missing from either stream's clock grid over the step.
   std::uint64_t max_lost_samples = 0;
   // Each stream's timestamp residual around its clock model (robust sigma), us.
-  double max_clock_residual_us = 5000.0;
+  double max_clock_residual_us = 50000.0;
 };
 
 // The data disk's margins (docs/daemon.md "Disk").

@@ -140,8 +140,9 @@ void set_min_margin(StepRecord& s) {
     if (l.margin && (!s.min_margin || *l.margin < *s.min_margin)) s.min_margin = l.margin;
 }
 
-StepRecord step_from_report(const Fields& f, const Json& v, const std::string& path, int index) {
-  f.object(v, path);
+// The fields a step has in report.json and in a record alike: axis, sign, verdict, the
+// summary numbers and the judged limits ("verdicts").
+StepRecord step_fields(const Fields& f, const Json& v, const std::string& path, int index) {
   StepRecord s;
   s.index = index;
   s.axis = f.text(v, "axis", path);
@@ -154,6 +155,12 @@ StepRecord step_from_report(const Fields& f, const Json& v, const std::string& p
   const Json& verdicts = f.array(v, "verdicts", path);
   for (std::size_t i = 0; i < verdicts.size(); ++i)
     s.limits.push_back(limit_from(f, verdicts[i], path + ".verdicts[" + std::to_string(i) + "]"));
+  return s;
+}
+
+StepRecord step_from_report(const Fields& f, const Json& v, const std::string& path, int index) {
+  f.object(v, path);
+  StepRecord s = step_fields(f, v, path, index);
   s.points = points_from_report(f, v, path);
   set_min_margin(s);
   return s;
@@ -388,18 +395,9 @@ RunRecord run_record_from_json(const Json& j, const std::string& source) {
   for (std::size_t i = 0; i < steps.size(); ++i) {
     const std::string path = "steps[" + std::to_string(i) + "]";
     const Json& v = f.object(steps[i], path);
-    StepRecord s;
-    s.index = static_cast<int>(f.integer(v, "index", path, static_cast<std::int64_t>(i) + 1));
-    s.axis = f.text(v, "axis", path);
-    s.sign = static_cast<int>(f.integer(v, "sign", path, 1));
-    s.verdict = f.text(v, "verdict", path);
-    s.analysed = f.boolean(v, "analysed", path);
-    s.bandwidth_hz = f.number(v, "bandwidth_hz", path);
-    s.phase_at_bandwidth_deg = f.number(v, "phase_at_bandwidth_deg", path);
-    s.low_frequency_gain_db = f.number(v, "low_frequency_gain_db", path);
-    const Json& verdicts = f.array(v, "verdicts", path);
-    for (std::size_t k = 0; k < verdicts.size(); ++k)
-      s.limits.push_back(limit_from(f, verdicts[k], path + ".verdicts[" + std::to_string(k) + "]"));
+    StepRecord s = step_fields(
+        f, v, path,
+        static_cast<int>(f.integer(v, "index", path, static_cast<std::int64_t>(i) + 1)));
     if (const Json* b = Fields::get(v, "bode")) {
       const std::string bp = path + ".bode";
       f.object(*b, bp);

@@ -4,34 +4,14 @@
 #include <cmath>
 #include <cstdio>
 
+#include "daemon/report/report_text.h"
 #include "daemon/results/run_record.h"
 
 namespace sweepbench::daemon::results {
 
 namespace {
 
-std::string escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&':
-        out += "&amp;";
-        break;
-      case '<':
-        out += "&lt;";
-        break;
-      case '>':
-        out += "&gt;";
-        break;
-      case '"':
-        out += "&quot;";
-        break;
-      default:
-        out += c;
-    }
-  }
-  return out;
-}
+using report_detail::escape_html;
 
 std::string fmt(double x, const char* f = "%.4g") {
   char buf[48];
@@ -119,11 +99,11 @@ std::string axes_svg(const Frame& f, const std::string& metric) {
   for (int k = 0; k <= 4; ++k) {
     const double x = f.x0 + (f.x1 - f.x0) * k / 4.0;
     svg += "<text x=\"" + fmt(f.px(x)) + "\" y=\"" + fmt(Frame::top + Frame::height + 18) +
-           "\" text-anchor=\"middle\" font-size=\"12\">" + escape(tick_time(x)) + "</text>\n";
+           "\" text-anchor=\"middle\" font-size=\"12\">" + escape_html(tick_time(x)) + "</text>\n";
   }
   svg += "<text x=\"18\" y=\"" + fmt(Frame::top + Frame::height / 2) +
          "\" transform=\"rotate(-90 18 " + fmt(Frame::top + Frame::height / 2) +
-         ")\" text-anchor=\"middle\" font-size=\"13\">" + escape(metric) + "</text>\n";
+         ")\" text-anchor=\"middle\" font-size=\"13\">" + escape_html(metric) + "</text>\n";
   svg += "<text x=\"" + fmt(Frame::left + Frame::width / 2) + "\" y=\"" +
          fmt(Frame::top + Frame::height + 38) +
          "\" text-anchor=\"middle\" font-size=\"13\">run start (UTC)</text>\n";
@@ -136,7 +116,7 @@ std::string plot_svg(const StatsResult& s, const std::vector<StatsRun>& runs) {
   std::string svg =
       "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"900\" height=\"440\" "
       "viewBox=\"0 0 900 440\" role=\"img\">\n<title>" +
-      escape(s.metric) + " per run over time</title>\n";
+      escape_html(s.metric) + " per run over time</title>\n";
   svg += axes_svg(f, s.metric);
   const auto limit_line = [&](const std::optional<double>& l, const char* name) {
     if (!l) return;
@@ -155,8 +135,8 @@ std::string plot_svg(const StatsResult& s, const std::vector<StatsRun>& runs) {
            "\" stroke=\"#3355aa\" stroke-width=\"1\"/>\n";
   for (const auto& p : pts)
     svg += "<circle cx=\"" + fmt(f.px(p.t_s)) + "\" cy=\"" + fmt(f.py(p.value)) +
-           "\" r=\"4\" fill=\"" + verdict_colour(p.verdict) + "\"><title>" + escape(p.label) +
-           ": " + fmt(p.value, "%.6g") + " (" + escape(p.verdict) + ")</title></circle>\n";
+           "\" r=\"4\" fill=\"" + verdict_colour(p.verdict) + "\"><title>" + escape_html(p.label) +
+           ": " + fmt(p.value, "%.6g") + " (" + escape_html(p.verdict) + ")</title></circle>\n";
   if (pts.empty())
     svg += "<text x=\"430\" y=\"200\" text-anchor=\"middle\" font-size=\"16\">no values</text>\n";
   return svg + "</svg>\n";
@@ -195,12 +175,12 @@ std::string stats_table(const StatsResult& s) {
 std::string trend_html(const std::string& title, const StatsResult& stats,
                        const std::vector<StatsRun>& runs) {
   std::string h =
-      "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" + escape(title) +
+      "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>" + escape_html(title) +
       "</title>\n<style>body{font-family:'DejaVu Sans',sans-serif;margin:20px;color:#222}"
       "table{border-collapse:collapse;margin-top:12px}th,td{border:1px solid #ccc;"
       "padding:3px 8px;text-align:left}th{background:#f3f3f3}.key span{display:inline-block;"
       "width:10px;height:10px;border-radius:5px;margin:0 4px 0 12px}</style></head><body>\n";
-  h += "<h1>" + escape(title) + "</h1>\n";
+  h += "<h1>" + escape_html(title) + "</h1>\n";
   h += plot_svg(stats, runs);
   h += "<p class=\"key\">verdict: <span style=\"background:#2a7d2a\"></span>pass"
        "<span style=\"background:#c0262d\"></span>fail"

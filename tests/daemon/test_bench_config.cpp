@@ -80,6 +80,22 @@ TEST(BenchConfig, LibgpiodLinesRoundTrip) {
   EXPECT_EQ(to_json(parse(to_json(c))), to_json(c));
 }
 
+TEST(BenchConfig, ValidityLimitsHaveDefaultsAndRoundTrip) {
+  json b = strobe_bench();
+  const BenchConfig defaults = parse(b);
+  EXPECT_DOUBLE_EQ(defaults.validity.max_tracking_error_pct, 20.0);
+  EXPECT_DOUBLE_EQ(defaults.validity.max_thd_pct, 5.0);
+  EXPECT_EQ(defaults.validity.max_lost_samples, 0u);
+  b["validity"] = {{"max_thd_pct", 2.5}, {"max_lost_samples", 10}, {"table_ramp_s", 0.5}};
+  const BenchConfig c = parse(b);
+  EXPECT_DOUBLE_EQ(c.validity.max_thd_pct, 2.5);
+  EXPECT_EQ(c.validity.max_lost_samples, 10u);
+  const BenchConfig again = parse(to_json(c));
+  EXPECT_DOUBLE_EQ(again.validity.max_thd_pct, 2.5);
+  EXPECT_DOUBLE_EQ(again.validity.table_ramp_s, 0.5);
+  EXPECT_EQ(again.validity.max_lost_samples, 10u);
+}
+
 TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
   struct Case {
     const char* path;  // the field set to a bad value
@@ -94,6 +110,13 @@ TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
       {"/gpio/colour", "red", "gpio.colour: unknown key"},
       {"/imu/nominal_rate_hz", 0, "imu.nominal_rate_hz: must be > 0"},
       {"/imu/nominal_rate_hz", "fast", "imu.nominal_rate_hz"},
+      {"/validity/max_thd_pct", 0, "validity.max_thd_pct"},
+      {"/validity/max_tracking_error_pct", "20", "validity.max_tracking_error_pct"},
+      {"/validity/table_ramp_s", -1, "validity.table_ramp_s"},
+      {"/validity/max_low_snr_points_pct", 101, "validity.max_low_snr_points_pct"},
+      {"/validity/max_lost_samples", -1, "validity.max_lost_samples"},
+      {"/validity/max_clock_residual_us", 0, "validity.max_clock_residual_us"},
+      {"/validity/max_thd", 5, "validity.max_thd: unknown key"},
   };
   for (const auto& c : cases) {
     json b = strobe_bench();

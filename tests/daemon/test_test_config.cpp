@@ -106,6 +106,14 @@ TEST(TestConfig, EachMistakeNamesItsPath) {
       {"/limits/max_cross_coupling_pct", 0, "limits.max_cross_coupling_pct"},
       {"/limits/max_cross_coupling_pct", "2", "limits.max_cross_coupling_pct"},
       {"/extra", 1, "extra: unknown key"},
+      {"/sweep/rest_s", -1, "sweep.rest_s"},
+      {"/sweep/rest_s", 601, "sweep.rest_s"},
+      {"/sweep/rest_s", "2", "sweep.rest_s"},
+      {"/sweep/sweep_after_rest_failure", 1, "sweep.sweep_after_rest_failure"},
+      {"/limits/max_bias_dps", -0.1, "limits.max_bias_dps"},
+      {"/limits/max_noise_density_dps_per_rthz", 0, "limits.max_noise_density_dps_per_rthz"},
+      {"/limits/min_noise_density_dps_per_rthz", "1e-4",
+       "limits.min_noise_density_dps_per_rthz"},
   };
   for (const auto& c : cases) {
     Json j = valid();
@@ -114,6 +122,23 @@ TEST(TestConfig, EachMistakeNamesItsPath) {
     EXPECT_THAT(e, HasSubstr(c.expected)) << c.pointer;
     EXPECT_THAT(e, HasSubstr("t.json")) << c.pointer;
   }
+}
+
+TEST(TestConfig, RestLimitsNeedARestAndAConsistentRange) {
+  Json j = valid();
+  j["limits"]["min_noise_density_dps_per_rthz"] = 0.01;
+  j["limits"]["max_noise_density_dps_per_rthz"] = 0.001;
+  EXPECT_THAT(error_of(j), HasSubstr("limits.min_noise_density_dps_per_rthz: must not be above"));
+  j["limits"].erase("min_noise_density_dps_per_rthz");
+  j["sweep"]["rest_s"] = 0;
+  EXPECT_THAT(error_of(j), HasSubstr("sweep.rest_s: is 0, but the limits judge the unit at rest"));
+  // A rest limit alone is a limit; the rest defaults to 2 s and skips the sweep on failure.
+  Json only = valid();
+  only["limits"] = {{"max_bias_dps", 0.5}};
+  const sweepbench::daemon::TestConfig t = parse_test_config(only, "t.json");
+  EXPECT_DOUBLE_EQ(t.sweep.rest_s, 2.0);
+  EXPECT_FALSE(t.sweep.sweep_after_rest_failure);
+  EXPECT_TRUE(t.limits.has_rest_limits());
 }
 
 TEST(TestConfig, MissingRequiredFieldsAreNamed) {
