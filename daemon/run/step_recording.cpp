@@ -137,11 +137,17 @@ RestCapture StepRecording::take_rest() {
   RestCapture out;
   if (rest_samples_.empty()) return out;
   const std::uint32_t c0 = rest_samples_.front().counter;
-  const std::uint32_t span = rest_samples_.back().counter - c0;
+  std::uint32_t span = rest_samples_.back().counter - c0;
+  // Counters increase within a stream; one that did not (a device reset mid-rest) or a gap
+  // far beyond the samples there are: lay the samples out in their order instead.
+  const bool by_counter = rest_samples_.back().counter >= c0 &&
+                          span <= 4 * rest_samples_.size() + 1000;
+  if (!by_counter) span = static_cast<std::uint32_t>(rest_samples_.size() - 1);
   for (auto& v : out.values) v.assign(static_cast<std::size_t>(span) + 1, std::nan(""));
-  for (const auto& s : rest_samples_) {
-    const std::uint32_t i = s.counter - c0;
-    if (i > span) continue;  // counters are increasing within a stream
+  for (std::size_t k = 0; k < rest_samples_.size(); ++k) {
+    const auto& s = rest_samples_[k];
+    const std::uint32_t i = by_counter ? s.counter - c0 : static_cast<std::uint32_t>(k);
+    if (i > span) continue;
     for (int a = 0; a < 3; ++a) out.values[a][i] = s.rate_dps[a];
   }
   const double t_s =
