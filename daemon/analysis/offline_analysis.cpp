@@ -7,7 +7,6 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
-#include <numbers>
 #include <sstream>
 
 namespace sweepbench::daemon {
@@ -181,9 +180,7 @@ OfflineResult analyze_gridded(const GriddedStream& ref, const GriddedStream& res
   result.motion_first_s = band.motion_first_s;
   result.motion_last_s = band.motion_last_s;
   result.summary = dsp::summarise_bode(std::move(points));
-  const auto motion = dsp::motion_at_points(ref.values, ref.grid, result.summary.points, kMotionW0);
-  for (std::size_t i = 0; i < motion.size(); ++i)
-    result.motion.push_back({result.summary.points[i].f_hz, result.summary.points[i].t_s, motion[i]});
+  result.motion = dsp::motion_at_points(ref.values, ref.grid, result.summary.points, kMotionW0);
   result.reference = ref.summary;
   result.response = resp.summary;
   // The clock models' time sigma is a phase error too (common to neighbouring points, so it is

@@ -51,14 +51,8 @@ struct GainAt {
   double phase_sigma_deg = 0.0;
 };
 
-// The table's motion as the reference saw it at one valid Bode point (dsp/reference_quality.h,
-// read with a window of w0 = kMotionW0 at the point's instant, frequency and sweep rate; the
-// rate's change from the neighbouring points' rates).
-struct MotionPoint {
-  double f_hz = 0.0;
-  double t_s = 0.0;
-  dsp::MotionAtPoint motion;
-};
+// The table's motion as the reference saw it at the valid Bode points (dsp/reference_quality.h
+// motion_at_points, with a window of w0 = kMotionW0).
 inline constexpr double kMotionW0 = 6.0;
 
 struct OfflineResult {
@@ -80,8 +74,8 @@ struct OfflineResult {
   double covered_f_max_hz = 0.0;
   double swept_f_min_hz = 0.0;
   double swept_f_max_hz = 0.0;
-  // One per summary point (same order): the reference's amplitude and harmonics there.
-  std::vector<MotionPoint> motion;
+  // One per summary point (same index): the reference's amplitude and harmonics there.
+  std::vector<dsp::MotionAtPoint> motion;
   // The instants of the sweep tracker's first and last knot: where the reference's motion
   // begins and ends (a few periods inside), on the streams' common clock.
   double motion_first_s = 0.0;

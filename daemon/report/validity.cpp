@@ -43,15 +43,18 @@ ValidityCheck tracking_check(const ValidityLimits& limits, const SweepPlan& swee
                              const OfflineResult& result) {
   const bool angle = result.options.reference == dsp::ReferenceQuantity::angle;
   double worst = -1.0, worst_f = 0.0;
-  for (const auto& m : result.motion) {
-    if (!m.motion.measured) continue;
-    const double sigma_t = kMotionW0 / (2.0 * std::numbers::pi * m.f_hz);
+  const auto& points = result.summary.points;
+  for (std::size_t i = 0; i < result.motion.size() && i < points.size(); ++i) {
+    const dsp::MotionAtPoint& m = result.motion[i];
+    const double f_hz = points[i].f_hz, t_s = points[i].t_s;
+    if (!m.measured) continue;
+    const double sigma_t = kMotionW0 / (2.0 * std::numbers::pi * f_hz);
     const double guard = limits.table_ramp_s + kRampWindowSigmas * sigma_t;
-    if (m.t_s - guard < result.motion_first_s || m.t_s + guard > result.motion_last_s) continue;
-    const double commanded_deg = sweep.commanded_angle_deg(m.f_hz);
-    const double commanded = angle ? commanded_deg : commanded_deg * 2.0 * std::numbers::pi * m.f_hz;
-    const double error = std::abs(m.motion.amplitude / commanded - 1.0);
-    if (error > worst) worst = error, worst_f = m.f_hz;
+    if (t_s - guard < result.motion_first_s || t_s + guard > result.motion_last_s) continue;
+    const double commanded_deg = sweep.commanded_angle_deg(f_hz);
+    const double commanded = angle ? commanded_deg : commanded_deg * 2.0 * std::numbers::pi * f_hz;
+    const double error = std::abs(m.amplitude / commanded - 1.0);
+    if (error > worst) worst = error, worst_f = f_hz;
   }
   if (worst < 0.0)
     return not_judged("tracking_error_pct", limits.max_tracking_error_pct,
@@ -69,8 +72,9 @@ ValidityCheck tracking_check(const ValidityLimits& limits, const SweepPlan& swee
 
 ValidityCheck thd_check(const ValidityLimits& limits, const OfflineResult& result) {
   double worst = -1.0, worst_f = 0.0;
-  for (const auto& m : result.motion)
-    if (m.motion.measured && m.motion.thd > worst) worst = m.motion.thd, worst_f = m.f_hz;
+  for (std::size_t i = 0; i < result.motion.size() && i < result.summary.points.size(); ++i)
+    if (const auto& m = result.motion[i]; m.measured && m.thd > worst)
+      worst = m.thd, worst_f = result.summary.points[i].f_hz;
   if (worst < 0.0)
     return not_judged("thd_pct", limits.max_thd_pct,
                       "table motion distortion: no valid point to read it at, not judged");

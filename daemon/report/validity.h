@@ -8,7 +8,7 @@
 //   tracking_error_pct   max over the valid points, away from the table's fade in and out
 //                        (validity.table_ramp_s plus 3 window sigmas from the motion's first
 //                        and last instant), of |A_ref / A_cmd - 1| x 100: the reference's
-//                        amplitude (offline_analysis.h MotionPoint) against the commanded angle
+//                        amplitude (offline_analysis.h OfflineResult::motion) against the commanded angle
 //                        amplitude at the point's frequency (test config sweep/amplitude)
 //   thd_pct              max over the valid points of the reference's THD (harmonics 2-5)
 //   low_snr_points_pct   analysis points inside the analysis band rejected for their SNR, in %
