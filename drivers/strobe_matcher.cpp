@@ -8,7 +8,7 @@ namespace sweepbench::drivers {
 
 namespace {
 constexpr std::size_t kMaxEdgesUnlocked = 4096;  // edges kept while no sample has locked
-constexpr std::size_t kLockWindow = 8;           // samples that bound a new lock
+constexpr std::size_t kLockWindow = 8;           // samples that show a lock is wrong
 }  // namespace
 
 StrobeMatcher::StrobeMatcher(StrobeMatcherOptions options) : options_(options) {
@@ -79,32 +79,33 @@ void StrobeMatcher::emit_front(std::int64_t t_strobe_ns) {
   ready_.push_back(s);
 }
 
+std::optional<std::int64_t> StrobeMatcher::lock_bound(const RateSample& s) const {
+  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
+  const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
+  const std::int64_t target = arrival_ns(s) - hint_ns;
+  // Every edge up to the target has been seen once a later one has (edges come in order).
+  if (edges_.empty() || edges_.back().t_ns <= target) return std::nullopt;
+  auto it = std::upper_bound(edges_.begin(), edges_.end(), target,
+                             [](std::int64_t t, const Edge& e) { return t < e.t_ns; });
+  if (it == edges_.begin()) return std::nullopt;  // the sample predates every edge seen
+  --it;
+  if (arrival_ns(s) - it->t_ns > max_ns) return std::nullopt;  // no edge near it (strobe off)
+  return it->index - static_cast<std::int64_t>(s.counter);
+}
+
 bool StrobeMatcher::try_lock(bool expired) {
   // Each sample j bounds the lock from above: its own edge lies at or before A_j - hint, so it
   // is no later than the latest edge there. The least bound over a few samples is the lock as
   // soon as one of them came within a period of the least latency (a frame that sat in a
   // buffer, or whose own edge came before we listened, only gives a looser bound).
-  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
-  const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
-  const std::size_t window = std::min<std::size_t>(kLockWindow, pending_.size());
+  // The bound is taken over every sample of the hold (hold_s of arrivals), not only the first
+  // few: a stream often starts with a backlog (frames queued while the reader was starting)
+  // that arrives together, several periods late, and would bound the lock an edge too late.
+  if (!expired) return false;
   std::optional<std::int64_t> lock;
-  for (std::size_t j = 0; j < window; ++j) {
-    const RateSample& s = pending_[j];
-    const std::int64_t target = arrival_ns(s) - hint_ns;
-    // Every edge up to the target has been seen once a later one has (edges come in order).
-    if (edges_.back().t_ns <= target) {
-      if (!expired) return false;
-      continue;
-    }
-    auto it = std::upper_bound(edges_.begin(), edges_.end(), target,
-                               [](std::int64_t t, const Edge& e) { return t < e.t_ns; });
-    if (it == edges_.begin()) continue;  // the sample predates every edge seen
-    --it;
-    if (arrival_ns(s) - it->t_ns > max_ns) continue;  // no edge near it (strobe not running)
-    const std::int64_t bound = it->index - static_cast<std::int64_t>(s.counter);
-    lock = lock ? std::min(*lock, bound) : bound;
+  for (const RateSample& s : pending_) {
+    if (const auto bound = lock_bound(s)) lock = lock ? std::min(*lock, *bound) : *bound;
   }
-  if (window < kLockWindow && !expired) return false;  // wait for a few more samples
   if (!lock) return false;
   lock_ = *lock;
   locked_ = true;
@@ -121,6 +122,7 @@ bool StrobeMatcher::decide_front(bool final) {
     return true;
   }
   const auto max_ns = static_cast<std::int64_t>(options_.max_delay_s * 1e9);
+  const auto hint_ns = static_cast<std::int64_t>(options_.latency_hint_s * 1e9);
   for (int attempt = 0; attempt < 2; ++attempt) {
     if (!locked_ && !try_lock(expired)) {
       if (!expired) return false;
@@ -136,6 +138,16 @@ bool StrobeMatcher::decide_front(bool final) {
     last_want_ = want;
     if (const Edge* e = find(want)) {
       const std::int64_t delay = a - e->t_ns;
+      // Sooner after its edge than the hint allows: the lock came from samples that were all
+      // late (a backlog longer than the hold) and is an edge or more too late. Tighten it.
+      if (delay >= 0 && delay < hint_ns) {
+        if (const auto bound = lock_bound(s); bound && *bound < lock_) {
+          lock_ = *bound;
+          ++relocks_;
+          --attempt;  // (the lock only ever tightens: this ends)
+          continue;
+        }
+      }
       if (delay >= 0 && delay <= max_ns) {
         emit_front(e->t_ns);
         return true;

@@ -5,10 +5,13 @@
 // spacing (the strobe period, learnt from the first edges; a gap of two periods is a missed edge),
 // samples by their unwrapped counter, and the two numberings differ by a constant `lock` once
 // found. The lock is taken from the arrivals A (kernel time if there is one, else the end of
-// the host read) of a few samples: each one's edge is at or before A - latency_hint_s, and the
-// tightest of those bounds is the lock. That is right when the least transport latency lies
-// within one strobe period above the hint (the bench config's
-// known latency; calibrated, docs/timing.md). A sample whose edge would come after its arrival,
+// the host read) of the samples of the first hold_s: each one's edge is at or before
+// A - latency_hint_s, and the tightest of those bounds is the lock. That is right when the least
+// transport latency lies within one strobe period above the hint (the bench config's known
+// latency; calibrated, docs/timing.md). A later sample that comes sooner after its edge than
+// the hint allows shows the lock too late (every sample of the hold was late: a long backlog at
+// the start): the lock tightens to that sample's bound and counts as a relock. A sample whose
+// edge would come after its arrival,
 // or lie more than max_delay_s before it for it and the next 8 samples too, shows the lock is
 // wrong (a counter reset, edges lost in a burst): the matcher locks again and counts it. A
 // burst of late samples followed by timely ones is a starved reader (a loaded host): they keep
@@ -22,6 +25,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <vector>
 
 #include "drivers/samples.h"
@@ -70,6 +74,9 @@ class StrobeMatcher {
   // Decides the front sample if it can be; false if it must wait.
   bool decide_front(bool final);
   bool try_lock(bool expired);
+  // The lock sample s allows at most: its edge is the latest at or before its arrival less the
+  // hint (none if that edge has not been seen yet, or no edge lies within max_delay_s).
+  std::optional<std::int64_t> lock_bound(const RateSample& s) const;
   void emit_front(std::int64_t t_strobe_ns);
   const Edge* find(std::int64_t index) const;
 

@@ -233,7 +233,26 @@ bool BodeAnalyzer::passage_s(double f, double* b_s) const {
   return true;
 }
 
+void BodeAnalyzer::revisit_computed() {
+  tracker_drops_seen_ = tracker_.drops();
+  std::size_t stale = next_to_compute_;
+  for (std::size_t i = 0; i < next_to_compute_; ++i) {
+    double b = 0.0;
+    const double was = b_targets_s_[i];
+    if (!passage_s(f_targets_hz_[i], &b) || std::abs(b - was) > 1e-9 * std::max(1.0, std::abs(was))) {
+      stale = i;
+      break;
+    }
+  }
+  if (stale == next_to_compute_) return;
+  // Points [stale, next_to_compute_) go; those not yet taken are simply dropped.
+  const std::size_t first_ready = next_to_compute_ - ready_.size();
+  ready_.resize(stale > first_ready ? stale - first_ready : 0);
+  next_to_compute_ = next_to_schedule_ = stale;
+}
+
 void BodeAnalyzer::compute_ready(bool final) {
+  if (tracker_.drops() != tracker_drops_seen_) revisit_computed();
   while (schedule_next()) {
   }
   while (next_to_compute_ < next_to_schedule_) {
@@ -586,10 +605,45 @@ void BodeAnalyzer::finish() {
   compute_ready(true);
 }
 
-std::vector<BodePoint> BodeAnalyzer::take_new_points() {
-  std::vector<BodePoint> out;
-  out.swap(ready_);
+BodeAnalyzer::Batch BodeAnalyzer::take_new_points() {
+  Batch out;
+  out.first = next_to_compute_ - ready_.size();
+  out.points.swap(ready_);
   return out;
+}
+
+void BodeAnalyzer::Batch::append_to(std::vector<BodePoint>& all) const {
+  if (all.size() > first) all.resize(first);
+  all.insert(all.end(), points.begin(), points.end());
+}
+
+std::vector<BodePoint> feed_streams(BodeAnalyzer& analyzer, std::span<const double> reference_values,
+                                    std::span<const double> response_values,
+                                    std::size_t block_samples) {
+  const StreamGrid ref = analyzer.reference_grid();
+  const StreamGrid resp = analyzer.response_grid();
+  std::vector<BodePoint> points;
+  std::size_t i_ref = 0;
+  std::size_t i_resp = 0;
+  while (i_ref < reference_values.size() || i_resp < response_values.size()) {
+    const std::size_t n = std::min(block_samples, reference_values.size() - i_ref);
+    analyzer.push_reference(reference_values.subspan(i_ref, n));
+    i_ref += n;
+    // The response up to the reference's end so far (all of it after the reference's last).
+    std::size_t end = response_values.size();
+    if (i_ref < reference_values.size()) {
+      const double t_until = ref.t0_s + ref.dt_s * static_cast<double>(i_ref);
+      const double until = std::ceil((t_until - resp.t0_s) / resp.dt_s);
+      end = static_cast<std::size_t>(std::clamp(until, static_cast<double>(i_resp),
+                                                static_cast<double>(response_values.size())));
+    }
+    analyzer.push_response(response_values.subspan(i_resp, end - i_resp));
+    i_resp = end;
+    analyzer.take_new_points().append_to(points);
+  }
+  analyzer.finish();
+  analyzer.take_new_points().append_to(points);
+  return points;
 }
 
 std::vector<BodePoint> analyze_streams(const BodeOptions& options, StreamGrid reference,
@@ -598,30 +652,7 @@ std::vector<BodePoint> analyze_streams(const BodeOptions& options, StreamGrid re
                                        std::span<const double> response_values,
                                        std::size_t block_samples) {
   BodeAnalyzer analyzer(options, reference, response);
-  std::vector<BodePoint> points;
-  // Feed both streams in time order, one block of the reference at a time, as a live run would.
-  std::size_t ref_done = 0;
-  std::size_t resp_done = 0;
-  while (ref_done < reference_values.size() || resp_done < response_values.size()) {
-    const std::size_t ref_n = std::min(block_samples, reference_values.size() - ref_done);
-    analyzer.push_reference(reference_values.subspan(ref_done, ref_n));
-    ref_done += ref_n;
-    const double t_until = ref_done < reference_values.size()
-                               ? reference.t0_s + reference.dt_s * static_cast<double>(ref_done)
-                               : std::numeric_limits<double>::infinity();
-    std::size_t resp_n = 0;
-    while (resp_done + resp_n < response_values.size() &&
-           response.t0_s + response.dt_s * static_cast<double>(resp_done + resp_n) < t_until)
-      ++resp_n;
-    analyzer.push_response(response_values.subspan(resp_done, resp_n));
-    resp_done += resp_n;
-    auto fresh = analyzer.take_new_points();
-    points.insert(points.end(), fresh.begin(), fresh.end());
-  }
-  analyzer.finish();
-  auto fresh = analyzer.take_new_points();
-  points.insert(points.end(), fresh.begin(), fresh.end());
-  return points;
+  return feed_streams(analyzer, reference_values, response_values, block_samples);
 }
 
 }  // namespace sweepbench::dsp

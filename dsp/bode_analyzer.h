@@ -124,10 +124,21 @@ class BodeAnalyzer {
   // No more data will come: evaluate what is still pending with what there is.
   void finish();
 
-  // Points completed since the last call, in increasing frequency.
-  std::vector<BodePoint> take_new_points();
+  // Points completed since the last call, in increasing frequency. They replace whatever the
+  // caller holds from index `first` on: a point computed before the motion started, on
+  // "cycles" of the feedback's noise that the tracker later dropped, is computed again at the
+  // sweep's real passage (the caller's copy from `first` on is stale). See append_to().
+  struct Batch {
+    std::size_t first = 0;  // index (in frequencies_hz()) of points[0]
+    std::vector<BodePoint> points;
+    // all[first..] = points: the caller's list of every point so far, brought up to date.
+    void append_to(std::vector<BodePoint>& all) const;
+  };
+  Batch take_new_points();
 
   const SweepTracker& tracker() const { return tracker_; }
+  const StreamGrid& reference_grid() const { return reference_.grid(); }
+  const StreamGrid& response_grid() const { return response_.grid(); }
   const std::vector<double>& frequencies_hz() const { return f_targets_hz_; }
   std::size_t points_done() const { return next_to_compute_; }
   // Peak number of buffered samples (both channels), for memory accounting.
@@ -140,6 +151,9 @@ class BodeAnalyzer {
   // The instant the sweep passed f (false if it has not yet).
   bool passage_s(double f_hz, double* b_s) const;
   void compute_ready(bool final);
+  // After the tracker dropped knots: computes again, from the first one, the points whose
+  // passage has moved.
+  void revisit_computed();
   BodePoint compute_same_instant(double f_hz, double b_s) const;
   BodePoint compute_paper(double f_hz) const;
   struct Reading {
@@ -169,12 +183,19 @@ class BodeAnalyzer {
   std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index
   std::size_t next_to_schedule_ = 0;
   std::size_t next_to_compute_ = 0;
-  std::vector<BodePoint> ready_;
+  std::vector<BodePoint> ready_;  // computed, not yet taken: indices [next_to_compute_ - size, next_to_compute_)
+  std::size_t tracker_drops_seen_ = 0;
   std::size_t peak_buffered_ = 0;
   bool finished_ = false;
 };
 
-// Convenience: the whole analysis of two complete streams, fed in blocks as a live run would.
+// The whole analysis of two complete streams (on `analyzer`'s grids), fed in time order in
+// blocks of the reference as a live run would; every point, in increasing frequency.
+std::vector<BodePoint> feed_streams(BodeAnalyzer& analyzer, std::span<const double> reference_values,
+                                    std::span<const double> response_values,
+                                    std::size_t block_samples);
+
+// Convenience: feed_streams on a new analyzer.
 std::vector<BodePoint> analyze_streams(const BodeOptions& options, StreamGrid reference,
                                        std::span<const double> reference_values,
                                        StreamGrid response,

@@ -63,6 +63,12 @@ struct SegmentView {
   double x(std::size_t i) const { return index[i] - index_ref; }
   double y(std::size_t i) const { return t[i] - t_origin; }
   double half_span() const { return 0.5 * (x(n - 1) - x(0)); }
+  // The resolution of the stored times: residuals below a few of these are rounding, not
+  // jitter (times exact to the nanosecond, as IIO timestamps are, leave ~1e-15 s at t ~ 10 s).
+  double rounding_s() const {
+    return 4.0 * std::numeric_limits<double>::epsilon() *
+           std::max(std::abs(t[0]), std::abs(t[n - 1]));
+  }
 };
 
 // y = a + b * x in a SegmentView's coordinates.
@@ -88,9 +94,10 @@ Subsample gather(const SegmentView& v);
 // The robust line both fits start from, on a subsample view `sv`: median of long-baseline pair
 // slopes and median intercept, then Tukey-biweight IRLS with cut-off threshold_sigma * sigma to
 // convergence (change below 5% of the statistical uncertainty). `sigma` receives the MAD-based
-// residual scale it settled on (0 when the line is exact). Defined in clock_fit_symmetric.cpp.
-Line robust_line(const SegmentView& sv, double threshold_sigma, double& sigma,
-                 std::vector<double>& buffer);
+// residual scale it settled on (0 when the line is exact: residuals at or below rounding_s,
+// the resolution of the stored times). Defined in clock_fit_symmetric.cpp.
+Line robust_line(const SegmentView& sv, double threshold_sigma, double rounding_s,
+                 double& sigma, std::vector<double>& buffer);
 
 // Median and MAD-sigma of the residuals of at most max_points evenly spaced points of `v` for
 // which keep(position, residual) holds.

@@ -321,7 +321,7 @@ SegmentFit fit_one_sided(const SegmentView& v, const ClockFitOptions& options, b
   // A robust line first: it ranks points for trimming and for the hull candidates.
   const Subsample sub = gather(v);
   double sigma = 0.0;
-  const Line base = robust_line(sub.view(), options.outlier_threshold_sigma, sigma, buffer);
+  const Line base = robust_line(sub.view(), options.outlier_threshold_sigma, v.rounding_s(), sigma, buffer);
 
   Envelope e = find_envelope(v, sub, base, trim_count(options, v.n), options, want_jumps, buffer);
   const double gap_s = reinstate_trimmed(e, v, buffer);

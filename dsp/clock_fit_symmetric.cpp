@@ -65,14 +65,17 @@ bool tukey_step(const SegmentView& v, Line& line, double cutoff_s) {
 // Robust start, continued: IRLS to convergence. The MAD scale is re-estimated in the first
 // iterations and then held (an M-estimate with a preliminary scale, as in MM-estimation).
 void tukey_converge(const SegmentView& v, Line& line, double& sigma, double threshold_sigma,
-                    std::vector<double>& buffer) {
+                    double rounding_s, std::vector<double>& buffer) {
   const double root_n = std::sqrt(static_cast<double>(v.n));
   const double span = std::max(v.half_span(), 1.0);
   for (int iteration = 0; iteration < 50; ++iteration) {
     if (iteration < 3) {
       sigma = residual_location_scale(v, line, kQuickSubsample, buffer, kKeepAll).second;
     }
-    if (!(sigma > 0.0)) return;  // (nearly) all residuals zero: the line is exact
+    if (!(sigma > rounding_s)) {  // residuals at rounding level: the line is exact
+      sigma = 0.0;
+      return;
+    }
     const Line before = line;
     if (!tukey_step(v, line, threshold_sigma * sigma)) {
       line = before;
@@ -218,12 +221,12 @@ Subsample gather(const SegmentView& v) {
   return s;
 }
 
-Line robust_line(const SegmentView& sv, double threshold_sigma, double& sigma,
-                 std::vector<double>& buffer) {
+Line robust_line(const SegmentView& sv, double threshold_sigma, double rounding_s,
+                 double& sigma, std::vector<double>& buffer) {
   Line line;
   starting_line(sv, line, buffer);
   sigma = 0.0;
-  tukey_converge(sv, line, sigma, threshold_sigma, buffer);
+  tukey_converge(sv, line, sigma, threshold_sigma, rounding_s, buffer);
   return line;
 }
 
@@ -232,9 +235,12 @@ SegmentFit fit_symmetric(const SegmentView& v, const ClockFitOptions& options, b
   const Subsample sub = gather(v);
   const SegmentView sv = sub.view();
   double sigma = 0.0;
-  Line line = robust_line(sv, options.outlier_threshold_sigma, sigma, buffer);
+  // (the subsample is relative to the origin: the rounding of the stored times is v's)
+  Line line = robust_line(sv, options.outlier_threshold_sigma, v.rounding_s(), sigma, buffer);
   const double cutoff = options.outlier_threshold_sigma * sigma;
-  // sigma == 0: the data are exact to rounding; plain least squares (all weights one).
+  // sigma == 0: the data are exact to rounding; plain least squares (all weights one), whose
+  // sandwich covariance is still the residuals' own (a Tukey weight on rounding noise can
+  // make the psi' moments singular and the uncertainty infinite).
   const double inv_c2 = cutoff > 0.0 ? 1.0 / (cutoff * cutoff) : 0.0;
 
   // The first full-data pass also carries the step search, on residuals from the start line

@@ -75,7 +75,8 @@ void SweepTracker::on_crossing(double t_cross_s) {
   if (knot.amplitude > max_amplitude_) {
     max_amplitude_ = knot.amplitude;
     const double gate = kSignalShare * max_amplitude_;
-    std::erase_if(knots_, [gate](const FrequencyKnot& k) { return k.amplitude < gate; });
+    if (std::erase_if(knots_, [gate](const FrequencyKnot& k) { return k.amplitude < gate; }) > 0)
+      ++drops_;
   }
   if (knot.amplitude >= kSignalShare * max_amplitude_) knots_.push_back(knot);
 }

@@ -38,6 +38,8 @@ class SweepTracker {
   // Smoothed knots of the sweep in time order. Knots are appended as cycles complete; knots
   // found to be noise before the motion (see above) are removed.
   const std::vector<FrequencyKnot>& knots() const { return knots_; }
+  // How many times knots have been dropped as noise (a passage taken before may have moved).
+  std::size_t drops() const { return drops_; }
   // Time of the newest sample seen.
   double t_now_s() const { return t0_s_ + dt_s_ * static_cast<double>(n_); }
 
@@ -76,6 +78,7 @@ class SweepTracker {
   std::vector<double> raw_t_s_;
   std::vector<double> raw_amplitude_;
   std::vector<FrequencyKnot> knots_;
+  std::size_t drops_ = 0;
 };
 
 }  // namespace sweepbench::dsp

@@ -90,31 +90,8 @@ std::vector<dsp::BodePoint> gridded_points(const GriddedStream& ref, const Gridd
                                            BandCoverage coverage = BandCoverage::require,
                                            Coverage* covered = nullptr) {
   dsp::BodeAnalyzer analyzer(options, ref.grid, resp.grid);
-  std::vector<dsp::BodePoint> points;
-  // Feed both in time order, as the daemon does live.
-  constexpr std::size_t kBlock = 8192;
-  std::size_t i_ref = 0;
-  std::size_t i_resp = 0;
-  while (i_ref < ref.values.size() || i_resp < resp.values.size()) {
-    const std::size_t n = std::min(kBlock, ref.values.size() - i_ref);
-    analyzer.push_reference(std::span<const double>(ref.values).subspan(i_ref, n));
-    i_ref += n;
-    const double t_until = i_ref < ref.values.size()
-                               ? ref.grid.t0_s + ref.grid.dt_s * static_cast<double>(i_ref)
-                               : std::numeric_limits<double>::infinity();
-    const double resp_until = std::ceil((t_until - resp.grid.t0_s) / resp.grid.dt_s);
-    std::size_t end = resp.values.size();
-    if (std::isfinite(resp_until))
-      end = static_cast<std::size_t>(std::clamp(resp_until, static_cast<double>(i_resp),
-                                                static_cast<double>(resp.values.size())));
-    analyzer.push_response(std::span<const double>(resp.values).subspan(i_resp, end - i_resp));
-    i_resp = end;
-    auto fresh = analyzer.take_new_points();
-    points.insert(points.end(), fresh.begin(), fresh.end());
-  }
-  analyzer.finish();
-  auto fresh = analyzer.take_new_points();
-  points.insert(points.end(), fresh.begin(), fresh.end());
+  // Fed in time order, as the daemon does live.
+  std::vector<dsp::BodePoint> points = dsp::feed_streams(analyzer, ref.values, resp.values, 8192);
 
   // The sweep must cover the requested range, and the response must span it.
   const dsp::SweepTracker& tracker = analyzer.tracker();

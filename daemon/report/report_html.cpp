@@ -402,6 +402,19 @@ std::string rest_html(const Json& st) {
   return h + "</table>\n";
 }
 
+// The step's bands: what the test asked for, what the sweep in the data covered (the points
+// outside it are rejected, and a limit there is not evaluated), and where the valid points lie.
+std::string band_html(const Json& st) {
+  auto band = [&](const char* key) {
+    const Json b = st.value(key, Json());
+    if (!b.is_array() || b.size() != 2 || !b[0].is_number() || !b[1].is_number()) return std::string("n/a");
+    return fmt("%.4g", b[0].get<double>()) + "-" + fmt("%.4g", b[1].get<double>()) + " Hz";
+  };
+  return "<p class=\"bands\">Band requested " + band("requested_band_hz") + ", swept " +
+         band("swept_band_hz") + ", covered " + band("covered_band_hz") + ", valid points " +
+         band("valid_band_hz") + "; the Bode plots shade +-2 sigma around each curve.</p>\n";
+}
+
 // One step's section: its verdicts, coupling, timing and sample counts.
 std::string step_section(std::string name, const Json& st) {
   name[0] = static_cast<char>(std::toupper(static_cast<unsigned char>(name[0])));
@@ -428,7 +441,8 @@ std::string step_section(std::string name, const Json& st) {
   if (!st.value("swept", true))
     return h + "<p>Sweep skipped: the unit failed at rest.</p>\n" +
            counters_table(st.value("counters", Json()));
-  h += validity_html(st) + coupling_html(st) + timing_html(st) + "<p>Samples recorded: IMU " +
+  h += band_html(st) + validity_html(st) + coupling_html(st) + timing_html(st) +
+       "<p>Samples recorded: IMU " +
        scalar_text(st.value("imu_samples", Json())) + ", ADC " +
        scalar_text(st.value("adc_samples", Json())) + "</p>\n" +
        counters_table(st.value("counters", Json()));

@@ -68,19 +68,30 @@ struct BodePanel {
   double y_px(double y) const { return T + (H - T - B) * (y_hi - y) / (y_hi - y_lo); }
   std::string frame_and_grid(const char* y_label) const;
   std::string curves(const Json& report, const char* key) const;
+  std::string bands(const Json& report, const char* key) const;
+  std::string uncovered(const Json& report) const;
   std::string mark(const Mark& m) const;
   std::string mask(const MaskDrawing& mask) const;
 };
 
-// The y range: every step's points[key], the marks and the mask, padded by 8 % of it (at
+// A point's 1 sigma of points[key] ("mag_db": mag_sigma_db, "phase_deg": phase_sigma_deg).
+std::optional<double> point_sigma(const Json& p, const char* key) {
+  const char* sigma_key = std::string(key) == "mag_db" ? "mag_sigma_db" : "phase_sigma_deg";
+  const auto it = p.find(sigma_key);
+  if (it == p.end() || !it->is_number()) return std::nullopt;
+  return it->get<double>();
+}
+
+// The y range: every step's points[key] (with +-2 sigma), the marks and the mask, padded by 8 % of it (at
 // least 1).
 std::pair<double, double> panel_y_range(const Json& report, const char* key,
                                         const std::vector<Mark>& marks, const MaskDrawing& mask) {
   double y_lo = std::numeric_limits<double>::infinity(), y_hi = -y_lo;
   for (const auto& st : report["steps"])
     for (const auto& p : st.value("points", Json::array())) {
-      y_lo = std::min(y_lo, p[key].get<double>());
-      y_hi = std::max(y_hi, p[key].get<double>());
+      const double d = 2.0 * point_sigma(p, key).value_or(0.0);
+      y_lo = std::min(y_lo, p[key].get<double>() - d);
+      y_hi = std::max(y_hi, p[key].get<double>() + d);
     }
   for (const auto& m : marks)
     if (m.kind != Mark::vertical) {
@@ -137,6 +148,60 @@ std::string BodePanel::curves(const Json& report, const char* key) const {
            "</title></path>";
     ++c;
   }
+  return s;
+}
+
+// Each step's +-2 sigma band (the guard the verdicts use by default) around its curve, from the
+// points' own sigmas (points[].mag_sigma_db, phase_sigma_deg), under the curves. A band too
+// thin to see is the honest picture of a quiet measurement.
+std::string BodePanel::bands(const Json& report, const char* key) const {
+  static const char* colours[] = {"#1f77b4", "#2ca02c", "#9467bd", "#8c564b"};
+  std::string s;
+  int c = 0;
+  for (const auto& st : report["steps"]) {
+    std::string upper, lower;
+    const Json points = st.value("points", Json::array());
+    for (const auto& p : points) {
+      const std::optional<double> sigma = point_sigma(p, key);
+      if (!sigma) {
+        upper.clear();  // a point without a sigma: no band for this step
+        break;
+      }
+      const double f = p["f_hz"], y = p[key], d = 2.0 * *sigma;
+      upper += (upper.empty() ? "M" : " L") + fmt("%.2f", x_px(f)) + "," + fmt("%.2f", y_px(y + d));
+      lower = " L" + fmt("%.2f", x_px(f)) + "," + fmt("%.2f", y_px(y - d)) + lower;
+    }
+    if (!upper.empty())
+      s += "<path class=\"sigma-band\" d=\"" + upper + lower + " Z\" fill=\"" + colours[c % 4] +
+           "\" fill-opacity=\"0.25\" stroke=\"none\"><title>axis " +
+           escape_html(st.value("axis", std::string())) + ": +-2 sigma</title></path>";
+    ++c;
+  }
+  return s;
+}
+
+// Grey over the frequencies no step's sweep covered (steps[].covered_band_hz): no point can be
+// there, and a limit there is not evaluated.
+std::string BodePanel::uncovered(const Json& report) const {
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  for (const auto& st : report["steps"]) {
+    const Json band = st.value("covered_band_hz", Json());
+    if (!band.is_array() || band.size() != 2 || !band[0].is_number() || !band[1].is_number())
+      continue;
+    lo = std::min(lo, band[0].get<double>());
+    hi = std::max(hi, band[1].get<double>());
+  }
+  if (!(hi > lo)) return "";
+  std::string s;
+  auto shade = [&](double f0, double f1) {
+    if (!(f1 > f0)) return;
+    s += "<rect class=\"uncovered\" x=\"" + fmt("%.1f", x_px(f0)) + "\" y=\"" + fmt("%.1f", T) +
+         "\" width=\"" + fmt("%.1f", x_px(f1) - x_px(f0)) + "\" height=\"" +
+         fmt("%.1f", H - T - B) + "\" fill=\"#000\" fill-opacity=\"0.08\"><title>not covered by " +
+         "the sweep: " + fmt("%.4g", f0) + "-" + fmt("%.4g", f1) + " Hz</title></rect>";
+  };
+  shade(f_lo, std::min(lo, f_hi));
+  shade(std::max(hi, f_lo), f_hi);
   return s;
 }
 
@@ -415,7 +480,7 @@ std::string svg_panel(const Json& report, const char* key, const char* y_label,
   panel.f_hi = report["test"]["analysis"]["f_max_hz"].get<double>();
   std::tie(panel.y_lo, panel.y_hi) = panel_y_range(report, key, marks, mask);
   std::string s = svg_open(BodePanel::W, BodePanel::H) + panel.frame_and_grid(y_label) +
-                  panel.curves(report, key);
+                  panel.uncovered(report) + panel.bands(report, key) + panel.curves(report, key);
   for (const auto& m : marks) s += panel.mark(m);
   s += panel.mask(mask);
   s += "</svg>";

@@ -42,7 +42,9 @@ struct MaskDrawing {
 MaskDrawing mask_drawing(const nlohmann::json& report, const char* key);
 
 // One Bode panel of report: x the analysis band (test.analysis f_min_hz..f_max_hz, log), y
-// every step's points[key] ("mag_db", "phase_deg"), the marks and the mask, labelled y_label.
+// every step's points[key] ("mag_db", "phase_deg") with its +-2 sigma band (the points' own
+// mag_sigma_db / phase_sigma_deg), the marks and the mask, labelled y_label; grey where no
+// step's sweep covered the band (steps[].covered_band_hz).
 std::string svg_panel(const nlohmann::json& report, const char* key, const char* y_label,
                       const std::vector<Mark>& marks, const MaskDrawing& mask = {});
 

@@ -71,10 +71,10 @@ void LiveBode::finish() {
 
 std::vector<dsp::BodePoint> LiveBode::take() {
   if (!analyzer_ || failed_) return {};
-  std::vector<dsp::BodePoint> out;
-  guarded([&] { out = analyzer_->take_new_points(); });
-  all_.insert(all_.end(), out.begin(), out.end());
-  return out;
+  dsp::BodeAnalyzer::Batch batch;
+  guarded([&] { batch = analyzer_->take_new_points(); });
+  batch.append_to(all_);
+  return std::move(batch.points);
 }
 
 std::optional<double> LiveBode::bandwidth_hz() const {

@@ -46,7 +46,8 @@ class LiveBode {
   void add(const drivers::RateSample* s, std::size_t n);
   void add(const drivers::AngleSample* s, std::size_t n);
   void finish();
-  // The points completed since the last call.
+  // The points completed since the last call. A point computed on the feedback's noise before
+  // the motion started comes again, computed at the sweep's real passage: the later one stands.
   std::vector<dsp::BodePoint> take();
   // The -3 dB bandwidth of every point so far (nullopt before 8 points).
   std::optional<double> bandwidth_hz() const;

@@ -416,6 +416,57 @@ TEST(ReportFiles, HtmlWithoutScalogramStillRenders) {
   EXPECT_EQ(html.find("Scalogram"), std::string::npos);
 }
 
+TEST(ReportHtml, BodePlotsShadeTwoSigmaAndTheBandTheSweepDidNotCover) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("sweepbench-report-bands-" + std::to_string(::getpid()));
+  ShortRun run = RunShortSimulatedTest(dir);
+  fs::remove_all(dir);
+  nlohmann::json r = run.report;
+  auto& step = r["steps"][0];
+  for (auto& p : step["points"]) {
+    p["mag_sigma_db"] = 0.25;
+    p["phase_sigma_deg"] = 1.5;
+  }
+  step["covered_band_hz"] = {5.0, 30.0};  // inside the test's 3-35 Hz
+  const std::string html = report_html(r);
+  EXPECT_THAT(html, HasSubstr("covered 5-30 Hz"));
+  // One band per panel, and grey at both ends of each.
+  std::size_t bands = 0, shades = 0;
+  for (auto at = html.find("class=\"sigma-band\""); at != std::string::npos;
+       at = html.find("class=\"sigma-band\"", at + 1))
+    ++bands;
+  for (auto at = html.find("class=\"uncovered\""); at != std::string::npos;
+       at = html.find("class=\"uncovered\"", at + 1))
+    ++shades;
+  EXPECT_EQ(bands, 2u);
+  EXPECT_EQ(shades, 4u);
+  // The band's upper edge at the first point lies as far above the curve as its lower edge (the
+  // path's last vertex) lies below it.
+  const std::string band_marker = "class=\"sigma-band\" d=\"M";
+  const auto band_at = html.find(band_marker);
+  ASSERT_NE(band_at, std::string::npos);
+  const auto band_from = band_at + band_marker.size();
+  const std::string band = html.substr(band_from, html.find('"', band_from) - band_from);
+  const auto curve_at = html.find("<path d=\"M", band_at);
+  ASSERT_NE(curve_at, std::string::npos);
+  double x_up = 0, y_up = 0, x_curve = 0, y_curve = 0, x_low = 0, y_low = 0;
+  ASSERT_EQ(std::sscanf(band.c_str(), "%lf,%lf", &x_up, &y_up), 2) << band.substr(0, 40);
+  ASSERT_EQ(std::sscanf(html.c_str() + curve_at + 10, "%lf,%lf", &x_curve, &y_curve), 2);
+  const auto last_l = band.rfind(" L");
+  ASSERT_EQ(std::sscanf(band.c_str() + last_l + 2, "%lf,%lf", &x_low, &y_low), 2);
+  EXPECT_DOUBLE_EQ(x_up, x_curve);
+  EXPECT_DOUBLE_EQ(x_low, x_curve);
+  EXPECT_GT(y_curve - y_up, 1.0);
+  EXPECT_NEAR(y_curve - y_up, y_low - y_curve, 0.02);
+  // A step whose points carry no sigma has no band (and nothing breaks).
+  for (auto& p : step["points"]) p.erase("mag_sigma_db");
+  const std::string without = report_html(r);
+  const auto first = without.find("class=\"sigma-band\"");
+  ASSERT_NE(first, std::string::npos);  // the phase band
+  EXPECT_EQ(without.find("class=\"sigma-band\"", first + 1), std::string::npos);
+  EXPECT_GT(first, without.find("<h2>Bode phase</h2>"));
+}
+
 namespace {
 
 TEST(Traceability, BlockRecordsStationCalibrationsOperatorHashesAndOverride) {

@@ -250,6 +250,69 @@ TEST(StrobeMatcher, AStarvedReaderIsNotAWrongLock) {
   EXPECT_GT(m.late(), 0u);
 }
 
+TEST(StrobeMatcher, ABacklogAtTheStartDoesNotLockAnEdgeLate) {
+  // A serial stream starts with the frames queued while the reader was starting: the reader
+  // catches up at one frame per ms (the strobe period is 2.5 ms), the first frame 40 ms late,
+  // until the stream is on time (3-4 ms, more than a period: the hint of 2 ms places it).
+  // Bounded by the first 8 samples alone the lock came out edges late (a strobe e2e run read the
+  // phase at 120 Hz 107.8 deg off). The default hold spans the backlog: every sample is right. A
+  // hold shorter than the backlog locks late, and the first timely samples tighten the lock.
+  for (const double hold_s : {0.25, 0.005}) {
+    StrobeMatcher m({.latency_hint_s = 2e-3, .hold_s = hold_s});
+    struct Item {
+      std::int64_t seen_ns;
+      bool edge;
+      RateSample s;
+    };
+    std::vector<Item> items;
+    std::vector<std::int64_t> instant;
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> jitter(0.0, 1.0e6);
+    for (std::uint32_t k = 0; k < 800; ++k) {
+      const std::int64_t t = 2'000'000'000 + static_cast<std::int64_t>(k) * 2'500'000;
+      instant.push_back(t);
+      RateSample e;
+      e.t_host_before_ns = t;
+      items.push_back({t, true, e});
+      RateSample s;
+      s.counter = 70 + k;
+      const std::int64_t timely = t + 3'000'000 + static_cast<std::int64_t>(jitter(rng));
+      const std::int64_t catching_up = instant[0] + 40'000'000 + static_cast<std::int64_t>(k) * 1'000'000;
+      s.t_host_before_ns = std::max(timely, catching_up);
+      s.t_host_after_ns = s.t_host_before_ns + 10'000;
+      s.rate_dps[0] = k;
+      items.push_back({s.t_host_before_ns, false, s});
+    }
+    std::stable_sort(items.begin(), items.end(),
+                     [](const Item& a, const Item& b) { return a.seen_ns < b.seen_ns; });
+    std::vector<RateSample> out;
+    for (const Item& it : items) {
+      if (it.edge)
+        m.add_edge(it.s.t_host_before_ns);
+      else
+        m.add_sample(it.s);
+      m.take(out);
+    }
+    m.finish();
+    m.take(out);
+    ASSERT_EQ(out.size(), 800u);
+    std::size_t right = 0;
+    for (const auto& s : out)
+      right += s.t_strobe_ns == instant[static_cast<std::size_t>(s.rate_dps[0])];
+    if (hold_s > 0.1) {
+      EXPECT_EQ(right, 800u) << "the hold spans the backlog: every sample is right";
+      EXPECT_EQ(m.relocks(), 0u);
+    } else {
+      EXPECT_GE(m.relocks(), 1u) << "the short hold must have locked late and tightened";
+      EXPECT_GE(right, 770u) << "only samples decided before the lock tightened can be wrong";
+      std::size_t right_after = 0;
+      for (std::size_t i = 100; i < out.size(); ++i)
+        right_after += out[i].t_strobe_ns == instant[static_cast<std::size_t>(out[i].rate_dps[0])];
+      EXPECT_EQ(right_after, out.size() - 100);
+    }
+  }
+}
+
 TEST(StrobeMatcher, EdgesSeenAfterTheirSampleAreWaitedFor) {
   Stream st;
   st.edge_delivery_ns = 3.0e6;  // the GPIO thread hands edges over after the frame has come

@@ -174,6 +174,43 @@ TEST(BodeAnalyzer, QuietStartBeforeTheMotionLosesNoPoints) {
   }
 }
 
+TEST(BodeAnalyzer, LongRestBeforeTheMotionGivesNoPointsReadOnNoise) {
+  // The daemon records the unit at rest (2 s by default) before the sweep. Over a rest that
+  // long, the points above the noise's "cycles" have all the data they need before the motion
+  // starts: they are computed on the noise, and must be computed again at the sweep's passage
+  // once the tracker drops the noise's knots (a strobe e2e run lost every point to this).
+  Case c;
+  c.law = SweepLaw::logarithmic(2.0, 150.0, 12.0, 1.5, 0.5);
+  const double quiet_s = 3.0;
+  const double lsb = 1e-4 * c.amplitude_dps;
+  std::mt19937 rng(5);
+  std::bernoulli_distribution toggle(0.3);
+  std::vector<double> ref(static_cast<std::size_t>(quiet_s * c.fs_ref_hz));
+  for (double& x : ref) x = toggle(rng) ? lsb : 0.0;
+  ref[0] = 0.0;
+  std::vector<double> resp(static_cast<std::size_t>(quiet_s * c.fs_resp_hz), 0.0);
+  const auto moving_ref = Reference(c);
+  const auto moving_resp = Response(c);
+  ref.insert(ref.end(), moving_ref.begin(), moving_ref.end());
+  resp.insert(resp.end(), moving_resp.begin(), moving_resp.end());
+  BodeOptions o;
+  o.f_min_hz = 4.0;
+  o.f_max_hz = 140.0;
+  o.n_points = 300;
+  for (const std::size_t block : {std::size_t{8192}, std::size_t{257}}) {
+    BodeAnalyzer analyzer(o, {-quiet_s, 1.0 / c.fs_ref_hz}, {-quiet_s, 1.0 / c.fs_resp_hz});
+    const auto points = feed_streams(analyzer, ref, resp, block);
+    ASSERT_EQ(points.size(), 300u) << "block " << block;
+    EXPECT_GT(analyzer.tracker().drops(), 0u) << "the noise made no knots: the case tests nothing";
+    const auto s = summarise_bode(points);
+    for (const auto& p : points) EXPECT_GT(p.t_s, 0.0) << p.f_hz << " Hz read before the motion";
+    const Errors e = Compare(c, s, 4.0, 140.0);
+    EXPECT_GT(e.n, 290u) << "block " << block;
+    EXPECT_LT(e.mag_db, 2e-3) << "block " << block;
+    EXPECT_LT(e.phase_deg, 0.01) << "block " << block;
+  }
+}
+
 namespace {
 // Feeds a case second by second; returns the peak number of buffered samples, and checks that
 // points appear while the sweep runs and that all of them come out.
@@ -181,21 +218,21 @@ std::size_t StreamSecondBySecond(const Case& c) {
   BodeAnalyzer analyzer(BodeOptions{}, {0.0, 1.0 / c.fs_ref_hz}, {0.0, 1.0 / c.fs_resp_hz});
   const auto ref = Reference(c);
   const auto resp = Response(c);
-  std::size_t emitted = 0;
+  std::vector<BodePoint> all;
   const auto seconds = static_cast<std::size_t>(c.law.total_duration_s());
   const auto ref_block = static_cast<std::size_t>(c.fs_ref_hz);
   const auto resp_block = static_cast<std::size_t>(c.fs_resp_hz);
   for (std::size_t i = 0; i < seconds; ++i) {
     analyzer.push_reference(std::span<const double>(ref).subspan(i * ref_block, ref_block));
     analyzer.push_response(std::span<const double>(resp).subspan(i * resp_block, resp_block));
-    emitted += analyzer.take_new_points().size();
+    analyzer.take_new_points().append_to(all);
     if (i == seconds / 2) {
-      EXPECT_GT(emitted, 100u) << "points must appear while the sweep runs";
+      EXPECT_GT(all.size(), 100u) << "points must appear while the sweep runs";
     }
   }
   analyzer.finish();
-  emitted += analyzer.take_new_points().size();
-  EXPECT_EQ(emitted, 400u);
+  analyzer.take_new_points().append_to(all);
+  EXPECT_EQ(all.size(), 400u);
   return analyzer.peak_buffered_samples();
 }
 }  // namespace

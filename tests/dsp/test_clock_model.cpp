@@ -82,6 +82,25 @@ TEST(ClockFit, ExactLineAtUnixEpochScale) {
   EXPECT_EQ(fit.n_used, 10000u);
 }
 
+TEST(ClockFit, NanosecondExactTimestampsGiveAFiniteUncertainty) {
+  // An IIO stream whose period is a whole number of nanoseconds (2 kHz at +50 ppm is 500025 ns)
+  // has timestamps exact to the ns: the residuals are only the rounding of ns * 1e-9. A Tukey
+  // weight on rounding noise made the psi' moments singular and the stated uncertainty
+  // infinite, which left a strobe run without its timing sigma (a regression from CI).
+  Stream s;
+  for (long long i = 0; i < 32556; ++i) {
+    s.index.push_back(static_cast<double>(i));
+    s.t_s.push_back(static_cast<double>(-3900301LL + 500025LL * i) * 1e-9);
+  }
+  const ClockFit fit = fit_clock(s.index, s.t_s);
+  EXPECT_NEAR(fit.period_s, 500025e-9, 1e-18);
+  EXPECT_EQ(fit.n_used, s.index.size());
+  EXPECT_TRUE(std::isfinite(fit.offset_uncertainty_s));
+  EXPECT_TRUE(std::isfinite(fit.period_uncertainty_s));
+  EXPECT_LT(fit.offset_uncertainty_s, 1e-12);
+  EXPECT_LT(fit.period_uncertainty_s, 1e-15);
+}
+
 TEST(ClockFit, SymmetricOffsetAndPeriodWithinStatedUncertainty) {
   // Over many seeds the errors in units of the stated sigma must look like N(0, 1): all within
   // 4.5 sigma, RMS near 1. Gaussian and uniform jitter (the sandwich formula must cope).

@@ -62,9 +62,10 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   EXPECT_EQ(cap["counters"]["adc"]["overruns"], 0);
   EXPECT_GT(cap["imu_samples"].get<int>(), 2000);
   if (strobe) {
-    // Only the first samples may lack an edge: their edges can precede the GPIO connection.
+    // Only the first samples may lack an edge: frames the transport buffered before the GPIO
+    // line was listened to (a handful, more on a loaded host; before the recording starts).
     const auto& c = cap["counters"]["strobe"];
-    EXPECT_LE(c["unmatched"].get<int>(), 3) << cap["counters"].dump();
+    EXPECT_LE(c["unmatched"].get<int>(), 10) << cap["counters"].dump();
     // A reader starved at the very start (a loaded CI machine) can cost a relock; the phase
     // bound below is the check that every sample kept its own edge.
     EXPECT_LE(c["relocks"].get<int>(), 2);
