@@ -58,7 +58,8 @@ IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns) {
 
 class SocketCanTransport final : public CanTransport {
  public:
-  explicit SocketCanTransport(std::string interface) : interface_(std::move(interface)) {}
+  SocketCanTransport(std::string interface, std::vector<canid_t> accept_ids)
+      : interface_(std::move(interface)), accept_ids_(std::move(accept_ids)) {}
   ~SocketCanTransport() override { close(); }
   const std::string& describe() const override { return interface_; }
   int fd() const override { return fd_; }
@@ -80,6 +81,10 @@ class SocketCanTransport final : public CanTransport {
     }
     const int on = 1;
     setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
+    if (const std::string problem = set_filters(fd); !problem.empty()) {
+      ::close(fd);
+      return DeviceStatus::failure(what + problem);
+    }
     sockaddr_can addr{};
     addr.can_family = AF_CAN;
     addr.can_ifindex = ifr.ifr_ifindex;
@@ -102,7 +107,28 @@ class SocketCanTransport final : public CanTransport {
   }
 
  private:
+  // CAN_RAW_FILTER from accept_ids (exact id, its frame format, data frames only) and
+  // CAN_RAW_ERR_FILTER for every error class; "" or what failed.
+  std::string set_filters(int fd) const {
+    if (!accept_ids_.empty()) {
+      std::vector<can_filter> filters;
+      for (const canid_t id : accept_ids_) {
+        const bool extended = (id & CAN_EFF_FLAG) != 0;
+        filters.push_back({id & (extended ? (CAN_EFF_MASK | CAN_EFF_FLAG) : CAN_SFF_MASK),
+                           (extended ? CAN_EFF_MASK : CAN_SFF_MASK) | CAN_EFF_FLAG | CAN_RTR_FLAG});
+      }
+      if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
+                     static_cast<socklen_t>(filters.size() * sizeof(can_filter))) != 0)
+        return std::string("CAN_RAW_FILTER: ") + std::strerror(errno);
+    }
+    const can_err_mask_t errors = CAN_ERR_MASK;
+    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &errors, sizeof errors) != 0)
+      return std::string("CAN_RAW_ERR_FILTER: ") + std::strerror(errno);
+    return "";
+  }
+
   std::string interface_;
+  std::vector<canid_t> accept_ids_;
   int fd_ = -1;
 };
 
@@ -152,7 +178,7 @@ class SeqpacketCanTransport final : public CanTransport {
 
 std::unique_ptr<CanTransport> make_can_transport(const CanTransportOptions& options) {
   if (options.kind == CanTransportOptions::Kind::socketcan)
-    return std::make_unique<SocketCanTransport>(options.interface);
+    return std::make_unique<SocketCanTransport>(options.interface, options.accept_ids);
   return std::make_unique<SeqpacketCanTransport>(options.socket_path);
 }
 

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "drivers/device.h"
 
@@ -26,6 +27,12 @@ struct CanTransportOptions {
   Kind kind = Kind::socketcan;
   std::string interface;    // socketcan: e.g. "can0"
   std::string socket_path;  // seqpacket: benchsim's imu_can_socket
+  // socketcan: the kernel passes only data frames with these ids (CAN_EFF_FLAG set for an
+  // extended id; CAN_RAW_FILTER), so a busy bus costs the reader nothing; empty: every frame.
+  // Error frames (CAN_ERR_FLAG: bus-off, controller and protocol errors) are always asked for
+  // (CAN_RAW_ERR_FILTER) and come out as frames with CAN_ERR_FLAG set. (The seqpacket stand-in
+  // delivers what benchsim sends; the driver drops unknown ids itself either way.)
+  std::vector<canid_t> accept_ids;
 };
 
 class CanTransport {

@@ -38,6 +38,7 @@ class ImuCanDriver final : public ImuStreamDriver {
  private:
   DeviceStatus open_transport() override;
   void close_transport() override;
+  std::string transport_name() const override { return transport_->describe(); }
   int transport_fd() const override { return transport_->fd(); }
   IoStatus read_available() override;
   void reset_decoder() override;

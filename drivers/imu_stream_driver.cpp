@@ -128,7 +128,10 @@ void ImuStreamDriver::run() {
         link_status_ = IoStatus::ok;
     } else if (io == IoStatus::disconnected) {
       counters_.add(kDisconnects);
-      set_link(IoStatus::disconnected, name_ + ": stream lost: the transport hung up");
+      const std::string transport = transport_name();
+      set_link(IoStatus::disconnected,
+               name_ + ": stream lost: the transport " + (transport.empty() ? "" : transport + " ") +
+                   "hung up (peer closed, or the interface went down)");
       close_transport();
       if (!reopen_with_backoff()) break;
       continue;

@@ -87,6 +87,8 @@ class ImuStreamDriver : public RateStreamDevice {
   // from the capture thread when reopening.
   virtual DeviceStatus open_transport() = 0;
   virtual void close_transport() = 0;
+  // What the transport is ("can0", a socket path) for messages; "" if nothing better.
+  virtual std::string transport_name() const { return {}; }
   virtual int transport_fd() const = 0;
   // Reads what is available (the fd polled readable) and pushes decoded samples with
   // deliver(). Returns ok, would_block, disconnected or error.

@@ -35,5 +35,14 @@ TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/t
 # (over in-process twins, tests/run/).
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/test_run" --gtest_brief=1
 
+echo "== real SocketCAN: the CAN driver on vcan0 in a VM (Debian's kernel under qemu, scripts/vm-test.sh)"
+vm_rc=0
+"$root/scripts/vm-test.sh" || vm_rc=$?
+if [[ $vm_rc == 77 ]]; then
+  echo "vm-test: skipped (qemu or the kernel package is not available here)"
+elif [[ $vm_rc != 0 ]]; then
+  exit "$vm_rc"
+fi
+
 echo "== fuzzing smoke run (10 s per decoder)"
 "$root/scripts/fuzz.sh" "${FUZZ_SECONDS:-10}"

@@ -113,8 +113,11 @@ int run_live(const sweepbench::sim::Scenario& scenario, const std::string& scena
     can = std::make_unique<SimImuCan>(
         tr.imu_can.layout.empty() ? sweepbench::drivers::CanImuLayout::default_can()
                                   : sweepbench::drivers::CanImuLayout::load(tr.imu_can.layout),
-        devices.faults.imu_can, (run_dir / "imu_can.sock").string());
-    endpoints["imu_can_socket"] = can->socket_path();
+        devices.faults.imu_can, (run_dir / "imu_can.sock").string(), tr.imu_can.interface);
+    if (can->interface().empty())
+      endpoints["imu_can_socket"] = can->socket_path();
+    else
+      endpoints["imu_can_interface"] = can->interface();
   }
   if (tr.iio.enabled) {
     iio = std::make_unique<SimIioDevice>(world, scenario, devices,

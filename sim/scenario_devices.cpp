@@ -142,7 +142,8 @@ DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_d
          {"imu_serial",
           device_section(t.imu_serial.enabled, {string_field("layout", t.imu_serial.layout, true)})},
          {"imu_can",
-          device_section(t.imu_can.enabled, {string_field("layout", t.imu_can.layout, true)})},
+          device_section(t.imu_can.enabled, {string_field("layout", t.imu_can.layout, true),
+                                             string_field("interface", t.imu_can.interface, true)})},
          {"iio", device_section(
                      t.iio.enabled,
                      {integer_field("buffer_length", t.iio.buffer_length, 2, 1 << 20),

@@ -38,6 +38,9 @@ struct ImuSerialTransport {
 struct ImuCanTransport {
   bool enabled = false;
   std::string layout;  // config/imus/*-can.json; empty = the DESIGN.md default layout
+  // A SocketCAN interface (e.g. "vcan0") to send the frames on, as a real IMU on the bus;
+  // empty = the SOCK_SEQPACKET test socket.
+  std::string interface;
 };
 
 struct IioTransport {

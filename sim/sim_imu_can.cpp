@@ -1,6 +1,8 @@
 #include "sim/sim_imu_can.h"
 
 #include <fcntl.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <unistd.h>
@@ -13,8 +15,26 @@
 namespace sweepbench::sim {
 
 SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults,
-                     std::string socket_path)
-    : layout_(std::move(layout)), faults_(faults), path_(std::move(socket_path)) {
+                     std::string socket_path, std::string interface)
+    : layout_(std::move(layout)),
+      faults_(faults),
+      path_(std::move(socket_path)),
+      interface_(std::move(interface)) {
+  frames_.resize(layout_.frames().size());
+  if (!interface_.empty()) {
+    const unsigned index = if_nametoindex(interface_.c_str());
+    bus_fd_ = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+    sockaddr_can addr{};
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = static_cast<int>(index);
+    if (index == 0 || bus_fd_ < 0 ||
+        bind(bus_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0)
+      throw std::runtime_error("imu can: cannot send on interface " + interface_ + ": " +
+                               std::strerror(errno));
+    // It only sends: no filters (optlen 0) means it receives nothing.
+    setsockopt(bus_fd_, SOL_CAN_RAW, CAN_RAW_FILTER, nullptr, 0);
+    return;
+  }
   sockaddr_un addr{};
   if (path_.size() >= sizeof addr.sun_path)
     throw std::runtime_error("imu can: socket path too long: " + path_);
@@ -25,7 +45,6 @@ SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults,
   if (listen_fd_ < 0 || bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
       listen(listen_fd_, 8) != 0)
     throw std::runtime_error("imu can: cannot listen on " + path_ + ": " + std::strerror(errno));
-  frames_.resize(layout_.frames().size());
 }
 
 SimImuCan::~SimImuCan() {
@@ -33,6 +52,8 @@ SimImuCan::~SimImuCan() {
 }
 
 void SimImuCan::close_all() {
+  if (bus_fd_ >= 0) close(bus_fd_);
+  bus_fd_ = -1;
   for (int fd : clients_) close(fd);
   clients_.clear();
   if (listen_fd_ >= 0) {
@@ -53,7 +74,7 @@ void SimImuCan::poll_clients() {
 }
 
 void SimImuCan::send(const ImuOutputSample& sample, double now_s) {
-  if (listen_fd_ < 0) return;
+  if (listen_fd_ < 0 && bus_fd_ < 0) return;
   if (now_s >= faults_.close_at_s) {
     close_all();
     return;
@@ -68,6 +89,11 @@ void SimImuCan::send(const ImuOutputSample& sample, double now_s) {
   fields.counter = sample.counter;
   for (int a = 0; a < 3; ++a) fields.rate_dps[a] = sample.rate_dps[a];
   drivers::encode_into(layout_, fields, frames_.data());
+  if (bus_fd_ >= 0) {
+    send_on_bus();
+    ++stats_.samples_sent;
+    return;
+  }
   for (auto it = clients_.begin(); it != clients_.end();) {
     bool hung_up = false;
     for (const can_frame& f : frames_) {
@@ -88,6 +114,15 @@ void SimImuCan::send(const ImuOutputSample& sample, double now_s) {
     }
   }
   ++stats_.samples_sent;
+}
+
+void SimImuCan::send_on_bus() {
+  for (const can_frame& f : frames_) {
+    if (write(bus_fd_, &f, sizeof f) == static_cast<ssize_t>(sizeof f))
+      ++stats_.frames_sent;
+    else
+      ++stats_.frames_lost_full;  // the interface's queue is full (ENOBUFS) or it is down
+  }
 }
 
 }  // namespace sweepbench::sim

@@ -30,14 +30,18 @@ class SimImuCan {
     std::uint64_t clients_accepted = 0;
   };
 
-  // Creates and listens on `socket_path` (an existing file there is replaced). Throws
-  // std::runtime_error naming the path.
-  SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults, std::string socket_path);
+  // Creates and listens on `socket_path` (an existing file there is replaced), or, with an
+  // `interface`, sends on that SocketCAN interface (a raw CAN socket bound to it: every reader
+  // on the bus sees the frames, with the kernel's own receive timestamps). Throws
+  // std::runtime_error naming the path or interface.
+  SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults, std::string socket_path,
+            std::string interface = {});
   ~SimImuCan();
   SimImuCan(const SimImuCan&) = delete;
   SimImuCan& operator=(const SimImuCan&) = delete;
 
   const std::string& socket_path() const { return path_; }
+  const std::string& interface() const { return interface_; }
   // Accepts new clients (call every tick).
   void poll_clients();
   void send(const ImuOutputSample& sample, double now_s);
@@ -45,11 +49,14 @@ class SimImuCan {
 
  private:
   void close_all();
+  void send_on_bus();
 
   drivers::CanImuLayout layout_;
   ImuStreamFaults faults_;
   std::string path_;
+  std::string interface_;
   int listen_fd_ = -1;
+  int bus_fd_ = -1;  // the raw CAN socket (interface_ set)
   std::vector<int> clients_;
   std::vector<can_frame> frames_;
   Stats stats_;

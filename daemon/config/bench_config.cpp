@@ -164,7 +164,7 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, con
     const std::string& kind = r.string(r.required(cj, "imu.can", "kind"), "imu.can.kind");
     if (kind == "socketcan") {
       c.can.kind = drivers::CanTransportOptions::Kind::socketcan;
-      c.can.interface = r.string(r.required(cj, "imu.can", "interface"), "imu.can.interface");
+      c.can.interface = string_or_endpoint(r, cj, "imu.can", "interface", ep, "imu_can_interface");
     } else if (kind == "seqpacket") {
       c.can.kind = drivers::CanTransportOptions::Kind::seqpacket;
       c.can.socket_path = string_or_endpoint(r, cj, "imu.can", "socket_path", ep, "imu_can_socket");

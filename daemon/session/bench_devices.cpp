@@ -16,7 +16,9 @@ std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& c) {
   }
   auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
                                       : drivers::CanImuLayout::load(c.layout_file);
-  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(c.can),
+  drivers::CanTransportOptions can = c.can;
+  for (const auto& f : layout.frames()) can.accept_ids.push_back(f.can_id);  // kernel filter
+  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(can),
                                                  std::move(layout), o);
 }
 

@@ -64,6 +64,24 @@ TEST(BenchConfig, StrobeBenchLoadsWithGpioFromTheEndpointsAndRoundTrips) {
   EXPECT_EQ(to_json(again), out);
 }
 
+TEST(BenchConfig, SocketCanInterfaceFromTheConfigOrTheEndpoints) {
+  json b = json::parse(std::ifstream(kSrc + "/config/benches/sim-socketcan.json"));
+  b.erase("from_endpoints");
+  // No interface in the config and none in the endpoints: named, with where it was looked for.
+  const std::string missing = error_of(b);
+  EXPECT_NE(missing.find("imu.can.interface: missing (and no \"imu_can_interface\""), std::string::npos)
+      << missing;
+  const std::string ep = ::testing::TempDir() + "/bench-config-endpoints-can.json";
+  json e = endpoints();
+  e["imu_can_interface"] = "vcan0";
+  std::ofstream(ep) << e.dump();
+  const BenchConfig from_endpoints = parse_bench_config(b, kSrc, "bench config: test.json", ep);
+  EXPECT_EQ(from_endpoints.imu.can.kind, sweepbench::drivers::CanTransportOptions::Kind::socketcan);
+  EXPECT_EQ(from_endpoints.imu.can.interface, "vcan0");
+  b["imu"]["can"]["interface"] = "can1";  // the config's own wins
+  EXPECT_EQ(parse_bench_config(b, kSrc, "bench config: test.json", ep).imu.can.interface, "can1");
+}
+
 TEST(BenchConfig, LibgpiodLinesRoundTrip) {
   json b = strobe_bench();
   b["gpio"] = {{"backend", "libgpiod"},

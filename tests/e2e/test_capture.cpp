@@ -28,8 +28,10 @@ namespace {
 using sweepbench::sim::testing::LiveBenchsim;
 using sweepbench::sim::testing::ScratchDir;
 
-nlohmann::json scenario(bool strobe) {
+// vcan: benchsim sends the IMU's frames on that SocketCAN interface instead of its test socket.
+nlohmann::json scenario(bool strobe, const std::string& vcan = "") {
   auto j = sweepbench::testing::short_scenario("capture-e2e", R"({"transports": {"imu_can": {}}})");
+  if (!vcan.empty()) j["transports"]["imu_can"]["interface"] = vcan;
   if (strobe) {
     j["transports"]["gpio"] = nlohmann::json::object();
     j["gpio"] = {{"imu_strobe", true}};
@@ -41,14 +43,14 @@ int run(const std::string& command) {
   return std::system(command.c_str());
 }
 
-class CaptureEndToEnd : public ::testing::TestWithParam<const char*> {};
-
-TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
-  const bool strobe = std::string(GetParam()).find("strobe") != std::string::npos;
+// Captures the short sweep on the bench config `bench_file`, analyses it and checks it against
+// benchsim's truth (the bounds at the top).
+void capture_and_check(const char* bench_file, const std::string& vcan = "") {
+  const bool strobe = std::string(bench_file).find("strobe") != std::string::npos;
   ScratchDir dir;
-  LiveBenchsim bench(scenario(strobe).dump(), dir);
+  LiveBenchsim bench(scenario(strobe, vcan).dump(), dir);
   const std::string sweepbench = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
-  const std::string config = std::string(SWEEPBENCH_SOURCE_DIR) + "/config/benches/" + GetParam();
+  const std::string config = std::string(SWEEPBENCH_SOURCE_DIR) + "/config/benches/" + bench_file;
   const std::string run_dir = (dir.path() / "run").string();
   const std::string endpoints = (dir.path() / "endpoints.json").string();
   ASSERT_EQ(run(sweepbench + " capture --config " + config + " --endpoints " + endpoints +
@@ -103,14 +105,27 @@ TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) {
   std::printf(
       "[ %s ] time source %s; %d points 8-35 Hz: max |mag err| %.4f dB, phase err at 30 Hz "
       "%+.3f deg (%.3f ms)\n",
-      GetParam(), report["run"]["time_source"]["response"].get<std::string>().c_str(), checked,
+      bench_file, report["run"]["time_source"]["response"].get<std::string>().c_str(), checked,
       max_mag, phase_err_at_30, phase_err_at_30 / (360 * 30) * 1e3);
   EXPECT_GT(checked, 50);
   EXPECT_LT(max_mag, strobe ? 0.01 : 0.05);  // with the strobe: the accuracy suite's bounds
   EXPECT_LE(max_phase_excess, 0.0);
-  const bool can = std::string(GetParam()).find("can") != std::string::npos;
+  const bool can = std::string(bench_file).find("can") != std::string::npos;
   EXPECT_EQ(report["run"]["time_source"]["response"],
             strobe ? "strobe" : can ? "kernel" : "host_arrival");
+}
+
+class CaptureEndToEnd : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(CaptureEndToEnd, SweepCapturedAndAnalysedMatchesTruth) { capture_and_check(GetParam()); }
+
+// The same on a real SocketCAN interface: benchsim sends on it as an IMU on the bus would, the
+// driver reads it through AF_CAN with the kernel's filter and receive timestamps. Runs in
+// scripts/vm-test.sh's VM (SWEEPBENCH_VCAN=vcan0); skipped elsewhere.
+TEST(CaptureOnSocketCan, SweepCapturedOnVcanAndAnalysedMatchesTruth) {
+  const char* vcan = std::getenv("SWEEPBENCH_VCAN");
+  if (vcan == nullptr) GTEST_SKIP() << "SWEEPBENCH_VCAN is not set (scripts/vm-test.sh sets it)";
+  capture_and_check("sim-socketcan.json", vcan);
 }
 
 INSTANTIATE_TEST_SUITE_P(Transports, CaptureEndToEnd,
