@@ -6,6 +6,8 @@
 # libsqlite3-dev, libpq-dev: the results index and the fleet database (docs/results.md);
 # postgresql: the server the fleet tests start themselves (tests/support/pg_server.h), skipped
 # without it.
+# dpkg-dev (dpkg-shlibdeps: the .deb's dependencies), systemd (systemd-analyze, systemd-sysusers,
+# systemd-tmpfiles): the package test (scripts/package-test.sh).
 set -euo pipefail
 
 packages=(
@@ -13,6 +15,7 @@ packages=(
   libeigen3-dev libfftw3-dev libmodbus-dev libgpiod-dev libspdlog-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev libsystemd-dev
   libsqlite3-dev libpq-dev postgresql
+  dpkg-dev systemd
   chromium fonts-dejavu-core
 )
 missing=()

@@ -94,7 +94,9 @@ target_include_directories(sweepbench_pg_server PUBLIC ${PROJECT_SOURCE_DIR})
 add_executable(results_sender_probe support/results_sender_probe.cpp)
 target_link_libraries(results_sender_probe PRIVATE sweepbench_results)
 set_target_properties(results_sender_probe PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-# Labelled e2e (one at a time): they start servers, benchsim and sweepbenchd.
+# Labelled e2e (one at a time): they start servers, benchsim and sweepbenchd. The longest,
+# FleetDaemonsTest.ServerStopped*, runs three benches (six processes) through the issue's
+# minute-long outage: about 70 s; the whole set about 110 s on 2 cores.
 sweepbench_add_test_dir(results "sweepbench_twins;sweepbench_results;sweepbench_pg_server;sweepbench_sim" e2e)
 add_dependencies(test_results sweepbench sweepbenchd benchsim results_sender_probe)
 # The trend page of `sweepbench stats --html` looked at in headless Chromium, as report.html is:
@@ -112,3 +114,10 @@ set_tests_properties(trend_html_renders_in_chromium PROPERTIES
 # (scripts/check_daemon_sizes.py, its allowlist for daemon/run/ and daemon/session/).
 add_test(NAME daemon_function_and_file_sizes COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/check_daemon_sizes.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(daemon_function_and_file_sizes PROPERTIES LABELS unit)
+
+# The Debian package (README "Install"): cpack -G DEB from this build, its file list, control
+# fields, conffiles and maintainer scripts, installed into a scratch root (dpkg -x) with
+# systemd-sysusers/-tmpfiles --root and `systemd-analyze verify --root` on the installed unit
+# (scripts/package-test.sh). About 10 s once the binaries are built.
+add_test(NAME package_deb COMMAND ${PROJECT_SOURCE_DIR}/scripts/package-test.sh ${PROJECT_BINARY_DIR})
+set_tests_properties(package_deb PROPERTIES LABELS e2e TIMEOUT 300)
