@@ -144,6 +144,24 @@ TEST(BodeAnalyzer, BlockSizeDoesNotChangeTheResult) {
   }
 }
 
+// `quiet_s` of feedback at rest, its code toggling by one LSB (`lsb`, with probability
+// `toggle_p` per sample), and a still IMU; then the case's sweep. {reference, response}.
+std::pair<std::vector<double>, std::vector<double>> QuietThenSweep(const Case& c, double quiet_s,
+                                                                   double lsb, double toggle_p,
+                                                                   unsigned seed) {
+  std::mt19937 rng(seed);
+  std::bernoulli_distribution toggle(toggle_p);
+  std::vector<double> ref(static_cast<std::size_t>(quiet_s * c.fs_ref_hz));
+  for (double& x : ref) x = toggle(rng) ? lsb : 0.0;
+  ref[0] = 0.0;  // at rest on code 0 (a toggle here would only offset the DC blocker)
+  std::vector<double> resp(static_cast<std::size_t>(quiet_s * c.fs_resp_hz), 0.0);
+  const auto moving_ref = Reference(c);
+  const auto moving_resp = Response(c);
+  ref.insert(ref.end(), moving_ref.begin(), moving_ref.end());
+  resp.insert(resp.end(), moving_resp.begin(), moving_resp.end());
+  return {ref, resp};
+}
+
 TEST(BodeAnalyzer, QuietStartBeforeTheMotionLosesNoPoints) {
   // A record starts before the table moves: half a second of feedback at rest, its code toggling
   // by one LSB, and a still IMU. Streamed in small blocks, the analyser schedules points at the
@@ -151,17 +169,7 @@ TEST(BodeAnalyzer, QuietStartBeforeTheMotionLosesNoPoints) {
   Case c;
   c.law = SweepLaw::logarithmic(1.0, 180.0, 60.0, 8.0, 0.5);
   const double quiet_s = 0.5;
-  const double lsb = 1e-4 * c.amplitude_dps;
-  std::mt19937 rng(11);
-  std::bernoulli_distribution toggle(0.08);
-  std::vector<double> ref(static_cast<std::size_t>(quiet_s * c.fs_ref_hz));
-  for (double& x : ref) x = toggle(rng) ? -lsb : 0.0;
-  ref[0] = 0.0;  // at rest on code 0 (a toggle here would only offset the DC blocker)
-  std::vector<double> resp(static_cast<std::size_t>(quiet_s * c.fs_resp_hz), 0.0);
-  const auto moving_ref = Reference(c);
-  const auto moving_resp = Response(c);
-  ref.insert(ref.end(), moving_ref.begin(), moving_ref.end());
-  resp.insert(resp.end(), moving_resp.begin(), moving_resp.end());
+  const auto [ref, resp] = QuietThenSweep(c, quiet_s, -1e-4 * c.amplitude_dps, 0.08, 11);
   for (const std::size_t block : {std::size_t{100000000}, std::size_t{257}}) {
     const auto s = summarise_bode(analyze_streams(BodeOptions{}, {-quiet_s, 1.0 / c.fs_ref_hz}, ref,
                                                   {-quiet_s, 1.0 / c.fs_resp_hz}, resp, block));
@@ -182,17 +190,7 @@ TEST(BodeAnalyzer, LongRestBeforeTheMotionGivesNoPointsReadOnNoise) {
   Case c;
   c.law = SweepLaw::logarithmic(2.0, 150.0, 12.0, 1.5, 0.5);
   const double quiet_s = 3.0;
-  const double lsb = 1e-4 * c.amplitude_dps;
-  std::mt19937 rng(5);
-  std::bernoulli_distribution toggle(0.3);
-  std::vector<double> ref(static_cast<std::size_t>(quiet_s * c.fs_ref_hz));
-  for (double& x : ref) x = toggle(rng) ? lsb : 0.0;
-  ref[0] = 0.0;
-  std::vector<double> resp(static_cast<std::size_t>(quiet_s * c.fs_resp_hz), 0.0);
-  const auto moving_ref = Reference(c);
-  const auto moving_resp = Response(c);
-  ref.insert(ref.end(), moving_ref.begin(), moving_ref.end());
-  resp.insert(resp.end(), moving_resp.begin(), moving_resp.end());
+  const auto [ref, resp] = QuietThenSweep(c, quiet_s, 1e-4 * c.amplitude_dps, 0.3, 5);
   BodeOptions o;
   o.f_min_hz = 4.0;
   o.f_max_hz = 140.0;
