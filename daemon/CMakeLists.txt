@@ -1,7 +1,7 @@
 # daemon/: the service and the CLI, in rooms (docs/architecture.md "Folders and targets").
 # Each room is one library; the arrows run one way:
 #   cli, service -> run -> session, analysis, report -> record, config -> drivers, dsp
-#   cli, run -> results -> record, config
+#   cli, run, service -> results -> record, config
 # sweepbench_daemon is all of them, for tests and tools that use several.
 function(sweepbench_room name dir)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
@@ -63,4 +63,4 @@ add_executable(sweepbench cli/sweepbench_main.cpp)
 target_link_libraries(sweepbench PRIVATE sweepbench_cli sweepbench_session sweepbench_analysis
   sweepbench_report sweepbench_results CLI11::CLI11)
 add_executable(sweepbenchd service/sweepbenchd_main.cpp)
-target_link_libraries(sweepbenchd PRIVATE sweepbench_service CLI11::CLI11)
+target_link_libraries(sweepbenchd PRIVATE sweepbench_service sweepbench_results CLI11::CLI11)

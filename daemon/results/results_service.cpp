@@ -9,6 +9,23 @@
 
 namespace sweepbench::daemon::results {
 
+namespace {
+
+std::unique_ptr<HistoryIndex> open_index(const std::string& index_file) {
+  std::filesystem::create_directories(std::filesystem::path(index_file).parent_path());
+  return std::make_unique<HistoryIndex>(index_file, SqliteDb::Mode::read_write);
+}
+
+// The run directories under runs_dir the index lacks, recorded (and queued with `queue`).
+int add_runs_left(HistoryIndex& index, const std::string& runs_dir, bool queue) {
+  const RebuildResult caught = index.catch_up(runs_dir, queue);
+  if (caught.indexed > 0) spdlog::info("results index: {} earlier run(s) added", caught.indexed);
+  for (const auto& e : caught.errors) spdlog::warn("results index: {}", e);
+  return caught.indexed;
+}
+
+}  // namespace
+
 ResultsService::ResultsService(const BenchConfig& bench)
     : index_file_(HistoryIndex::file_in(bench.data_dir)) {
   if (bench.results.postgres) {
@@ -24,20 +41,26 @@ ResultsService::~ResultsService() {
 void ResultsService::run_ended(const std::string& run_dir, const std::string& runs_dir) {
   std::lock_guard lock(mutex_);
   try {
-    if (!index_) {
-      std::filesystem::create_directories(std::filesystem::path(index_file_).parent_path());
-      index_ = std::make_unique<HistoryIndex>(index_file_, SqliteDb::Mode::read_write);
-    }
+    if (!index_) index_ = open_index(index_file_);
     index_->record(read_run_record(run_dir), sender_ != nullptr);
-    const RebuildResult caught = index_->catch_up(runs_dir, sender_ != nullptr);
-    if (caught.indexed > 0) spdlog::info("results index: {} earlier run(s) added", caught.indexed);
-    for (const auto& e : caught.errors) spdlog::warn("results index: {}", e);
+    add_runs_left(*index_, runs_dir, sender_ != nullptr);
   } catch (const std::exception& e) {
     index_.reset();
     spdlog::error("results index: run {}: {} (`sweepbench history --rebuild` recovers it)", run_dir,
                   e.what());
   }
   if (sender_) sender_->notify();
+}
+
+int ResultsService::index_runs_left(const BenchConfig& bench, const std::string& runs_dir) {
+  try {
+    const auto index = open_index(HistoryIndex::file_in(bench.data_dir));
+    return add_runs_left(*index, runs_dir, bench.results.postgres.has_value());
+  } catch (const std::exception& e) {
+    spdlog::error("results index: {}: {} (`sweepbench history --rebuild` recovers its runs)",
+                  runs_dir, e.what());
+    return 0;
+  }
 }
 
 }  // namespace sweepbench::daemon::results

@@ -1,7 +1,8 @@
 // sweepbenchd: the service that owns the bench and runs acceptance tests (docs/daemon.md).
 //   sweepbenchd --bench BENCH.json [--endpoints FILE] [--socket PATH] [--socket-group GROUP]
-// Start-up: read the bench config, self-check the bench (table limits, IMU rate), mark runs a
-// previous daemon left unfinished as interrupted, listen on the control socket, READY=1.
+// Start-up: read the bench config, take the bench (its lock), mark runs a previous daemon left
+// unfinished as interrupted and index them (the history, the fleet outbox), self-check the bench
+// (table limits, IMU rate), listen on the control socket, READY=1.
 // SIGTERM/SIGINT: abort the active run (the table is stopped, the recorder flushed), exit 0.
 // One daemon per bench: a second one on the same data_dir (or socket) refuses to start, naming
 // the first one's pid, before it touches the table.
@@ -33,6 +34,7 @@
 #include "daemon/config/bench_config.h"
 #include "daemon/record/disk.h"
 #include "daemon/report/report.h"
+#include "daemon/results/results_service.h"
 #include "daemon/run/run_controller.h"
 #include "daemon/service/control_socket.h"
 #include "daemon/service/sd_notify.h"
@@ -225,14 +227,24 @@ struct EventRelay {
   }
 };
 
-// Start-up once the bench is ours: self-check, runs a previous daemon left unfinished marked,
-// the control socket listening. false (logged, in STATUS) when it failed.
+// Once the bench is ours and before the run controller exists: the runs a previous daemon left
+// unfinished marked interrupted, then every run the results index lacks (those, and runs whose
+// daemon died between report and index) indexed and queued for the fleet database as a run's
+// end does. Before the controller, because its results sender delivers what it finds queued
+// when it starts; so `sweepbench history` shows them as soon as the daemon is up.
+void settle_runs_left(const daemon::BenchConfig& bench) {
+  const std::string runs_dir = (fs::path(bench.data_dir) / "runs").string();
+  const int marked = mark_interrupted_runs(runs_dir);
+  if (marked > 0) spdlog::warn("{} interrupted run(s) marked", marked);
+  daemon::results::ResultsService::index_runs_left(bench, runs_dir);
+}
+
+// Start-up once the bench is ours and its runs settled: self-check, the control socket
+// listening. false (logged, in STATUS) when it failed.
 bool start_service(daemon::RunController& controller, EventRelay& relay, const DaemonOptions& o) {
   try {
     daemon::notify_status("self-check");
     controller.self_check();
-    const int marked = mark_interrupted_runs(controller.runs_dir());
-    if (marked > 0) spdlog::warn("{} interrupted run(s) marked", marked);
     std::lock_guard lock(relay.mutex);
     relay.control =
         std::make_unique<daemon::ControlSocket>(o.socket_path, o.socket_group, controller);
@@ -312,6 +324,7 @@ int main(int argc, char** argv) {
     return 1;
   }
 
+  settle_runs_left(bench);
   EventRelay relay;
   daemon::RunController controller(bench,
                                    [&](const nlohmann::json& event) { relay.publish(event); });

@@ -2,7 +2,9 @@
 // its bench config, a real PostgreSQL server (tests/support/pg_server.h), the CLI. A run's
 // history row is there when `run --wait` returns; with the server down the run does not wait,
 // its result waits in the outbox (shown with the error); the daemon killed with -9 and started
-// again after the server is back delivers it, once.
+// again after the server is back delivers it, once. A run cut by kill -9 is marked interrupted
+// at the next start-up and is in the history (and on its way to the fleet database) as soon as
+// that daemon is up, before any new run.
 #include <gtest/gtest.h>
 
 #include <functional>
@@ -115,6 +117,53 @@ TEST_F(DaemonResultsTest, KilledWithARunInItsOutboxTheRunArrivesOnceAfterARestar
                      {}, "count")
                  .rows[0][0],
             "2");
+}
+
+// The daemon killed with -9 during a sweep: the next daemon marks the run interrupted and
+// indexes it at start-up (daemon/service/sweepbenchd_main.cpp, settle_runs_left), in one
+// transaction with its outbox entry, so the history shows it as soon as the daemon is up and the
+// fleet database gets it without waiting for another run.
+TEST_F(DaemonResultsTest, ARunCutByKill9IsInTheHistoryAndDeliveredRightAfterTheRestart) {
+  const Cmd started = cli("run " + write_test(shipped_test()) + " --json");
+  ASSERT_EQ(started.code, 0) << started.err;
+  const std::string run_id = Json::parse(started.out)["run_id"];
+  ASSERT_TRUE(wait_status([](const Json& s) { return s["state"] == "sweeping"; }, 15000));
+  EXPECT_EQ(stop_daemon(SIGKILL), -1);
+  ASSERT_FALSE(fs::exists(runs() / run_id / "report.json"));
+  {
+    const Cmd before = results_cli("history --json");
+    ASSERT_EQ(before.code, 0) << before.err;
+    EXPECT_TRUE(Json::parse(before.out)["runs"].empty()) << before.out;
+  }
+
+  start_daemon();  // returns at READY=1: no run has been started since
+  const Cmd history = results_cli("history --json");
+  ASSERT_EQ(history.code, 0) << history.err;
+  const Json h = Json::parse(history.out);
+  ASSERT_EQ(h["runs"].size(), 1u) << h.dump() << slurp(dir_.path() / "daemon.log");
+  EXPECT_EQ(h["runs"][0]["run_id"], run_id);
+  EXPECT_EQ(h["runs"][0]["state"], "interrupted");
+  EXPECT_EQ(h["runs"][0]["serial_number"], shipped_test()["unit"]["serial_number"]);
+  const Json config = Json::parse(std::ifstream(runs() / run_id / "config.json"));
+  const std::string uuid = config["run_uuid"];
+  EXPECT_EQ(h["runs"][0]["run_uuid"], uuid);
+  EXPECT_EQ(status()["state"], "idle");
+
+  // Queued with the history row and delivered by the new daemon's sender, once.
+  const auto fleet_states = [&] {
+    r::PgConnection db(server_->conninfo());
+    const auto rows =
+        db.exec("SELECT state FROM sweepbench.runs WHERE run_uuid = $1::uuid", {uuid}, "the run");
+    std::vector<std::string> states;
+    for (const auto& row : rows.rows) states.push_back(row[0].value_or("null"));
+    return states;
+  };
+  ASSERT_TRUE(eventually([&] { return fleet_states().size() == 1; }))
+      << outbox_json().dump() << slurp(dir_.path() / "daemon.log");
+  EXPECT_EQ(fleet_states(), std::vector<std::string>{"interrupted"});
+  ASSERT_TRUE(eventually([&] { return outbox_json()["pending"].empty(); }));
+  EXPECT_EQ(fleet_rows(), 1);
+  EXPECT_EQ(status()["state"], "idle") << "no run was needed for it";
 }
 
 }  // namespace

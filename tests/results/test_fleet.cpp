@@ -1,10 +1,11 @@
 // The fleet database (daemon/results/pg_sink.h) and the bench's outbox and its sender
 // (daemon/results/outbox_sender.h) against real PostgreSQL servers started here
 // (tests/support/pg_server.h: initdb in a temporary directory, pg_ctl on a free loopback port,
-// stopped at the end). Never a mock. Outages last about a second here, not the minute:
-// the sender's backoff is configured short (0.1 s doubling to 0.5 s), and what is proved (the
-// entries stay queued with the error shown, then arrive once) does not depend on how long the
-// server was away. Waits poll with a generous deadline that only a broken feature reaches.
+// stopped at the end). Never a mock. The benches here are the daemon's ResultsService and
+// OutboxSender in this process (or results_sender_probe, to kill -9) over known run
+// directories, so outages last about a second (the backoff configured at 0.1 s doubling to
+// 0.5 s); three sweepbenchd processes at once and the minute-long outage are in
+// test_fleet_daemons.cpp. Waits poll with a generous deadline that only a broken feature reaches.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -14,16 +15,13 @@
 #include <cmath>
 #include <fstream>
 #include <functional>
-#include <set>
 #include <thread>
 
 #include "daemon/results/history_index.h"
 #include "daemon/results/outbox_sender.h"
 #include "daemon/results/pg_sink.h"
 #include "daemon/results/results_service.h"
-#include "daemon/run/run_controller.h"
 #include "tests/results/results_fixtures.h"
-#include "tests/support/device_twins.h"
 #include "tests/support/pg_server.h"
 
 namespace {
@@ -149,76 +147,6 @@ TEST_F(FleetTest, ASecondDeliveryOfARunChangesNothing) {
   EXPECT_EQ(steps.rows[0][1], "3") << "the Bode points as arrays";
   EXPECT_EQ(std::stod(*steps.rows[0][2]), 55.0);
   EXPECT_EQ(steps.rows[0][3], "1");
-}
-
-TEST_F(FleetTest, ThreeBenchesAtOnceEveryRunArrivesOnceAndFleetStatsSeeThemAll) {
-  migrate();
-  const fs::path info = conninfo_file(server_->conninfo());
-  std::vector<std::unique_ptr<d::RunController>> benches;
-  for (int k = 1; k <= 3; ++k) {
-    d::BenchConfig b =
-        sweepbench::testing::twin_bench((dir_ / ("bench" + std::to_string(k))).string());
-    b.station_id = "ST-" + std::to_string(k);
-    b.results = bench(dir_, info.string()).results;
-    benches.push_back(std::make_unique<d::RunController>(
-        b, [](const Json&) {}, std::make_unique<sweepbench::testing::TwinFactory>()));
-    benches.back()->self_check();
-  }
-  const Json test = {{"name", "twin-fleet"},
-                     {"unit", {{"serial_number", "TW"}, {"part_number", "IMU-TWIN"}}},
-                     {"steps", {{{"axis", "x"}, {"sign", 1}}}},
-                     {"confirm_between_steps", false},
-                     {"sweep",
-                      {{"law", "log"},
-                       {"f_start_hz", 2},
-                       {"f_end_hz", 40},
-                       {"duration_s", 2},
-                       {"preroll_s", 0.5},
-                       {"postroll_s", 0.3}}},
-                     {"amplitude", {{"value", 20}, {"unit", "deg/s"}}},
-                     {"analysis", {{"f_min_hz", 8}, {"f_max_hz", 35}, {"points", 60}}},
-                     {"limits", {{"min_bandwidth_hz", 30}}}};
-  for (auto& c : benches) c->start(test, "fleet test");  // three runs at the same time
-  for (auto& c : benches) c->wait_idle();
-  std::set<std::string> uuids;
-  for (int k = 1; k <= 3; ++k) {
-    const fs::path data = dir_ / ("bench" + std::to_string(k));
-    ASSERT_TRUE(eventually([&] { return outbox(data).empty(); }))
-        << "bench " << k << ": " << outbox(data).size() << " pending, last error "
-        << (outbox(data).empty() ? "" : outbox(data)[0].last_error);
-    r::HistoryIndex index(r::HistoryIndex::file_in(data.string()), r::SqliteDb::Mode::read_only);
-    const auto runs = index.runs({});
-    ASSERT_EQ(runs.size(), 1u);
-    const Json report = Json::parse(std::ifstream(fs::path(runs[0].run_dir) / "report.json"));
-    EXPECT_EQ(runs[0].verdict, report["verdict"]);
-    EXPECT_EQ(runs[0].state, "done");
-    EXPECT_EQ(runs[0].run_uuid, report["traceability"]["run_uuid"]);
-    uuids.insert(runs[0].run_uuid);
-  }
-  EXPECT_EQ(uuids.size(), 3u);
-  EXPECT_EQ(fleet_runs(), (std::pair<int, int>{3, 3}));
-
-  // Every run queued again (an index rebuilt with --requeue) changes nothing on the server.
-  const auto [rq, rqout] =
-      cli("history --rebuild --requeue --data-dir " + (dir_ / "bench1").string());
-  ASSERT_EQ(rq, 0);
-  EXPECT_EQ(outbox(dir_ / "bench1").size(), 1u);
-  {
-    r::OutboxSender again(r::HistoryIndex::file_in((dir_ / "bench1").string()),
-                          *bench(dir_, info.string()).results.postgres);
-    again.start();
-    EXPECT_TRUE(eventually([&] { return outbox(dir_ / "bench1").empty(); }));
-  }
-  EXPECT_EQ(fleet_runs(), (std::pair<int, int>{3, 3}));
-
-  const auto [rc, out] =
-      cli("stats --postgres '" + server_->conninfo() + "' --part IMU-TWIN --by-station --json");
-  ASSERT_EQ(rc, 0) << out;
-  const Json s = Json::parse(out);
-  EXPECT_EQ(s["runs"], 3);
-  EXPECT_EQ(s["units"], 1) << "one serial number on three benches";
-  EXPECT_NEAR(s["retests_per_unit"].get<double>(), 2.0, 1e-12);
-  for (const char* st : {"ST-1", "ST-2", "ST-3"}) EXPECT_EQ(s["by_station"][st]["runs"], 1) << st;
 }
 
 TEST_F(FleetTest, FleetStatsOfTheKnownSetAreTheBenchsOwn) {
