@@ -6,8 +6,9 @@
 # the command. The command's exit status is this script's.
 #
 #   scripts/vm-test.sh                       the SocketCAN driver tests (build/tests/test_drivers
-#                                            SocketCan*) and a capture over vcan0 (test_e2e
-#                                            CaptureOnSocketCan*)
+#                                            SocketCan*), a capture and a daemon run over
+#                                            vcan0 (test_e2e CaptureOnSocketCan*,
+#                                            DaemonSocketCan*)
 #   scripts/vm-test.sh -- CMD ARGS...        any command inside the VM (run from the project root)
 #   BUILD_DIR=...   the build to use (default build/)
 #
@@ -70,7 +71,7 @@ if [[ $# -eq 0 ]]; then
   # The CAN driver on vcan0, then a whole capture (benchsim sending on vcan0, the driver reading
   # it through AF_CAN) analysed against benchsim's truth.
   set -- sh -c "SWEEPBENCH_VCAN=vcan0 $build/tests/test_drivers --gtest_color=no --gtest_filter='SocketCan*' &&
-    SWEEPBENCH_VCAN=vcan0 $build/tests/test_e2e --gtest_color=no --gtest_filter='CaptureOnSocketCan*'"
+    SWEEPBENCH_VCAN=vcan0 $build/tests/test_e2e --gtest_color=no --gtest_filter='CaptureOnSocketCan*:DaemonSocketCan*'"
 fi
 # The command runs from the project root, inside the chroot (this machine's root, read-only),
 # from a script the initramfs carries into the VM's /run.
@@ -113,7 +114,7 @@ timeout "${VM_TIMEOUT_S:-900}" qemu-system-x86_64 -m 2048 -smp 2 -nographic -no-
   -kernel "$vmlinuz" -initrd "$work/initrd.gz" -append "console=ttyS0 quiet panic=-1" \
   -fsdev local,id=hostroot,path=/,security_model=none,readonly=on,multidevs=remap \
   -device virtio-9p-pci,fsdev=hostroot,mount_tag=hostroot 2>&1 | tee "$log" | grep -v "^\s*$" |
-  sed -n '/vm-test\|time source\|\[ *\(RUN\|OK\|FAILED\|SKIPPED\|PASSED\) *\]\|Failure\|Expected\|Which\|actual/p'
+  sed -n '/vm-test\|time source\|daemon run over\|\[ *\(RUN\|OK\|FAILED\|SKIPPED\|PASSED\) *\]\|Failure\|Expected\|Which\|actual/p'
 rc=$(sed -n 's/.*vm-test: exit \([0-9]*\).*/\1/p' "$log" | tail -1)
 echo "vm-test: wall time $(($(date +%s) - start)) s"
 if [[ -z $rc ]]; then

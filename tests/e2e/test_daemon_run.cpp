@@ -656,6 +656,58 @@ TEST_F(DaemonCanTest, ShortSweepOverCanReachesPassVerdict) {
   EXPECT_EQ(report["steps"][0]["counters"]["imu"]["lost_samples"], 0);
 }
 
+// The same run on a real SocketCAN interface: benchsim sends the IMU's frames on it as a node
+// on the bus would; the daemon reads them through AF_CAN (kernel filter and receive stamps).
+// Runs in scripts/vm-test.sh's VM (SWEEPBENCH_VCAN=vcan0, Debian's kernel); skipped elsewhere.
+class DaemonSocketCanTest : public DaemonTest {
+ protected:
+  void SetUp() override {
+    if (std::getenv("SWEEPBENCH_VCAN") == nullptr)
+      GTEST_SKIP() << "SWEEPBENCH_VCAN is not set (scripts/vm-test.sh sets it)";
+    DaemonTest::SetUp();
+  }
+  const char* bench_file() const override { return "sim-socketcan.json"; }
+  Json transports() const override {
+    Json t = Json::parse(R"({"iio": {}, "imu_can": {}})");
+    t["imu_can"]["interface"] = std::getenv("SWEEPBENCH_VCAN");
+    return t;
+  }
+};
+
+TEST_F(DaemonSocketCanTest, ShortSweepOverVcanReachesPassVerdictWithinTheCanBounds) {
+  const Cmd c = cli("run " + write_test(shipped_test()) + " --wait --json");
+  ASSERT_EQ(c.code, 0) << c.out << c.err << slurp(dir_.path() / "daemon.log");
+  const fs::path run = Json::parse(c.out)["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  EXPECT_EQ(report["verdict"], "pass");
+  const Json& step = report["steps"][0];
+  EXPECT_EQ(step["time_source"]["response"], "kernel");
+  EXPECT_EQ(step["counters"]["imu"]["lost_samples"], 0);
+  EXPECT_EQ(step["counters"]["imu"]["unknown_ids"], 0) << "the kernel filter passes only ours";
+  // Against benchsim's truth, with the bounds of the SEQPACKET capture (tests/e2e/
+  // test_capture.cpp): magnitude 0.05 dB; the phase of an arrival-timed stream within
+  // 360 f 0.6 ms + 0.3 deg.
+  const Json truth = Json::parse(std::ifstream(bench_->endpoints()["truth"].get<std::string>()));
+  double max_mag = 0, max_phase_excess = -1e9;
+  int checked = 0;
+  for (const auto& p : step["points"]) {
+    const double f = p["f_hz"];
+    if (f < 8 || f > 35) continue;
+    max_mag = std::max(max_mag, std::abs(p["mag_db"].get<double>() -
+                                         sweepbench::testing::truth_at(truth["points"], f, "mag_db")));
+    const double phase_err =
+        p["phase_deg"].get<double>() - sweepbench::testing::truth_at(truth["points"], f, "phase_deg");
+    max_phase_excess = std::max(max_phase_excess, std::abs(phase_err) - (360 * f * 0.6e-3 + 0.3));
+    ++checked;
+  }
+  std::printf("daemon run over %s: %d points 8-35 Hz, max |mag err| %.4f dB, phase within its "
+              "bound by %.3f deg\n",
+              std::getenv("SWEEPBENCH_VCAN"), checked, max_mag, -max_phase_excess);
+  EXPECT_GT(checked, 50);
+  EXPECT_LT(max_mag, 0.05);
+  EXPECT_LE(max_phase_excess, 0.0);
+}
+
 // The bench with benchsim's GPIO: IMU samples timed by their strobe edges, the e-stop wired.
 class DaemonStrobeTest : public DaemonTest {
  protected:
