@@ -49,6 +49,12 @@ vmlinuz=$(ls "$kdir"/boot/vmlinuz-*)
 kver=${vmlinuz##*/vmlinuz-}
 mods=$kdir/lib/modules/$kver/kernel
 
+# What lies under the VM's fresh /tmp or /run but must stay visible: the project and its build.
+carry=()
+for p in "$root" "$(cd "$build" 2>/dev/null && pwd || echo "$build")"; do
+  case $p in /tmp/* | /run/*) [[ " ${carry[*]} " == *" $p "* ]] || carry+=("$p") ;; esac
+done
+
 # The initramfs: busybox, the modules in dependency order, and /init.
 work=$(mktemp -d /tmp/sweepbench-vm-XXXXXX)
 trap 'rm -rf "$work"' EXIT
@@ -96,8 +102,12 @@ mount -t devtmpfs dev /mnt/dev
 mkdir -p /mnt/dev/pts /mnt/dev/shm
 mount -t devpts devpts /mnt/dev/pts
 mount -t tmpfs shm /mnt/dev/shm
+# The VM's own /tmp and /run (writable); the project and its build stay visible where they are
+# even when they live under /tmp (a CI clone): held aside, then bound back over the tmpfs.
+for p in ${carry[*]}; do mkdir -p /hold\$p && mount -o bind /mnt\$p /hold\$p; done
 mount -t tmpfs tmp /mnt/tmp
 mount -t tmpfs run /mnt/run
+for p in ${carry[*]}; do mkdir -p /mnt\$p && mount -o bind /hold\$p /mnt\$p; done
 chroot /mnt /bin/sh -c 'ip link set up lo && ip link add dev vcan0 type vcan && ip link set up vcan0' || echo "vm-test: no vcan0"
 cp /cmd.sh /mnt/run/vm-test-cmd.sh
 chroot /mnt /bin/bash /run/vm-test-cmd.sh
