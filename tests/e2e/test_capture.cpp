@@ -21,6 +21,7 @@
 
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/short_scenario.h"
+#include "tests/support/strobe_checks.h"
 #include "tests/support/truth_table.h"
 
 namespace {
@@ -64,13 +65,11 @@ void capture_and_check(const char* bench_file, const std::string& vcan = "") {
   EXPECT_EQ(cap["counters"]["adc"]["overruns"], 0);
   EXPECT_GT(cap["imu_samples"].get<int>(), 2000);
   if (strobe) {
-    // Only the first samples may lack an edge: frames the transport buffered before the GPIO
-    // line was listened to (a handful, more on a loaded host; before the recording starts).
+    // The session's counters include the stream's start (tests/support/strobe_checks.h). The
+    // phase bound below is the check that every sample kept its own edge.
     const auto& c = cap["counters"]["strobe"];
-    EXPECT_LE(c["unmatched"].get<int>(), 10) << cap["counters"].dump();
-    // A reader starved at the very start (a loaded CI machine) can cost a relock; the phase
-    // bound below is the check that every sample kept its own edge.
-    EXPECT_LE(c["relocks"].get<int>(), 2);
+    sweepbench::testing::expect_strobe_counters_sane(c);
+    EXPECT_LT(sweepbench::testing::unmatched_share_in_recording(run_dir + "/streams/imu.sbs"), 0.01);
     // Every sample passed the strobe matcher: those recorded and those the settle discarded.
     EXPECT_EQ(c["matched"].get<int>() + c["unmatched"].get<int>(),
               cap["imu_samples"].get<int>() + cap["imu_discarded"].get<int>());

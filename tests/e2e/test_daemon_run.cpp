@@ -34,6 +34,7 @@
 #include "sim/imu_model.h"
 #include "sim/scenario.h"
 #include "tests/sim/benchsim_process.h"
+#include "tests/support/strobe_checks.h"
 #include "tests/support/truth_table.h"
 #include "tests/support/daemon_fixture.h"
 #include "tests/support/modbus_test_client.h"
@@ -578,10 +579,8 @@ TEST_P(DaemonTimingTest, StrobeKeepsBandwidthAndPhaseExactThroughDriftLatencyAnd
   const Json report = Json::parse(std::ifstream(run / "report.json"));
   const Json& step = report["steps"][0];
   EXPECT_EQ(step["time_source"]["response"], "strobe");
-  // (frames buffered before the GPIO line was listened to: a handful, before the recording)
-  EXPECT_LE(step["counters"]["strobe"]["unmatched"].get<int>(), 10) << step["counters"].dump();
-  // (a reader starved at the start can cost a relock; the bounds below are the check)
-  EXPECT_LE(step["counters"]["strobe"]["relocks"].get<int>(), 2) << step["counters"].dump();
+  sweepbench::testing::expect_strobe_counters_sane(step["counters"]["strobe"]);
+  EXPECT_LT(sweepbench::testing::unmatched_share_in_recording(run / "streams" / "imu.sbs"), 0.01);
   EXPECT_EQ(step["counters"]["imu"]["lost_samples"], 0);
 
   // The exact truth of the IMU alone, by the same definitions (dsp/bode_metrics.h).
@@ -739,8 +738,8 @@ TEST_F(DaemonStrobeTest, StrobeTimedRunReadsThePhaseOfTheImuAlone) {
   const Json& step = report["steps"][0];
   EXPECT_EQ(step["time_source"]["response"], "strobe");
   const Json& strobe = step["counters"]["strobe"];
-  EXPECT_LE(strobe["unmatched"].get<int>(), 10) << strobe.dump();  // (as in the timing test)
-  EXPECT_LE(strobe["relocks"].get<int>(), 2) << strobe.dump();  // see the timing test
+  sweepbench::testing::expect_strobe_counters_sane(strobe);
+  EXPECT_LT(sweepbench::testing::unmatched_share_in_recording(run / "streams" / "imu.sbs"), 0.01);
   // Timed by the strobe, the phase is the IMU's alone: truth.json "imu_points", no transport
   // latency, within the accuracy suite's 0.1 deg.
   const Json truth = Json::parse(std::ifstream(bench_->endpoints()["truth"].get<std::string>()));
