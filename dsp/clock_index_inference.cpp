@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numbers>
 #include <span>
 #include <stdexcept>
@@ -111,20 +112,43 @@ struct LocalLine {
   double residual(double tau, double k) const { return tau - (tau_c + period * (k - k_c)); }
 };
 
+// Two lanes of a 2-double vector (SSE2 / NEON through GCC/Clang vector extensions): lane 0 takes
+// the even samples and the odd last one, lane 1 the odd ones, exactly as
+// clock_detail::for_each_two_lanes orders them, so the sums are bit for bit those of the scalar
+// two-lane loop at half the instructions (this runs over every sample about a dozen times).
+using Vec2 [[gnu::vector_size(16)]] = double;
+
+Vec2 load2(const double* p) {
+  Vec2 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
 // One pass, sums shifted by the window's first sample (small numbers, no cancellation).
 LocalLine fit_local(const Times& tau, const std::vector<double>& k, std::size_t lo, std::size_t hi,
                     double fallback_period) {
   const double k0 = k[lo], tau0 = tau[lo];
-  double s[2][4] = {};  // two lanes of {k, tau, k^2, k tau} sums
-  clock_detail::for_each_two_lanes(hi - lo, [&](std::size_t lane, std::size_t j) {
+  const Vec2 k0v = {k0, k0}, t0v = {tau.t0, tau.t0}, tau0v = {tau0, tau0};
+  Vec2 s[4] = {};  // {k, tau, k^2, k tau} sums, one lane per parity
+  const std::size_t n = hi - lo;
+  std::size_t j = 0;
+  for (; j + 2 <= n; j += 2) {
+    const Vec2 dk = load2(&k[lo + j]) - k0v;
+    const Vec2 dt = (load2(tau.t + lo + j) - t0v) - tau0v;
+    s[0] += dk;
+    s[1] += dt;
+    s[2] += dk * dk;
+    s[3] += dk * dt;
+  }
+  if (j < n) {
     const double dk = k[lo + j] - k0, dt = tau[lo + j] - tau0;
-    s[lane][0] += dk;
-    s[lane][1] += dt;
-    s[lane][2] += dk * dk;
-    s[lane][3] += dk * dt;
-  });
-  const double sk = s[0][0] + s[1][0], st = s[0][1] + s[1][1];
-  const double skk = s[0][2] + s[1][2], skt = s[0][3] + s[1][3];
+    s[0][0] += dk;
+    s[1][0] += dt;
+    s[2][0] += dk * dk;
+    s[3][0] += dk * dt;
+  }
+  const double sk = s[0][0] + s[0][1], st = s[1][0] + s[1][1];
+  const double skk = s[2][0] + s[2][1], skt = s[3][0] + s[3][1];
   const double count = static_cast<double>(hi - lo);
   LocalLine line;
   const double mk = sk / count, mt = st / count;

@@ -32,8 +32,8 @@ void MultirateStream::push(std::span<const double> values) {
     Level& hi = levels_[l + 1];
     while (2 * hi.pushed + 1 < lo.pushed) {
       const unsigned long long a = 2 * hi.pushed;  // absolute indices in level l
-      const double va = lo.values[static_cast<std::size_t>(a - lo.first)];
-      const double vb = lo.values[static_cast<std::size_t>(a + 1 - lo.first)];
+      const double va = lo.values[lo.head + static_cast<std::size_t>(a - lo.first)];
+      const double vb = lo.values[lo.head + static_cast<std::size_t>(a + 1 - lo.first)];
       hi.values.push_back(0.5 * (va + vb));  // NaN if either is missing
       ++hi.pushed;
     }
@@ -49,17 +49,22 @@ void MultirateStream::trim_before(double t_s) {
     unsigned long long keep_from = static_cast<unsigned long long>(n);
     if (l + 1 < levels_.size()) keep_from = std::min(keep_from, 2 * levels_[l + 1].pushed);
     if (keep_from <= lv.first) continue;
-    const auto drop = std::min<unsigned long long>(keep_from - lv.first, lv.values.size());
+    const auto drop =
+        std::min<unsigned long long>(keep_from - lv.first, lv.values.size() - lv.head);
     if (drop < (kTrimSlack >> std::min<std::size_t>(l, 6))) continue;
-    lv.values.erase(lv.values.begin(), lv.values.begin() + static_cast<std::ptrdiff_t>(drop));
+    lv.head += static_cast<std::size_t>(drop);
     lv.first += drop;
+    if (2 * lv.head >= lv.values.size()) {
+      lv.values.erase(lv.values.begin(), lv.values.begin() + static_cast<std::ptrdiff_t>(lv.head));
+      lv.head = 0;
+    }
   }
 }
 
 UniformView MultirateStream::view(std::size_t level) const {
   const Level& lv = levels_.at(level);
   return {lv.grid.t0_s + lv.grid.dt_s * static_cast<double>(lv.first), lv.grid.dt_s,
-          std::span<const double>(lv.values)};
+          std::span<const double>(lv.values).subspan(lv.head)};
 }
 
 double MultirateStream::t_end_s() const {
@@ -69,7 +74,7 @@ double MultirateStream::t_end_s() const {
 
 std::size_t MultirateStream::buffered_samples() const {
   std::size_t n = 0;
-  for (const auto& lv : levels_) n += lv.values.size();
+  for (const auto& lv : levels_) n += lv.values.size() - lv.head;
   return n;
 }
 
@@ -82,20 +87,22 @@ std::size_t MultirateStream::level_for_rate(double min_rate_hz) const {
 
 double MultirateStream::gain(std::size_t level, double f_hz) const {
   double g = 1.0;
-  for (std::size_t i = 0; i < level; ++i) g *= std::cos(std::numbers::pi * f_hz * levels_[i].grid.dt_s);
+  for (std::size_t i = 0; i < level; ++i)
+    g *= std::cos(std::numbers::pi * f_hz * levels_[i].grid.dt_s);
   return g;
 }
 
 std::complex<double> MultirateStream::gain(std::size_t level,
                                            std::complex<double> log_derivative) const {
   std::complex<double> g = 1.0;
-  for (std::size_t i = 0; i < level; ++i) g *= std::cosh(0.5 * levels_[i].grid.dt_s * log_derivative);
+  for (std::size_t i = 0; i < level; ++i)
+    g *= std::cosh(0.5 * levels_[i].grid.dt_s * log_derivative);
   return g;
 }
 
-std::complex<double> MultirateStream::log_gain_rate(std::size_t level,
-                                                    std::complex<double> log_derivative,
-                                                    std::complex<double> log_derivative_rate) const {
+std::complex<double> MultirateStream::log_gain_rate(
+    std::size_t level, std::complex<double> log_derivative,
+    std::complex<double> log_derivative_rate) const {
   // d/db ln cosh(d D) = d tanh(d D) dD/db
   std::complex<double> s = 0.0;
   for (std::size_t i = 0; i < level; ++i) {

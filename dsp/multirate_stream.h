@@ -40,7 +40,7 @@ class MultirateStream {
   std::size_t levels() const { return levels_.size(); }
   UniformView view(std::size_t level) const;
   const StreamGrid& grid() const { return levels_[0].grid; }
-  double t_end_s() const;                // end of level 0 (time of the next sample)
+  double t_end_s() const;  // end of level 0 (time of the next sample)
   unsigned long long pushed() const { return levels_[0].pushed; }
   std::size_t buffered_samples() const;  // all levels
 
@@ -56,7 +56,11 @@ class MultirateStream {
  private:
   struct Level {
     StreamGrid grid;
-    std::vector<double> values;      // samples [first, first + values.size())
+    // Samples [first, pushed) are values[head..]; the dropped ones before head are erased only
+    // once they are at least half the buffer, so that each sample is moved at most about once
+    // (erasing every trim moved the whole window each time).
+    std::vector<double> values;
+    std::size_t head = 0;
     unsigned long long first = 0;
     unsigned long long pushed = 0;
   };

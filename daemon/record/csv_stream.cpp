@@ -13,6 +13,8 @@
 #include <cstring>
 #include <string_view>
 
+#include "daemon/record/decimal_double.h"
+
 namespace sweepbench::daemon {
 namespace {
 
@@ -83,9 +85,22 @@ class MappedFile {
 
   std::string_view text() const { return {data_, size_}; }
 
+  // Gives back the pages wholly before offset, once that is another kReleaseChunk on: the text
+  // already parsed is not read again, and holding all of it while the samples' vectors fill
+  // would count both in the peak RSS (14 + 8 MB for the paper's reference).
+  void release_before(std::size_t offset) {
+    static const auto page = static_cast<std::size_t>(::sysconf(_SC_PAGESIZE));
+    constexpr std::size_t kReleaseChunk = std::size_t{1} << 20;
+    const std::size_t end = offset / page * page;
+    if (map_ == nullptr || end < released_ + kReleaseChunk) return;
+    ::madvise(static_cast<char*>(map_) + released_, end - released_, MADV_DONTNEED);
+    released_ = end;
+  }
+
  private:
   void* map_ = nullptr;
   std::size_t size_ = 0;
+  std::size_t released_ = 0;  // [0, released_) given back
   const char* data_ = "";
 };
 
@@ -121,27 +136,73 @@ void add_sample(std::string_view content, const std::string& path, std::size_t l
   out.value.push_back(v);
 }
 
+// The common line, "t,v" with LF or CRLF and numbers in the writer's shape, in one scan: parsed,
+// checked for increasing time and appended, returning the start of the next line. nullptr (and
+// nothing appended) for anything else, which the general path then reads (or names the error
+// of) exactly as before: spaces, other number shapes, a third field, time not increasing.
+const char* add_plain_sample(const char* p, const char* end, TimedStream& out) {
+  double t = 0.0, v = 0.0;
+  const char* next = parse_decimal_pair_line(p, end, t, v);
+  if (next == nullptr || (!out.t_s.empty() && !(t > out.t_s.back()))) return nullptr;
+  out.t_s.push_back(t);
+  out.value.push_back(v);
+  return next;
+}
+
+// Lines in text (memchr is vectorised; std::count is not at -O2).
+std::size_t count_lines(std::string_view text) {
+  std::size_t lines = 1;
+  const char* p = text.data();
+  const char* const end = p + text.size();
+  while (const void* nl = std::memchr(p, '\n', static_cast<std::size_t>(end - p))) {
+    ++lines;
+    p = static_cast<const char*>(nl) + 1;
+  }
+  return lines;
+}
+
+// Room for the samples, to size the vectors once: the lines of the first 256 kB scaled to the
+// whole file, with a quarter to spare (a pass over all of it cost 3 % of the paper case; the
+// writer's lines only grow longer as time gains digits). Should the file's later lines be
+// shorter, the vectors simply grow.
+std::size_t expected_lines(std::string_view text) {
+  constexpr std::size_t kSample = std::size_t{1} << 18;
+  if (text.size() <= 2 * kSample) return count_lines(text);
+  const std::size_t sampled = count_lines(text.substr(0, kSample));
+  return sampled * (text.size() / kSample + 1) / 4 * 5 + 16;
+}
+
 }  // namespace
 
 TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
-  const MappedFile file(path);
+  MappedFile file(path);
   const std::string_view text = file.text();
-  // The vectors are sized from the line count, for the same reason the file is mapped.
+  // The vectors are sized once, for the same reason the file is mapped.
   TimedStream out;
   out.path = path;
-  const auto lines = static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1;
+  const std::size_t lines = expected_lines(text);
   out.t_s.reserve(lines);
   out.value.reserve(lines);
+  const char* const text_end = text.data() + text.size();
   std::size_t pos = 0;
   std::size_t line_no = 0;
   bool header_seen = false;
   std::size_t blank_since = 0;  // first blank line of the current run of blank lines
   while (pos < text.size()) {
-    const std::size_t eol = text.find('\n', pos);
-    const std::string_view line(text.data() + pos,
-                                (eol == std::string::npos ? text.size() : eol) - pos);
-    pos = eol == std::string::npos ? text.size() : eol + 1;
     ++line_no;
+    if (header_seen && !blank_since) {
+      if (const char* next = add_plain_sample(text.data() + pos, text_end, out)) {
+        pos = static_cast<std::size_t>(next - text.data());
+        file.release_before(pos);
+        continue;
+      }
+    }
+    const auto* nl =
+        static_cast<const char*>(std::memchr(text.data() + pos, '\n', text.size() - pos));
+    const std::size_t eol =
+        nl == nullptr ? text.size() : static_cast<std::size_t>(nl - text.data());
+    const std::string_view line(text.data() + pos, eol - pos);
+    pos = nl == nullptr ? text.size() : eol + 1;
     const std::string_view content = trim(line);
     if (content.empty()) {
       if (!blank_since) blank_since = line_no;

@@ -78,6 +78,21 @@ void BM_CsvParsePaperCase(benchmark::State& state) {
 }
 BENCHMARK(BM_CsvParsePaperCase)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
 
+// The clock models and gridding of both streams (dsp/clock_index_inference.h, fit_clock): the
+// part of BM_AnalyzePaperCaseInMemory before the Bode points.
+void BM_GridStreamsPaperCase(benchmark::State& state) {
+  const fs::path dir = PaperFiles();
+  const auto ref = daemon::read_stream_csv((dir / "reference.csv").string());
+  const auto resp = daemon::read_stream_csv((dir / "response.csv").string());
+  for (auto _ : state) {
+    auto a = daemon::grid_stream(ref);
+    auto b = daemon::grid_stream(resp);
+    benchmark::DoNotOptimize(a.values.data());
+    benchmark::DoNotOptimize(b.values.data());
+  }
+}
+BENCHMARK(BM_GridStreamsPaperCase)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+
 // The naive way: per channel, one forward FFT, then per scale the Morlet's spectrum times the
 // signal's and an inverse FFT of the whole record, and the maximum of |W| over time.
 struct NaiveRow {

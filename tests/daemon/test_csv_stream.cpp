@@ -88,3 +88,20 @@ TEST(CsvStream, WriterRoundTripsEveryDoubleExactly) {
   }
   fs::remove(p);
 }
+
+// A file longer than the reader's 256 kB sample whose later lines are much shorter than its
+// first (so the vectors' first size is too small and they grow): every sample is read, exactly.
+TEST(CsvStream, LaterShorterLinesOfALongFileAreAllRead) {
+  std::string text = "t_s,value\n";
+  int n = 0;
+  for (; text.size() < (std::size_t{1} << 18); ++n)
+    text += std::to_string(n) + ".000000000000001,-0.0039217115586811945\n";
+  const int long_lines = n;
+  for (; text.size() < (std::size_t{3} << 20); ++n) text += std::to_string(n) + ",1\n";
+  const auto s = read_stream_csv(Write("shorter.csv", text));
+  ASSERT_EQ(s.t_s.size(), static_cast<std::size_t>(n));
+  EXPECT_EQ(s.t_s[0], 1e-15);
+  EXPECT_EQ(s.value[long_lines - 1], -0.0039217115586811945);
+  EXPECT_EQ(s.t_s[n - 1], static_cast<double>(n - 1));
+  EXPECT_EQ(s.value[n - 1], 1.0);
+}

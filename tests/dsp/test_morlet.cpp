@@ -1,5 +1,3 @@
-#include "dsp/morlet.h"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -7,12 +5,15 @@
 #include <numbers>
 #include <vector>
 
+#include "dsp/morlet.h"
+
 using namespace sweepbench::dsp;
 
 namespace {
 constexpr double kPi = std::numbers::pi;
 
-std::vector<double> Tone(double fs_hz, double seconds, double f_hz, double amplitude, double phase_rad) {
+std::vector<double> Tone(double fs_hz, double seconds, double f_hz, double amplitude,
+                         double phase_rad) {
   std::vector<double> x(static_cast<std::size_t>(fs_hz * seconds));
   for (std::size_t n = 0; n < x.size(); ++n)
     x[n] = amplitude * std::cos(2 * kPi * f_hz * static_cast<double>(n) / fs_hz + phase_rad);
@@ -64,7 +65,8 @@ TEST(Morlet, PaperNormalisationIsUnitEnergy) {
 }
 
 TEST(Morlet, DerivativeOfAngleCoefficientIsTheRateCoefficient) {
-  // angle(t) = a(t) sin(phi(t)) with a slowly varying amplitude and frequency; rate = exact derivative.
+  // angle(t) = a(t) sin(phi(t)) with a slowly varying amplitude and frequency; rate = exact
+  // derivative.
   const double fs = 2000.0;
   std::vector<double> angle, rate;
   for (int n = 0; n < 40000; ++n) {
@@ -112,4 +114,87 @@ TEST(Morlet, MissingSamplesAndRecordEndsReduceCoverage) {
   EXPECT_LT(c.coverage, 0.9);
   EXPECT_GT(c.coverage, 0.1);
   EXPECT_TRUE(std::isfinite(std::abs(c.w)));
+}
+
+namespace {
+// The coefficient and its b-derivatives summed the slow way: exp, cos and sin at every sample,
+// in long double (dsp/morlet.h's formula; the derivatives from u^p sums, as the header states).
+MorletCoefficient DirectSums(const UniformView& x, double f_hz, double b_s, double sigma_t_s) {
+  const long double w = 2.0L * kPi * f_hz, iv = 1.0L / (sigma_t_s * sigma_t_s);
+  // sum x k a^p (the p-th derivative's kernel before its -iv terms), and sum x k u^p
+  std::complex<long double> a[5] = {};
+  std::complex<long double> s[5] = {};
+  long double present = 0.0L;
+  // The samples within 6 sigma, chosen as the implementation does (a sample exactly at the edge
+  // weighs 1.5e-8: it must be the same one).
+  const double n_centre = (b_s - x.t0_s) / x.dt_s,
+               n_half = kMorletSupportSigmas * sigma_t_s / x.dt_s;
+  const double n_lo = std::max(std::ceil(n_centre - n_half), 0.0);
+  const double n_hi =
+      std::min(std::floor(n_centre + n_half), static_cast<double>(x.value.size()) - 1);
+  for (auto n = static_cast<std::size_t>(n_lo); static_cast<double>(n) <= n_hi; ++n) {
+    const long double u = x.t0_s + static_cast<long double>(n) * x.dt_s - b_s;
+    if (std::isnan(x.value[n])) continue;
+    const long double g = std::exp(-u * u / (2.0L * sigma_t_s * sigma_t_s));
+    present += g;
+    std::complex<long double> k = x.value[n] * g * std::polar(1.0L, -w * u);
+    for (auto& sp : s) {
+      sp += k;
+      k *= u;
+    }
+  }
+  const std::complex<long double> jw(0.0L, w);
+  const long double norm = 2.0L * x.dt_s / (std::sqrt(2.0L * kPi) * sigma_t_s);
+  // a = u iv + jw: sum a^p by the binomial expansion in the u^p sums.
+  const int binomial[5][5] = {{1}, {1, 1}, {1, 2, 1}, {1, 3, 3, 1}, {1, 4, 6, 4, 1}};
+  for (int p = 0; p < 5; ++p)
+    for (int m = 0; m <= p; ++m)
+      a[p] += static_cast<long double>(binomial[p][m]) * std::pow(iv, static_cast<long double>(m)) *
+              std::pow(jw, p - m) * s[m];
+  MorletCoefficient c;
+  auto to_double = [&](std::complex<long double> z) {
+    return std::complex<double>(static_cast<double>(norm * z.real()),
+                                static_cast<double>(norm * z.imag()));
+  };
+  c.w = to_double(a[0]);
+  c.dw_db = to_double(a[1]);
+  c.d2w_db2 = to_double(a[2] - iv * a[0]);
+  c.d3w_db3 = to_double(a[3] - 3.0L * iv * a[1]);
+  c.d4w_db4 = to_double(a[4] - 6.0L * iv * a[2] + 3.0L * iv * iv * a[0]);
+  c.coverage = static_cast<double>(present * x.dt_s / (std::sqrt(2.0L * kPi) * sigma_t_s));
+  return c;
+}
+}  // namespace
+
+// The recurrences and the two-lane sums agree with the direct sums to rounding error, relative
+// to the size each quantity has for a unit tone (|W| ~ amplitude, each b-derivative one more
+// factor of w + 1/sigma), for windows inside the data, cut by either end, odd and even sample
+// counts, missing samples, and all four probe counts.
+TEST(Morlet, RecurrencesMatchDirectSums) {
+  std::vector<double> x(4001);
+  for (std::size_t n = 0; n < x.size(); ++n)
+    x[n] = std::cos(0.37 * static_cast<double>(n)) + 0.3 * std::sin(1.9 * static_cast<double>(n));
+  for (std::size_t n = 1500; n < 1507; ++n) x[n] = std::nan("");
+  const UniformView v{0.25, 1.0 / 400.0, x};
+  for (const double b : {0.3, 4.0, 5.2, 10.2}) {
+    for (const double sigma : {0.01, 0.0337, 0.2}) {
+      const double f[4] = {23.5, 30.0, 17.0, 101.0};
+      for (std::size_t count = 1; count <= 4; ++count) {
+        MorletCoefficient out[4];
+        morlet_coefficients(v, std::span<const double>(f, count), b, sigma,
+                            std::span<MorletCoefficient>(out, count));
+        for (std::size_t i = 0; i < count; ++i) {
+          const MorletCoefficient ref = DirectSums(v, f[i], b, sigma);
+          const double scale = 2.0 * kPi * f[i] + 1.0 / sigma;
+          EXPECT_NEAR(std::abs(out[i].w - ref.w), 0.0, 1e-12) << b << " " << sigma << " " << i;
+          EXPECT_NEAR(out[i].coverage, ref.coverage, 1e-12);
+          if (i > 0) continue;
+          EXPECT_NEAR(std::abs(out[0].dw_db - ref.dw_db) / scale, 0.0, 1e-12);
+          EXPECT_NEAR(std::abs(out[0].d2w_db2 - ref.d2w_db2) / std::pow(scale, 2), 0.0, 1e-12);
+          EXPECT_NEAR(std::abs(out[0].d3w_db3 - ref.d3w_db3) / std::pow(scale, 3), 0.0, 1e-12);
+          EXPECT_NEAR(std::abs(out[0].d4w_db4 - ref.d4w_db4) / std::pow(scale, 4), 0.0, 1e-12);
+        }
+      }
+    }
+  }
 }
