@@ -162,12 +162,15 @@ std::pair<double, double> relative_variance(const std::array<Complex, N>& inputs
 
 }  // namespace
 
+std::pair<double, double> VariancePerDensity::at(double reference_density,
+                                                 double response_density) const {
+  return {mag_per_reference * reference_density + mag_per_response * response_density,
+          phase_per_reference * reference_density + phase_per_response * response_density};
+}
+
 std::pair<double, double> PointNoise::sigmas(double reference_density,
                                              double response_density) const {
-  const double mag_var =
-      mag_var_per_reference_psd * reference_density + mag_var_per_response_psd * response_density;
-  const double phase_var = phase_var_per_reference_psd * reference_density +
-                           phase_var_per_response_psd * response_density;
+  const auto [mag_var, phase_var] = ratio.at(reference_density, response_density);
   return {std::sqrt(std::max(0.0, mag_var)), std::sqrt(std::max(0.0, phase_var))};
 }
 
@@ -437,18 +440,30 @@ void BodeAnalyzer::propagate_noise(BodePoint& p, const ReferenceInputs& x, const
   // from `reference_order` (1 for an angle: its rate is dW/db), the response's from 0.
   const double f = p.f_hz > 0.0 ? p.f_hz : 1.0;
   const BasebandCovariance g = baseband_covariance(sigma_t_s);
-  const bool correct = options_.envelope_correction;
-  const auto [ref_re, ref_im] =
-      relative_variance(x, reference_order, f, sigma_t_s, g, p.ratio,
-                        [&](const ReferenceInputs& xi) { return corrected_ratio(xi, y, correct, nullptr); });
-  const auto [resp_re, resp_im] =
-      relative_variance(y, 0, f, sigma_t_s, g, p.ratio,
-                        [&](const ResponseInputs& yi) { return corrected_ratio(x, yi, correct, nullptr); });
   const double per_psd = 2.0 / (sigma_t_s * std::sqrt(std::numbers::pi));
-  p.noise.mag_var_per_reference_psd = ref_re * per_psd * kDb * kDb;
-  p.noise.phase_var_per_reference_psd = ref_im * per_psd * kDeg * kDeg;
-  p.noise.mag_var_per_response_psd = resp_re * per_psd * kDb * kDb;
-  p.noise.phase_var_per_response_psd = resp_im * per_psd * kDeg * kDeg;
+  // One function of the inputs, and what its noise is relative to `scale`.
+  auto variances = [&](auto function, Complex scale) {
+    const auto [ref_re, ref_im] = relative_variance(
+        x, reference_order, f, sigma_t_s, g, scale,
+        [&](const ReferenceInputs& xi) { return function(xi, y); });
+    const auto [resp_re, resp_im] = relative_variance(
+        y, 0, f, sigma_t_s, g, scale, [&](const ResponseInputs& yi) { return function(x, yi); });
+    return VariancePerDensity{ref_re * per_psd * kDb * kDb, ref_im * per_psd * kDeg * kDeg,
+                              resp_re * per_psd * kDb * kDb, resp_im * per_psd * kDeg * kDeg};
+  };
+  const bool correct = options_.envelope_correction;
+  auto ratio = [&](const ReferenceInputs& xi, const ResponseInputs& yi) {
+    return corrected_ratio(xi, yi, correct, nullptr);
+  };
+  auto raw = [](const ReferenceInputs& xi, const ResponseInputs& yi) { return yi[0] / xi[0]; };
+  p.noise.ratio = variances(ratio, p.ratio);
+  if (!correct) return;
+  p.noise.raw_ratio = variances(raw, p.raw_ratio);
+  p.noise.correction = variances(
+      [&](const ReferenceInputs& xi, const ResponseInputs& yi) {
+        return ratio(xi, yi) / raw(xi, yi) - 1.0;
+      },
+      Complex(1.0, 0.0));
 }
 
 BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
@@ -534,24 +549,130 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   return p;
 }
 
+namespace {
+// A window cut by the record's ends loses the same share of both channels when both streams
+// start and end together (to this share of the window's weight), and no sample inside is
+// missing: then the ratio of the two cut coefficients is still H.
+constexpr double kCutAlike = 1e-3;
+// Even so, at least this share of the window must be in the record.
+constexpr double kMinCutCoverage = 0.5;
+
+// The share of a window's weight (Gaussian sigma_s at b_s, +-kMorletSupportSigmas) that lies
+// within [t0_s, t_end_s].
+double share_within(double t0_s, double t_end_s, double b_s, double sigma_s) {
+  const double reach_s = kMorletSupportSigmas * sigma_s;
+  auto cdf = [&](double t_s) {
+    const double u = std::clamp(t_s - b_s, -reach_s, reach_s) / (std::numbers::sqrt2 * sigma_s);
+    return 0.5 * std::erf(u);
+  };
+  const double full = cdf(b_s + reach_s) - cdf(b_s - reach_s);
+  return std::max(0.0, cdf(t_end_s) - cdf(t0_s)) / full;
+}
+
+// Cut alike, the two cut coefficients still have the ratio H but for what the response's memory
+// carries across the cut: just inside the record the response still holds the channel's
+// response to motion outside it, in all about |x_edge| * integral of s |h(s)| ds ~ |x_edge| *
+// delay * |H| (x_edge: the reference at the edge; the next term, from its slope, is smaller by
+// the phase the signal advances over the delay, 2 pi f delay, small where records start).
+// Through the window that is
+//     2 |x_edge| g(t_edge - b) delay / (sqrt(2 pi) sigma |W_ref|)
+// of the coefficient, relative, in magnitude and phase alike. A record that starts or stops
+// with the table at rest loses nothing (x_edge is noise); one cut mid-motion does. The delay is
+// five times the point's phase delay: records start at the lowest frequencies, where a channel
+// is delay-like, but its impulse response is spread (the paper's channel cut mid-motion at
+// 1.5 Hz showed 2.3 times the bound with twice the phase delay:
+// tests/accuracy/test_coverage_accuracy.cpp). A cut point is kept only while the bound is
+// within these (the suite's accuracy bounds).
+constexpr double kCutBoundDb = 0.01;
+constexpr double kCutBoundDeg = 0.1;
+constexpr double kCutDelayFactor = 5.0;
+
+// |x| of the view's first (at_start) or last sample present.
+double edge_level(const UniformView& v, bool at_start) {
+  for (std::size_t i = 0; i < v.value.size(); ++i) {
+    const double x = v.value[at_start ? i : v.value.size() - 1 - i];
+    if (!std::isnan(x)) return std::abs(x);
+  }
+  return 0.0;
+}
+
+// The bound above (relative) for a window sigma_s at b_s in the reference's level-0 view, which
+// must still hold the edges the window reaches (infinite if it does not).
+double cut_error_bound(const UniformView& reference, double record_t0_s, bool record_complete,
+                       double f_hz, double b_s, double sigma_s, std::complex<double> ratio) {
+  const double delay_s = kCutDelayFactor * std::abs(std::arg(ratio)) / (kTwoPi * f_hz);
+  const MorletCoefficient c = morlet_coefficient(reference, f_hz, b_s, sigma_s);
+  const double reach_s = kMorletSupportSigmas * sigma_s;
+  double bound = 0.0;
+  auto add_edge = [&](double t_edge_s, bool at_start) {
+    const double u = (t_edge_s - b_s) / sigma_s;
+    bound += 2.0 * edge_level(reference, at_start) * std::exp(-0.5 * u * u) * delay_s /
+             (std::sqrt(kTwoPi) * sigma_s * std::abs(c.w));
+  };
+  if (b_s - reach_s < reference.t0_s) {
+    if (reference.t0_s > record_t0_s + 0.5 * reference.dt_s)
+      return std::numeric_limits<double>::infinity();  // the start is no longer buffered
+    add_edge(reference.t0_s, true);
+  }
+  if (b_s + reach_s > reference.t_end_s()) {
+    if (!record_complete) return std::numeric_limits<double>::infinity();
+    add_edge(reference.t_end_s(), false);
+  }
+  return std::abs(c.w) > 0.0 ? bound : std::numeric_limits<double>::infinity();
+}
+
+// Whether a cut window is cut alike in both streams (see kCutAlike), for a window sigma_s at b_s.
+bool cut_alike(const MultirateStream& reference, const MultirateStream& response, double b_s,
+               double sigma_s, double coverage) {
+  const double in_reference =
+      share_within(reference.grid().t0_s, reference.t_end_s(), b_s, sigma_s);
+  const double in_response = share_within(response.grid().t0_s, response.t_end_s(), b_s, sigma_s);
+  return std::abs(in_reference - in_response) <= kCutAlike &&
+         coverage >= std::min(in_reference, in_response) - kCutAlike &&
+         coverage >= kMinCutCoverage;
+}
+}  // namespace
+
 void BodeAnalyzer::judge(BodePoint& p) const {
   if (!p.reason.empty()) return;
   const double sigma_f = p.f_hz / p.w0;
   const double nyquist = std::min(nyquist_hz(reference_.grid()), nyquist_hz(response_.grid()));
+  const bool angle = options_.reference == ReferenceQuantity::angle;
+  const bool cut = p.coverage < (angle ? options_.min_coverage_angle : options_.min_coverage);
+  // A window cut by the record's ends is kept where both channels are cut alike and the bound
+  // of what the cut costs is within the accuracy bounds (above). An angle's rate coefficient
+  // dW/db has a boundary term of its own where the window is cut (BodeOptions): only a rate
+  // reference qualifies. The window was sized at the point's target frequency (judge runs as
+  // the point is computed, so that is f_targets_hz_[next_to_compute_]).
+  bool kept_cut = false;
+  if (cut && !angle && options_.method == BodeMethod::same_instant) {
+    const double f_target_hz = f_targets_hz_[std::min(next_to_compute_, f_targets_hz_.size() - 1)];
+    const double sigma_s = morlet_sigma_t_s(p.w0, f_target_hz);
+    if (cut_alike(reference_, response_, p.t_s, sigma_s, p.coverage)) {
+      const double bound = cut_error_bound(reference_.view(0), reference_.grid().t0_s, finished_,
+                                           f_target_hz, p.t_s, sigma_s, p.ratio);
+      kept_cut = kDb * bound <= kCutBoundDb && kDeg * bound <= kCutBoundDeg;
+    }
+  }
   if (p.ratio == std::complex<double>(0.0, 0.0))
     p.reason = "no reference signal at this frequency";
-  else if (p.coverage < (options_.reference == ReferenceQuantity::angle
-                              ? options_.min_coverage_angle
-                              : options_.min_coverage))
+  else if (cut && !kept_cut)
     p.reason = "window cut by the start or end of the record";
   else if (options_.method == BodeMethod::same_instant &&
            p.f_hz + options_.nyquist_sigmas * sigma_f > nyquist)
     p.reason = "too close to Nyquist for the window";
   else if (p.f_hz >= nyquist)  // the paper method is judged as the paper used it
     p.reason = "at or above Nyquist";
-  else if (p.snr_db < options_.min_snr_db)
+  else if (p.snr_db < options_.min_snr_db && !kept_cut)
     p.reason = "signal-to-noise ratio below the limit";
   p.valid = p.reason.empty();
+  // A cut window's noise probes see the record's abrupt start or end, a transient common to both
+  // channels (so not in the ratio, but not noise either): its SNR only bounds the true one from
+  // below and is not applied (the bound is), and its sigma comes out larger. Its envelope
+  // correction stays the one the bound was judged on: it is not smoothed with its neighbours'
+  // (dsp/envelope_smoothing.h), nor theirs with it (smoothed across cut windows it was 0.04 dB
+  // off on a linear 30 s sweep without pre-roll).
+  if (p.valid && kept_cut) p.noise.correction = VariancePerDensity{};
 }
 
 void BodeAnalyzer::trim() {

@@ -62,7 +62,7 @@ struct BodeOptions {
   int n_points = 400;            // log-spaced analysis frequencies over [f_min, f_max]
   double w0 = 0.0;               // > 0 forces a constant w0; 0 = the method's default
   double w0_min = 12.0;          // chirp-matched window bounds (same_instant)
-  double w0_max = 60.0;
+  double w0_max = 400.0;         // (the chirp-matched window is the noise-optimal one: analysis.md)
   double min_coverage = 0.995;   // a point whose window is cut by the record's ends is flagged
   // An angle's rate coefficient dW/db picks up a boundary term angle(edge) * kernel(edge) where
   // the window is cut, so an angle reference needs (almost) the whole window.
@@ -73,22 +73,35 @@ struct BodeOptions {
   bool envelope_correction = true;
 };
 
+// Variances a point's noise makes per unit noise density of each channel: magnitude (dB^2) and
+// phase (deg^2).
+struct VariancePerDensity {
+  double mag_per_reference = 0.0;
+  double phase_per_reference = 0.0;
+  double mag_per_response = 0.0;
+  double phase_per_response = 0.0;
+  // {magnitude dB^2, phase deg^2} for the given densities
+  std::pair<double, double> at(double reference_density, double response_density) const;
+  bool known() const { return mag_per_reference != 0.0 || mag_per_response != 0.0; }
+};
+
 // The noise behind a point's sigma, per channel: the noise density the probes measured near
 // the point (two-sided, in the channel's own units^2 per Hz: deg^2/Hz for an angle, (deg/s)^2/Hz
-// for a rate), and the variance of the point's magnitude (dB^2) and phase (deg^2) that one unit
-// of that density makes through the point's window and envelope correction (propagated exactly
-// for locally white noise: dsp/bode_analyzer.cpp). summarise_bode() pools the densities of
-// neighbouring points (one point's probes are only a few degrees of freedom) and sets the
-// points' sigmas from the pooled densities.
+// for a rate), and the variances one unit of that density makes through the point's window and
+// envelope correction (propagated exactly for locally white noise: dsp/bode_analyzer.cpp).
+// summarise_bode() pools the densities of neighbouring points (one point's probes are only a
+// few degrees of freedom), sets the points' sigmas from the pooled densities, and smooths the
+// envelope correction across neighbouring points where its noise matters (bode_metrics.h):
+// for that it needs the plain ratio's variances and the correction's own, q = ratio /
+// raw_ratio - 1 (Re q counted as magnitude in dB^2, Im q as phase in deg^2).
 struct PointNoise {
   double reference_psd = 0.0;
   double response_psd = 0.0;
   int reference_probes = 0;  // probes that fitted (0: the density is unknown here)
   int response_probes = 0;
-  double mag_var_per_reference_psd = 0.0;
-  double mag_var_per_response_psd = 0.0;
-  double phase_var_per_reference_psd = 0.0;
-  double phase_var_per_response_psd = 0.0;
+  VariancePerDensity ratio;       // the point's ratio, as reported
+  VariancePerDensity raw_ratio;   // the plain ratio
+  VariancePerDensity correction;  // q alone
   // sigma from the given densities: {magnitude dB, phase deg}
   std::pair<double, double> sigmas(double reference_density, double response_density) const;
 };

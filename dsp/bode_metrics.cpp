@@ -6,6 +6,8 @@
 #include <numbers>
 #include <tuple>
 
+#include "dsp/envelope_smoothing.h"
+
 namespace sweepbench::dsp {
 namespace {
 
@@ -94,6 +96,15 @@ double mean_sigma(std::span<const BodePoint> p, std::size_t n) {
 // where a Gaussian has 0.3 %). Points whose neighbours measured nothing keep their own.
 constexpr double kNoisePoolSigmas = 10.0;
 
+// A window cut by the record's ends that the analyser kept (BodeAnalyzer::judge): its noise
+// probes see the record's abrupt start or end, a transient common to both channels, so they
+// measure no noise density; such a point takes its uncut neighbours' pool and adds none.
+bool is_cut(const BodePoint& p) { return p.coverage < BodeOptions{}.min_coverage; }
+
+struct PooledDensities {
+  std::vector<double> reference, response;  // by point
+};
+
 // Probe-weighted mean of the densities at most kNoiseOutlier times their median: a point
 // whose probes caught a tone (the dwell at the end of a sweep) must not inflate its neighbours.
 constexpr double kNoiseOutlier = 4.0;
@@ -113,9 +124,10 @@ double robust_mean(std::vector<std::pair<double, int>>& values) {
   return count > 0 ? sum / count : -1.0;
 }
 
-void pool_noise(std::vector<BodePoint>& points) {
+PooledDensities pool_noise(std::vector<BodePoint>& points) {
   const std::size_t n = points.size();
   std::vector<double> ref(n), resp(n);
+  std::vector<bool> pooled(n, false);
   std::vector<std::pair<double, int>> ref_values, resp_values;
   // points are sorted by f: the pool is the run [lo, hi) around each point.
   std::size_t lo = 0, hi = 0;
@@ -131,6 +143,7 @@ void pool_noise(std::vector<BodePoint>& points) {
     while (hi > i + 1 && points[hi - 1].f_hz > f * span) --hi;
     for (std::size_t k = lo; k < hi; ++k) {
       const BodePoint& p = points[k];
+      if (is_cut(p)) continue;
       if (p.noise.reference_probes > 0 && std::isfinite(p.noise.reference_psd))
         ref_values.emplace_back(p.noise.reference_psd, p.noise.reference_probes);
       if (p.noise.response_probes > 0 && std::isfinite(p.noise.response_psd))
@@ -140,13 +153,31 @@ void pool_noise(std::vector<BodePoint>& points) {
     const double resp_pooled = robust_mean(resp_values);
     ref[i] = ref_pooled >= 0.0 ? ref_pooled : points[i].noise.reference_psd;
     resp[i] = resp_pooled >= 0.0 ? resp_pooled : points[i].noise.response_psd;
+    pooled[i] = ref_pooled >= 0.0 && resp_pooled >= 0.0;
+  }
+  // Cut points with no uncut neighbour in reach take the nearest pool there is.
+  for (std::size_t i = 0; i < n; ++i) {
+    if (pooled[i] || !is_cut(points[i])) continue;
+    for (std::size_t d = 1; d < n; ++d) {
+      const std::size_t k = i >= d && pooled[i - d] ? i - d : (i + d < n && pooled[i + d] ? i + d : n);
+      if (k == n) continue;
+      ref[i] = ref[k];
+      resp[i] = resp[k];
+      break;
+    }
   }
   for (std::size_t i = 0; i < n; ++i) {
     auto& p = points[i];
-    if (p.noise.mag_var_per_reference_psd == 0.0 && p.noise.mag_var_per_response_psd == 0.0)
-      continue;  // no propagation known (the paper method): keep the point's own
+    if (!p.noise.ratio.known()) continue;  // no propagation known (the paper method): keep its own
     std::tie(p.mag_sigma_db, p.phase_sigma_deg) = p.noise.sigmas(ref[i], resp[i]);
+    // A cut window holds less of the signal (its share c) and of the noise (about c of its
+    // energy): relative noise variance 1/c times the whole window's.
+    if (is_cut(p) && p.coverage > 0.0) {
+      p.mag_sigma_db /= std::sqrt(p.coverage);
+      p.phase_sigma_deg /= std::sqrt(p.coverage);
+    }
   }
+  return {std::move(ref), std::move(resp)};
 }
 
 }  // namespace
@@ -157,7 +188,8 @@ BodeSummary summarise_bode(std::vector<BodePoint> points, double lf_span) {
             [](const BodePoint& a, const BodePoint& b) { return a.f_hz < b.f_hz; });
   for (auto& p : points) (p.valid ? s.points : s.rejected).push_back(std::move(p));
   if (s.points.empty()) return s;
-  pool_noise(s.points);
+  const PooledDensities densities = pool_noise(s.points);
+  smooth_envelope_correction(s.points, densities.reference, densities.response);
   // Unwrap from the low end.
   s.points.front().phase_deg = wrap_deg(s.points.front().phase_deg);
   for (std::size_t i = 1; i < s.points.size(); ++i) {

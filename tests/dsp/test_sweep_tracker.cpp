@@ -86,14 +86,57 @@ TEST(SweepTracker, KeepsTheSweepWhoseAngleFallsAsOneOverF) {
   EXPECT_NEAR(law.frequency_hz(t) / 170.0, 1.0, 0.05);
 }
 
-TEST(SweepTracker, ARecordThatStartsMidSweepStartsAtItsFirstKnot) {
-  // No quiet start and no pre-roll: the first knots are the sweep itself, above low targets.
+TEST(SweepTracker, ARecordThatStartsMidSweepStartsWhereItsMotionDoes) {
+  // No quiet start and no pre-roll: the record begins mid-sweep at 10 Hz. A target below that
+  // was never swept in the record: its passage is the record's start (where the analyser finds
+  // the window cut and the frequency elsewhere); one just above it is on the start law.
   const SweepLaw law = SweepLaw::logarithmic(10.0, 100.0, 10.0);
   const SweepTracker tracker = track(quiet_then_sweep(law, 0.0, 1e-9, 10.0, 3), 2.0);
   double t = -1.0;
   ASSERT_TRUE(tracker.passage_time_s(5.0, 0.02, &t));
+  EXPECT_DOUBLE_EQ(t, 0.0);
+  ASSERT_TRUE(tracker.passage_time_s(10.5, 0.02, &t));
+  EXPECT_LT(t, tracker.knots().front().t_s);
+  EXPECT_NEAR(law.frequency_hz(t) / 10.5, 1.0, 0.03);
+  EXPECT_NEAR(tracker.f_lowest_hz() / 10.0, 1.0, 0.05);
+}
+
+TEST(SweepTracker, WithoutPrerollTheStartIsExtrapolatedFromTheFirstKnots) {
+  // A linear 1->180 Hz sweep in 15 s passes 1-8 Hz before its first knot (seven upward
+  // crossings in), a log one in 15 s 1-3 Hz: the start law must give those passages, and the
+  // sweep rate there, to the tracker's few percent, and the swept band must start at 1 Hz.
+  for (const SweepLaw& law :
+       {SweepLaw::linear(1.0, 180.0, 15.0), SweepLaw::logarithmic(1.0, 180.0, 15.0),
+        SweepLaw::linear(1.0, 180.0, 60.0), SweepLaw::logarithmic(1.0, 180.0, 60.0)}) {
+    const SweepTracker tracker = track(quiet_then_sweep(law, 0.0, 0.05, 10.0, 9), 1.0);
+    ASSERT_GE(tracker.knots().size(), SweepTracker::kStartKnots) << law.describe();
+    ASSERT_TRUE(tracker.start_law()) << law.describe();
+    const double f_first_knot_hz = tracker.knots().front().f_hz;
+    EXPECT_GT(f_first_knot_hz, 1.25) << law.describe() << ": the case tests nothing";
+    EXPECT_NEAR(tracker.f_lowest_hz(), 1.0, 0.1) << law.describe();
+    for (double f = 1.2; f < f_first_knot_hz; f *= 1.1) {
+      double t = -1.0;
+      ASSERT_TRUE(tracker.passage_time_s(f, 0.02, &t)) << law.describe() << ", " << f << " Hz";
+      EXPECT_NEAR(law.frequency_hz(t) / f, 1.0, 0.05) << law.describe() << ", " << f << " Hz";
+      EXPECT_NEAR(tracker.frequency_rate_hz_per_s(t, 0.5) / law.frequency_rate_hz_per_s(t), 1.0,
+                  0.1)
+          << law.describe() << ", " << f << " Hz at " << t << " s";
+      EXPECT_NEAR(tracker.time_at_frequency_s(f), t, 1e-12);
+    }
+  }
+}
+
+TEST(SweepTracker, APrerollDwellIsNotExtrapolated) {
+  // The first knots of a record with a pre-roll dwell at f_start are flat: there is nothing
+  // before them to extrapolate, and a target below f_start passes at the first knot, in the
+  // dwell, as it always did.
+  const SweepLaw law = SweepLaw::logarithmic(2.0, 150.0, 30.0, 4.0, 0.5);
+  const SweepTracker tracker = track(quiet_then_sweep(law, 0.0, 1.0, 10.0, 4), 2.0);
+  EXPECT_FALSE(tracker.start_law());
+  double t = -1.0;
+  ASSERT_TRUE(tracker.passage_time_s(1.5, 0.02, &t));
   EXPECT_DOUBLE_EQ(t, tracker.knots().front().t_s);
-  EXPECT_LT(t, 0.5);
+  EXPECT_NEAR(tracker.f_lowest_hz(), 2.0, 0.04);
 }
 
 }  // namespace

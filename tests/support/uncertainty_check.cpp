@@ -105,6 +105,7 @@ SigmaStats monte_carlo(const NoisyScenario& scenario, const dsp::BodeOptions& op
       const double em = std::abs(e.mag_db - e.true_mag_db);
       const double ep = std::abs(e.phase_deg - e.true_phase_deg);
       ratio_mag.push_back(p.mag_sigma_db > 0.0 ? em / p.mag_sigma_db : INFINITY);
+      s.errors.push_back({p.f_hz, em, ep});
       s.worst_mag.push_back({p.f_hz, e.mag_db - e.true_mag_db, p.mag_sigma_db});
       if (em > std::abs(s.largest_mag.error)) s.largest_mag = s.worst_mag.back();
       std::sort(s.worst_mag.begin(), s.worst_mag.end(), [](const auto& a, const auto& b) {
@@ -113,6 +114,8 @@ SigmaStats monte_carlo(const NoisyScenario& scenario, const dsp::BodeOptions& op
       if (s.worst_mag.size() > 5) s.worst_mag.pop_back();
       ratio_phase.push_back(p.phase_sigma_deg > 0.0 ? ep / p.phase_sigma_deg : INFINITY);
     }
+    const double f_top = std::min(result.summary.valid_f_max_hz, scenario.f_hi_hz);
+    s.valid_f_max_hz = i == 0 ? f_top : std::min(s.valid_f_max_hz, f_top);
     s.max_mag_error_db = std::max(s.max_mag_error_db, r.max_mag_error_db);
     s.max_phase_error_deg = std::max(s.max_phase_error_deg, r.max_phase_error_deg);
     const auto& sum = result.summary;
@@ -131,6 +134,16 @@ SigmaStats monte_carlo(const NoisyScenario& scenario, const dsp::BodeOptions& op
   if (!ratio_phase.empty())
     s.worst_ratio_phase = *std::max_element(ratio_phase.begin(), ratio_phase.end());
   return s;
+}
+
+std::pair<double, double> SigmaStats::maxima_up_to(double f_hi_hz) const {
+  std::pair<double, double> m{0.0, 0.0};
+  for (const auto& e : errors) {
+    if (e.f_hz > f_hi_hz) continue;
+    m.first = std::max(m.first, e.mag_db);
+    m.second = std::max(m.second, e.phase_deg);
+  }
+  return m;
 }
 
 dsp::BodeOptions fixed_window_comparator() {

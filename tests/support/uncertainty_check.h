@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dsp/bode_analyzer.h"
@@ -41,6 +42,15 @@ struct SigmaStats {
   };
   std::vector<Worst> worst_mag;
   Worst largest_mag{0.0, 0.0, 0.0};  // the largest |error|  // the largest |error| / sigma, up to 5, magnitude (dB)
+  // Every judged point's |error| (all seeds), and the lowest of the seeds' highest valid
+  // frequencies: what a comparison of maxima on the band both methods cover needs.
+  struct PointAbsError {
+    double f_hz, mag_db, phase_deg;
+  };
+  std::vector<PointAbsError> errors;
+  double valid_f_max_hz = 0.0;
+  // The largest errors at or below f_hi_hz: {magnitude dB, phase deg}.
+  std::pair<double, double> maxima_up_to(double f_hi_hz) const;
   // The bandwidth and the phase there, normalised by their own sigma, one per seed with both.
   std::vector<double> bandwidth_ratios;
   std::vector<double> phase_at_bandwidth_ratios;

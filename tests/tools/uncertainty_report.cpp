@@ -3,6 +3,7 @@
 // fixed-window (w0 = 12) same-instant comparator on the same recordings.
 //   build/tests/uncertainty_report --seeds 200
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <string>
 
@@ -24,21 +25,34 @@ int main(int argc, char** argv) {
   double min_coverage = 0.995;
   app.add_option("--min-coverage", min_coverage, "window weight a point needs inside the record");
   app.add_option("--scenario", scenario_file, "a file of sim/scenarios/ instead of the noisy set");
+  double f_hi_hz = 0.0;
+  app.add_option("--f-hi", f_hi_hz,
+                 "judge points up to this frequency only (0: the scenario's band)");
   CLI11_PARSE(app, argc, argv);
   using namespace sweepbench;
   std::vector<accuracy::NoisyScenario> scenarios = accuracy::noisy_scenarios();
-  if (!scenario_file.empty()) scenarios = {{scenario_file, scenario_file, nlohmann::json::object()}};
-  for (const auto& sc : scenarios) {
+  if (!scenario_file.empty())
+    scenarios = {{scenario_file, scenario_file, nlohmann::json::object()}};
+  for (auto sc : scenarios) {
+    if (f_hi_hz > 0.0) sc.f_hi_hz = f_hi_hz;
     if (!only.empty() && sc.label.find(only) == std::string::npos) continue;
     dsp::BodeOptions o;
     o.w0 = w0;
     o.envelope_correction = !plain;
     o.min_coverage = min_coverage;
-    std::printf("%s", accuracy::format_sigma_stats(sc.label, accuracy::monte_carlo(sc, o, seeds)).c_str());
+    const auto ours = accuracy::monte_carlo(sc, o, seeds);
+    std::printf("%s", accuracy::format_sigma_stats(sc.label, ours).c_str());
     if (comparator) {
-      std::printf("%s", accuracy::format_sigma_stats("  (fixed w0 = 12)",
-                                                     accuracy::monte_carlo(sc, accuracy::fixed_window_comparator(), seeds))
-                            .c_str());
+      const auto fixed = accuracy::monte_carlo(sc, accuracy::fixed_window_comparator(), seeds);
+      std::printf("%s", accuracy::format_sigma_stats("  (fixed w0 = 12)", fixed).c_str());
+      // The largest errors on the band both cover (the test's comparison).
+      const double f_common_hz = std::min(ours.valid_f_max_hz, fixed.valid_f_max_hz);
+      const auto [mag, phase] = ours.maxima_up_to(f_common_hz);
+      const auto [fixed_mag, fixed_phase] = fixed.maxima_up_to(f_common_hz);
+      std::printf(
+          "    up to %.1f Hz: largest %.4f dB, %.3f deg; fixed: %.4f dB, %.3f deg; ratio %.2f, "
+          "%.2f\n",
+          f_common_hz, mag, phase, fixed_mag, fixed_phase, mag / fixed_mag, phase / fixed_phase);
     }
     std::fflush(stdout);
   }
