@@ -19,16 +19,22 @@ echo "== tests (build/)"
 # in the fuzzing stage below, and the drivers themselves under TSan: test_drivers is not built a
 # third time here (its build and its live tests were about a third of this stage on the
 # 2-core machine).
+# -O1, as the sanitizers' own documentation advises: it compiles a third faster than -O2 (the
+# sanitizer builds are the largest share of this script's time) and keeps the reports exact.
+sanitizer_flags="-O1 -g1 -DNDEBUG"
+
 echo "== AddressSanitizer + UBSan: config and request parsers, reports, dsp (build-asan/)"
 TARGETS="test_dsp test_daemon benchsim" BUILD_DIR=$root/build-asan \
-  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=address,undefined -DSWEEPBENCH_BENCHMARKS=OFF
+  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=address,undefined -DSWEEPBENCH_BENCHMARKS=OFF \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="$sanitizer_flags"
 for t in test_dsp test_daemon; do
   "$root/build-asan/tests/$t" --gtest_brief=1
 done
 
 echo "== ThreadSanitizer: rings, drivers, the run state machine with real threads (build-tsan/)"
 TARGETS="test_drivers test_run benchsim" BUILD_DIR=$root/build-tsan \
-  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=thread -DSWEEPBENCH_BENCHMARKS=OFF
+  "$root/scripts/build.sh" -DSWEEPBENCH_SANITIZE=thread -DSWEEPBENCH_BENCHMARKS=OFF \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="$sanitizer_flags"
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" "$root/build-tsan/tests/test_drivers" \
   --gtest_brief=1 --gtest_filter='SpscRing*:Imu*:Iio*:TableDriver*:TableRtu*:SimGpio*:EstopGuard*'
 # The run thread, the live worker's rings, the devices' threads and the control API together
