@@ -166,6 +166,38 @@ TEST(AnalyzeCli, ASweepCoveringPartOfTheRangeIsAnalysedOverTheOverlapOrRejectedO
   ExpectRejected((Recording() / "reference.csv").string(), cut_resp, cut_resp + ": spans");
 }
 
+// The issue-11 user's case: a log sweep 1 -> 180 Hz recorded from its first sample to its last
+// (no pre-roll, no post-roll), as the paper recorded it. The whole band is analysed: exit 0,
+// the covered band is the requested one, and so even under --require-band.
+TEST(AnalyzeCli, ARecordingWithoutPrerollIsAnalysedOverItsWholeBand) {
+  nlohmann::json scenario = nlohmann::json::parse(std::ifstream(kScenarios + "ci-short.json"));
+  scenario["sweep"]["preroll_s"] = 0.0;
+  scenario["sweep"]["postroll_s"] = 0.0;
+  scenario["table"]["ramp_s"] = 0.05;
+  const std::string scenario_file = Write("no-preroll.json", scenario.dump());
+  const fs::path d = fs::temp_directory_path() / "sweepbench-cli-no-preroll";
+  fs::remove_all(d);
+  const CommandResult sim =
+      Shell(kSweepbench + " simulate --scenario " + scenario_file + " --out " + d.string());
+  ASSERT_EQ(sim.status, 0) << sim.output;
+  const std::string ref = (d / "reference.csv").string(), resp = (d / "response.csv").string();
+  for (const std::string extra : {"", "--require-band"}) {
+    const std::string out = (d / "out.json").string();
+    fs::remove(out);
+    const CommandResult r = Shell(Analyze(ref, resp, out, extra));
+    ASSERT_EQ(r.status, 0) << extra << ": " << r.output;
+    EXPECT_EQ(r.output.find("warning"), std::string::npos) << r.output;
+    const auto j = nlohmann::json::parse(std::ifstream(out));
+    EXPECT_EQ(j["covered_band_hz"][0], 1.0);
+    EXPECT_EQ(j["covered_band_hz"][1], 180.0);
+    // Valid points from within 2 % of the bottom and up to f_end / 1.05.
+    const auto& points = j["points"];
+    ASSERT_GT(points.size(), 300u);
+    EXPECT_LT(points.front()["f_hz"].get<double>(), 1.2);
+    EXPECT_GT(points.back()["f_hz"].get<double>(), 180.0 / 1.05);
+  }
+}
+
 TEST(AnalyzeCli, MissingRequiredOptionsExitTwo) {
   const CommandResult r = Shell(kSweepbench + " analyze --reference x.csv");
   EXPECT_EQ(r.status, 2) << r.output;
