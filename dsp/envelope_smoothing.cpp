@@ -29,6 +29,7 @@ struct PointTerms {
   double var_raw_re = 0.0, var_raw_im = 0.0;
   double cov_re = 0.0, cov_im = 0.0;  // of the plain ratio's noise with q's
   double weight = 0.0;                // 1 / (var_q_re + var_q_im)
+  double ln_f = 0.0;
   bool usable = false;
 };
 
@@ -39,6 +40,7 @@ PointTerms terms_of(const BodePoint& p, double reference_density, double respons
   const auto [raw_mag, raw_phase] = p.noise.raw_ratio.at(reference_density, response_density);
   const auto [all_mag, all_phase] = p.noise.ratio.at(reference_density, response_density);
   t.q = p.ratio / p.raw_ratio - 1.0;
+  t.ln_f = std::log(p.f_hz);
   t.var_q_re = q_mag / (kDb * kDb);
   t.var_q_im = q_phase / (kDeg * kDeg);
   t.var_raw_re = raw_mag / (kDb * kDb);
@@ -63,15 +65,15 @@ struct Fit {
 // a line's error is the correction's curvature across the span, which the wider spans the noise
 // asks for would turn into a bias.
 Fit fit_span(std::span<const BodePoint> points, std::span<const PointTerms> terms, std::size_t i,
-             std::size_t lo, std::size_t hi) {
+             std::size_t lo, std::size_t hi, std::vector<std::size_t>& members) {
   const std::size_t stride = std::max<std::size_t>(1, (hi - lo) / kMaxFitPoints);
-  const double x_i = std::log(points[i].f_hz);
-  std::vector<std::size_t> members;
+  const double x_i = terms[i].ln_f;
+  members.clear();
   for (std::size_t j = lo; j < hi; j += stride)
     if (j != i && terms[j].usable) members.push_back(j);
   members.push_back(i);
   auto basis = [&](std::size_t j) {
-    const double u = std::log(points[j].f_hz) - x_i;
+    const double u = terms[j].ln_f - x_i;
     return Eigen::Vector3d(1.0, u, u * u);
   };
   // Normal equations of the highest degree (<= 2) they determine well.
@@ -129,6 +131,7 @@ Fit choose_fit(std::span<const BodePoint> points, std::span<const PointTerms> te
   const double f = points[i].f_hz;
   Fit chosen{terms[i].q, terms[i].var_q_re, terms[i].var_q_im, 1.0};
   Interval re, im;
+  std::vector<std::size_t> members;  // scratch for the fits
   re.meet(chosen.q.real(), std::sqrt(chosen.var_re));
   im.meet(chosen.q.imag(), std::sqrt(chosen.var_im));
   const auto by_f = [](const BodePoint& p, double value) { return p.f_hz < value; };
@@ -141,7 +144,7 @@ Fit choose_fit(std::span<const BodePoint> points, std::span<const PointTerms> te
         static_cast<std::size_t>(std::lower_bound(points.begin(), points.end(),
                                                   f * std::exp(half_ln) * (1.0 + 1e-12), by_f) -
                                  points.begin());
-    const Fit fit = fit_span(points, terms, i, lo, hi);
+    const Fit fit = fit_span(points, terms, i, lo, hi, members);
     if (!re.meet(fit.q.real(), std::sqrt(fit.var_re)) ||
         !im.meet(fit.q.imag(), std::sqrt(fit.var_im)))
       break;
