@@ -270,7 +270,7 @@ void BodeAnalyzer::compute_ready(bool final) {
     const double available = std::min(reference_.t_end_s(), response_.t_end_s());
     if (!final && available < data_needed_until_s(f, b)) break;
     BodePoint p = options_.method == BodeMethod::paper ? compute_paper(f) : compute_same_instant(f, b);
-    judge(p);
+    judge(p, f);
     ready_.push_back(std::move(p));
     ++next_to_compute_;
   }
@@ -633,7 +633,7 @@ bool cut_alike(const MultirateStream& reference, const MultirateStream& response
 }
 }  // namespace
 
-void BodeAnalyzer::judge(BodePoint& p) const {
+void BodeAnalyzer::judge(BodePoint& p, double f_target_hz) const {
   if (!p.reason.empty()) return;
   const double sigma_f = p.f_hz / p.w0;
   const double nyquist = std::min(nyquist_hz(reference_.grid()), nyquist_hz(response_.grid()));
@@ -642,11 +642,9 @@ void BodeAnalyzer::judge(BodePoint& p) const {
   // A window cut by the record's ends is kept where both channels are cut alike and the bound
   // of what the cut costs is within the accuracy bounds (above). An angle's rate coefficient
   // dW/db has a boundary term of its own where the window is cut (BodeOptions): only a rate
-  // reference qualifies. The window was sized at the point's target frequency (judge runs as
-  // the point is computed, so that is f_targets_hz_[next_to_compute_]).
+  // reference qualifies. The window was sized at the point's target frequency.
   bool kept_cut = false;
   if (cut && !angle && options_.method == BodeMethod::same_instant) {
-    const double f_target_hz = f_targets_hz_[std::min(next_to_compute_, f_targets_hz_.size() - 1)];
     const double sigma_s = morlet_sigma_t_s(p.w0, f_target_hz);
     if (cut_alike(reference_, response_, p.t_s, sigma_s, p.coverage)) {
       const double bound = cut_error_bound(reference_.view(0), reference_.grid().t0_s, finished_,
@@ -668,11 +666,11 @@ void BodeAnalyzer::judge(BodePoint& p) const {
   p.valid = p.reason.empty();
   // A cut window's noise probes see the record's abrupt start or end, a transient common to both
   // channels (so not in the ratio, but not noise either): its SNR only bounds the true one from
-  // below and is not applied (the bound is), and its sigma comes out larger. Its envelope
-  // correction stays the one the bound was judged on: it is not smoothed with its neighbours'
-  // (dsp/envelope_smoothing.h), nor theirs with it (smoothed across cut windows it was 0.04 dB
-  // off on a linear 30 s sweep without pre-roll).
-  if (p.valid && kept_cut) p.noise.correction = VariancePerDensity{};
+  // below and is not applied (the bound is). Marked, it adds nothing to the noise pool, and its
+  // envelope correction stays the one the bound was judged on: it is not smoothed with its
+  // neighbours' (dsp/envelope_smoothing.h), nor theirs with it (smoothed across cut windows it
+  // was 0.04 dB off on a linear 30 s sweep without pre-roll).
+  p.window_cut = p.valid && kept_cut;
 }
 
 void BodeAnalyzer::trim() {

@@ -59,15 +59,15 @@ struct BodeOptions {
   ReferenceQuantity reference = ReferenceQuantity::rate;
   double f_min_hz = 1.0;
   double f_max_hz = 180.0;
-  int n_points = 400;            // log-spaced analysis frequencies over [f_min, f_max]
-  double w0 = 0.0;               // > 0 forces a constant w0; 0 = the method's default
-  double w0_min = 12.0;          // chirp-matched window bounds (same_instant)
-  double w0_max = 400.0;         // (the chirp-matched window is the noise-optimal one: analysis.md)
-  double min_coverage = 0.995;   // a point whose window is cut by the record's ends is flagged
+  int n_points = 400;           // log-spaced analysis frequencies over [f_min, f_max]
+  double w0 = 0.0;              // > 0 forces a constant w0; 0 = the method's default
+  double w0_min = 12.0;         // chirp-matched window bounds (same_instant)
+  double w0_max = 400.0;        // (the chirp-matched window is the noise-optimal one: analysis.md)
+  double min_coverage = 0.995;  // a point whose window is cut by the record's ends is flagged
   // An angle's rate coefficient dW/db picks up a boundary term angle(edge) * kernel(edge) where
   // the window is cut, so an angle reference needs (almost) the whole window.
   double min_coverage_angle = 0.99999;
-  double nyquist_sigmas = 4.0;   // same_instant: f + this * sigma_f below each stream's Nyquist
+  double nyquist_sigmas = 4.0;  // same_instant: f + this * sigma_f below each stream's Nyquist
   double min_snr_db = 20.0;
   // The envelope correction (below); off gives the plain same-instant ratio (a comparator).
   bool envelope_correction = true;
@@ -107,23 +107,27 @@ struct PointNoise {
 };
 
 struct BodePoint {
-  double f_hz = 0.0;           // instantaneous frequency of the point (same_instant) or scale's
-  double t_s = 0.0;            // instant read (same_instant: both channels; paper: reference's)
-  double t_response_s = 0.0;   // instant the response was read (differs only for paper)
-  std::complex<double> ratio;  // response / reference rate, complex, bias-corrected (below)
-  std::complex<double> raw_ratio;    // the same before the envelope correction
+  double f_hz = 0.0;               // instantaneous frequency of the point (same_instant) or scale's
+  double t_s = 0.0;                // instant read (same_instant: both channels; paper: reference's)
+  double t_response_s = 0.0;       // instant the response was read (differs only for paper)
+  std::complex<double> ratio;      // response / reference rate, complex, bias-corrected (below)
+  std::complex<double> raw_ratio;  // the same before the envelope correction
   double envelope_rate_per_s = 0.0;  // eps = d ln|W_ref rate| / db at the point
   double sweep_rate_hz_per_s = 0.0;  // local df/dt of the sweep
   double mag_db = 0.0;
-  double phase_deg = 0.0;      // wrapped to (-180, 180] here; bode_metrics unwraps
-  double w0 = 0.0;             // the window used, as w0 = 2*pi*f*sigma_t
-  double snr_db = 0.0;         // combined estimate of both channels (see bode_analyzer.cpp)
-  double mag_sigma_db = 0.0;   // 1-sigma noise uncertainty (this point's own probes; pooled
+  double phase_deg = 0.0;        // wrapped to (-180, 180] here; bode_metrics unwraps
+  double w0 = 0.0;               // the window used, as w0 = 2*pi*f*sigma_t
+  double snr_db = 0.0;           // combined estimate of both channels (see bode_analyzer.cpp)
+  double mag_sigma_db = 0.0;     // 1-sigma noise uncertainty (this point's own probes; pooled
   double phase_sigma_deg = 0.0;  // over neighbours by summarise_bode)
   PointNoise noise;
-  double coverage = 0.0;       // the lower of both channels' window coverage
+  double coverage = 0.0;  // the lower of both channels' window coverage
+  // The window is cut by the record's ends, alike in both channels and within its error bound,
+  // and the point kept (BodeAnalyzer::judge): its noise probes saw the record's abrupt end, so
+  // summarise_bode leaves it out of the noise pool and of the correction's smoothing.
+  bool window_cut = false;
   bool valid = false;
-  std::string reason;          // why not valid ("" if valid)
+  std::string reason;  // why not valid ("" if valid)
 };
 
 class BodeAnalyzer {
@@ -185,7 +189,8 @@ class BodeAnalyzer {
                        int reference_order) const;
   static void fill_quality(BodePoint& p, std::complex<double> ref_rate, double ref_noise,
                            std::complex<double> resp, double resp_noise);
-  void judge(BodePoint& p) const;
+  // f_target_hz: the analysis frequency the point was computed for (its window was sized there).
+  void judge(BodePoint& p, double f_target_hz) const;
   void trim();
 
   BodeOptions options_;
@@ -196,7 +201,8 @@ class BodeAnalyzer {
   std::vector<double> b_targets_s_;  // scheduled instants (same_instant), by target index
   std::size_t next_to_schedule_ = 0;
   std::size_t next_to_compute_ = 0;
-  std::vector<BodePoint> ready_;  // computed, not yet taken: indices [next_to_compute_ - size, next_to_compute_)
+  std::vector<BodePoint>
+      ready_;  // computed, not yet taken: indices [next_to_compute_ - size, next_to_compute_)
   std::size_t tracker_drops_seen_ = 0;
   std::size_t peak_buffered_ = 0;
   bool finished_ = false;
@@ -204,15 +210,15 @@ class BodeAnalyzer {
 
 // The whole analysis of two complete streams (on `analyzer`'s grids), fed in time order in
 // blocks of the reference as a live run would; every point, in increasing frequency.
-std::vector<BodePoint> feed_streams(BodeAnalyzer& analyzer, std::span<const double> reference_values,
+std::vector<BodePoint> feed_streams(BodeAnalyzer& analyzer,
+                                    std::span<const double> reference_values,
                                     std::span<const double> response_values,
                                     std::size_t block_samples);
 
 // Convenience: feed_streams on a new analyzer.
 std::vector<BodePoint> analyze_streams(const BodeOptions& options, StreamGrid reference,
                                        std::span<const double> reference_values,
-                                       StreamGrid response,
-                                       std::span<const double> response_values,
+                                       StreamGrid response, std::span<const double> response_values,
                                        std::size_t block_samples = 4096);
 
 }  // namespace sweepbench::dsp

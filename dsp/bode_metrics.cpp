@@ -93,13 +93,10 @@ double mean_sigma(std::span<const BodePoint> p, std::size_t n) {
 // kNoisePoolSigmas of the point's own window sigma_f = f / w0 (weighted by their probes): one point's own probes are four
 // degrees of freedom per channel, so its own sigma would be off by 35 % rms, and a normalised
 // error e / sigma would have a t distribution with 4 degrees of freedom (4 % beyond 3 sigma,
-// where a Gaussian has 0.3 %). Points whose neighbours measured nothing keep their own.
+// where a Gaussian has 0.3 %). Points whose neighbours measured nothing keep their own. Kept
+// cut windows (BodePoint::window_cut) add nothing (their probes saw the record's abrupt end)
+// and take their uncut neighbours' pool, or the nearest there is.
 constexpr double kNoisePoolSigmas = 10.0;
-
-// A window cut by the record's ends that the analyser kept (BodeAnalyzer::judge): its noise
-// probes see the record's abrupt start or end, a transient common to both channels, so they
-// measure no noise density; such a point takes its uncut neighbours' pool and adds none.
-bool is_cut(const BodePoint& p) { return p.coverage < BodeOptions{}.min_coverage; }
 
 struct PooledDensities {
   std::vector<double> reference, response;  // by point
@@ -143,7 +140,7 @@ PooledDensities pool_noise(std::vector<BodePoint>& points) {
     while (hi > i + 1 && points[hi - 1].f_hz > f * span) --hi;
     for (std::size_t k = lo; k < hi; ++k) {
       const BodePoint& p = points[k];
-      if (is_cut(p)) continue;
+      if (p.window_cut) continue;
       if (p.noise.reference_probes > 0 && std::isfinite(p.noise.reference_psd))
         ref_values.emplace_back(p.noise.reference_psd, p.noise.reference_probes);
       if (p.noise.response_probes > 0 && std::isfinite(p.noise.response_psd))
@@ -157,7 +154,7 @@ PooledDensities pool_noise(std::vector<BodePoint>& points) {
   }
   // Cut points with no uncut neighbour in reach take the nearest pool there is.
   for (std::size_t i = 0; i < n; ++i) {
-    if (pooled[i] || !is_cut(points[i])) continue;
+    if (pooled[i] || !points[i].window_cut) continue;
     for (std::size_t d = 1; d < n; ++d) {
       const std::size_t k = i >= d && pooled[i - d] ? i - d : (i + d < n && pooled[i + d] ? i + d : n);
       if (k == n) continue;
@@ -172,7 +169,7 @@ PooledDensities pool_noise(std::vector<BodePoint>& points) {
     std::tie(p.mag_sigma_db, p.phase_sigma_deg) = p.noise.sigmas(ref[i], resp[i]);
     // A cut window holds less of the signal (its share c) and of the noise (about c of its
     // energy): relative noise variance 1/c times the whole window's.
-    if (is_cut(p) && p.coverage > 0.0) {
+    if (p.window_cut && p.coverage > 0.0) {
       p.mag_sigma_db /= std::sqrt(p.coverage);
       p.phase_sigma_deg /= std::sqrt(p.coverage);
     }

@@ -35,7 +35,7 @@ struct PointTerms {
 
 PointTerms terms_of(const BodePoint& p, double reference_density, double response_density) {
   PointTerms t;
-  if (!p.noise.correction.known() || std::abs(p.raw_ratio) == 0.0) return t;
+  if (p.window_cut || !p.noise.correction.known() || std::abs(p.raw_ratio) == 0.0) return t;
   const auto [q_mag, q_phase] = p.noise.correction.at(reference_density, response_density);
   const auto [raw_mag, raw_phase] = p.noise.raw_ratio.at(reference_density, response_density);
   const auto [all_mag, all_phase] = p.noise.ratio.at(reference_density, response_density);

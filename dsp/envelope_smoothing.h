@@ -34,7 +34,7 @@ inline constexpr double kIciGamma = 2.0;
 
 // points: valid points sorted by f; densities: the pooled noise densities per point (the ones
 // its sigma was computed from). Points without a correction's noise (the paper method, the
-// plain ratio) are left as they are.
+// plain ratio) and kept cut windows (BodePoint::window_cut) are left as they are.
 void smooth_envelope_correction(std::vector<BodePoint>& points,
                                 std::span<const double> reference_density,
                                 std::span<const double> response_density);

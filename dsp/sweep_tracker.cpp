@@ -92,13 +92,18 @@ void SweepTracker::on_crossing(double t_cross_s) {
   const FrequencyKnot knot{raw_t_s_[raw_t_s_.size() - 1 - kMedian / 2], median_of_last(raw_f_hz_),
                            *std::min_element(raw_amplitude_.end() - kMedian, raw_amplitude_.end()),
                            raw_first_s_[raw_first_s_.size() - kMedian]};
+  bool dropped = false;
   if (knot.amplitude > max_amplitude_) {
     max_amplitude_ = knot.amplitude;
     const double gate = kSignalShare * max_amplitude_;
-    if (std::erase_if(knots_, [gate](const FrequencyKnot& k) { return k.amplitude < gate; }) > 0)
-      ++drops_;
+    dropped =
+        std::erase_if(knots_, [gate](const FrequencyKnot& k) { return k.amplitude < gate; }) > 0;
+    if (dropped) ++drops_;
   }
   if (knot.amplitude >= kSignalShare * max_amplitude_) knots_.push_back(knot);
+  // The start law depends on the first kStartKnots knots only (and the raw estimates behind
+  // them, all in by then): fitted once they exist, again only if knots were dropped.
+  if (dropped || knots_.size() == kStartKnots) start_law_ = fit_start_law();
 }
 
 bool SweepTracker::passage_time_s(double f_hz, double margin, double* t_s) const {
@@ -114,7 +119,7 @@ bool SweepTracker::passage_time_s(double f_hz, double margin, double* t_s) const
     // The stream's first knot is above f: the sweep passed f before it, on the start law. Wait
     // for the law (a few more cycles) so that the passage does not change once taken.
     if (knots_.size() < kStartKnots) return false;
-    const std::optional<StartLaw> law = start_law();
+    const std::optional<StartLaw>& law = start_law();
     *t_s = law ? law->time_at_frequency_s(f_hz) : knots_[0].t_s;
     return true;
   }
@@ -127,7 +132,7 @@ bool SweepTracker::passage_time_s(double f_hz, double margin, double* t_s) const
 
 double SweepTracker::frequency_rate_hz_per_s(double t_s, double half_window_s) const {
   if (!knots_.empty() && t_s < knots_[0].t_s)
-    if (const std::optional<StartLaw> law = start_law())
+    if (const std::optional<StartLaw>& law = start_law())
       return law->rate_hz_per_s(std::max(t_s, law->t_begin_s));
   auto lo = std::lower_bound(knots_.begin(), knots_.end(), t_s - half_window_s,
                              [](const FrequencyKnot& k, double t) { return k.t_s < t; });
@@ -150,7 +155,7 @@ double SweepTracker::frequency_rate_hz_per_s(double t_s, double half_window_s) c
 double SweepTracker::time_at_frequency_s(double f_hz) const {
   if (knots_.empty()) return t0_s_;
   if (f_hz <= knots_.front().f_hz) {
-    const std::optional<StartLaw> law = start_law();
+    const std::optional<StartLaw>& law = start_law();
     return law ? law->time_at_frequency_s(f_hz) : knots_.front().t_s;
   }
   for (std::size_t i = 1; i < knots_.size(); ++i) {
@@ -168,7 +173,7 @@ double SweepTracker::f_lowest_hz() const {
   double f = 0.0;
   for (std::size_t i = 0; i < knots_.size(); ++i)
     f = i ? std::min(f, knots_[i].f_hz) : knots_[i].f_hz;
-  if (const std::optional<StartLaw> law = start_law())
+  if (const std::optional<StartLaw>& law = start_law())
     f = std::min(f, law->frequency_hz(law->t_begin_s));
   return f;
 }
@@ -220,7 +225,7 @@ double one_cycle_before_s(const StartLaw& law, double t_s) {
 }
 }  // namespace
 
-std::optional<StartLaw> SweepTracker::start_law() const {
+std::optional<StartLaw> SweepTracker::fit_start_law() const {
   if (knots_.size() < kStartKnots) return std::nullopt;
   // Fitted to the raw two-cycle estimates behind the first kStartKnots knots, each at the middle
   // of its two cycles (where a linear sweep is at their mean frequency; a knot's time is their

@@ -85,13 +85,14 @@ class SweepTracker {
   double time_at_frequency_s(double f_hz) const;
   // The law of the first kStartKnots knots extrapolated back: none until they exist, nor where
   // it rises less than 5 % (a pre-roll dwell: nothing to extrapolate).
-  std::optional<StartLaw> start_law() const;
+  const std::optional<StartLaw>& start_law() const { return start_law_; }
   // The lowest frequency swept: the start law's at its beginning, or the lowest knot's.
   double f_lowest_hz() const;
   double f_highest_hz() const;
 
  private:
   void on_crossing(double t_cross_s);
+  std::optional<StartLaw> fit_start_law() const;
 
   double t0_s_;
   double dt_s_;
@@ -115,6 +116,7 @@ class SweepTracker {
   std::vector<double> raw_first_s_;  // the crossing that begins each raw estimate's cycles
   std::vector<FrequencyKnot> knots_;
   std::size_t drops_ = 0;
+  std::optional<StartLaw> start_law_;  // fit_start_law() of the current first knots
 };
 
 }  // namespace sweepbench::dsp
