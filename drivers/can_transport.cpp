@@ -21,9 +21,11 @@ std::int64_t clock_ns(clockid_t clock) {
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
-// One recvmsg of one frame with its SCM_TIMESTAMPNS, shared by both transports.
-IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns) {
-  alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec))];
+// One recvmsg of one frame with its SCM_TIMESTAMPNS (and, where the socket asked for it, the
+// SO_RXQ_OVFL count of frames the kernel dropped on this socket), shared by both transports.
+IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns,
+                       std::uint32_t& kernel_dropped) {
+  alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec)) + CMSG_SPACE(sizeof(std::uint32_t))];
   iovec iov{&frame, sizeof frame};
   msghdr msg{};
   msg.msg_iov = &iov;
@@ -51,6 +53,8 @@ IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns) {
       // this one stamp, which the clock model's outlier rejection is there for.
       const std::int64_t offset = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);
       t_kernel_ns = realtime_ns - offset;
+    } else if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
+      std::memcpy(&kernel_dropped, CMSG_DATA(c), sizeof kernel_dropped);
     }
   }
   return IoStatus::ok;
@@ -81,6 +85,8 @@ class SocketCanTransport final : public CanTransport {
     }
     const int on = 1;
     setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
+    setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on);
+    enlarge_receive_buffer(fd);
     if (const std::string problem = set_filters(fd); !problem.empty()) {
       ::close(fd);
       return DeviceStatus::failure(what + problem);
@@ -103,10 +109,24 @@ class SocketCanTransport final : public CanTransport {
   }
 
   IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
-    return receive_frame(fd_, frame, t_kernel_ns);
+    return receive_frame(fd_, frame, t_kernel_ns, kernel_dropped_);
   }
+  std::uint32_t kernel_dropped() const override { return kernel_dropped_; }
 
  private:
+  // The default receive buffer (net.core.rmem_default, 208 KiB) holds about 200 CAN frames
+  // (each costs a whole skb): 0.1 s of a 1 kHz IMU sending two frames a sample. The reader
+  // can be descheduled longer than that on a loaded host, so ask for kReceiveBufferBytes:
+  // SO_RCVBUFFORCE where the process may exceed net.core.rmem_max (CAP_NET_ADMIN), else
+  // SO_RCVBUF, which the kernel caps at rmem_max. Frames dropped anyway are counted
+  // (SO_RXQ_OVFL, kernel_dropped()).
+  static void enlarge_receive_buffer(int fd) {
+    constexpr int kReceiveBufferBytes = 4 << 20;
+    if (setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &kReceiveBufferBytes,
+                   sizeof kReceiveBufferBytes) != 0)
+      setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &kReceiveBufferBytes, sizeof kReceiveBufferBytes);
+  }
+
   // CAN_RAW_FILTER from accept_ids (exact id, its frame format, data frames only) and
   // CAN_RAW_ERR_FILTER for every error class; "" or what failed.
   std::string set_filters(int fd) const {
@@ -130,6 +150,7 @@ class SocketCanTransport final : public CanTransport {
   std::string interface_;
   std::vector<canid_t> accept_ids_;
   int fd_ = -1;
+  std::uint32_t kernel_dropped_ = 0;  // SO_RXQ_OVFL: cumulative over the socket's life
 };
 
 class SeqpacketCanTransport final : public CanTransport {
@@ -166,8 +187,10 @@ class SeqpacketCanTransport final : public CanTransport {
   }
 
   IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
-    return receive_frame(fd_, frame, t_kernel_ns);
+    std::uint32_t no_count = 0;  // AF_UNIX has no SO_RXQ_OVFL
+    return receive_frame(fd_, frame, t_kernel_ns, no_count);
   }
+  std::uint32_t kernel_dropped() const override { return 0; }
 
  private:
   std::string path_;

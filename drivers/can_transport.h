@@ -50,6 +50,11 @@ class CanTransport {
   // or -1. Returns ok, would_block, disconnected (peer hung up / interface gone), bad_data (a
   // packet that is not one can_frame; skipped) or error.
   virtual IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) = 0;
+  // Frames the kernel dropped because this socket's receive buffer was full (the reader fell
+  // behind), cumulative since open() and wrapping at 2^32: SocketCAN's SO_RXQ_OVFL, as of the last frame received;
+  // always 0 for the seqpacket stand-in (a full AF_UNIX socket refuses the sender instead,
+  // which benchsim counts).
+  virtual std::uint32_t kernel_dropped() const = 0;
 };
 
 // Does not open anything yet; open() does.

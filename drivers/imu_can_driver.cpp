@@ -4,9 +4,10 @@ namespace sweepbench::drivers {
 
 ImuCanDriver::ImuCanDriver(std::string name, std::unique_ptr<CanTransport> transport,
                            CanImuLayout layout, ImuStreamOptions options)
-    : ImuStreamDriver(std::move(name), ThreadId::imu_can, options,
-                      {"unknown_ids", "bad_dlc", "non_data_frames", "duplicate_frames",
-                       "late_frames", "incomplete_samples", "counter_resets", "bad_packets"}),
+    : ImuStreamDriver(
+          std::move(name), ThreadId::imu_can, options,
+          {"unknown_ids", "bad_dlc", "non_data_frames", "duplicate_frames", "late_frames",
+           "incomplete_samples", "counter_resets", "bad_packets", "kernel_dropped_frames"}),
       transport_(std::move(transport)),
       assembler_(std::move(layout)) {}
 
@@ -16,6 +17,7 @@ ImuCanDriver::~ImuCanDriver() {
 
 DeviceStatus ImuCanDriver::open_transport() {
   DeviceStatus s = transport_->open();
+  published_kernel_dropped_ = 0;
   if (!s.ok) s.message = std::string(name()) + ": " + s.message;
   return s;
 }
@@ -41,6 +43,9 @@ void ImuCanDriver::publish_assembler_stats() {
   c.add(kIncompleteSamples, s.incomplete_samples - published_.incomplete_samples);
   c.add(kCounterResets, s.counter_resets - published_.counter_resets);
   published_ = s;
+  const std::uint32_t dropped = transport_->kernel_dropped();
+  c.add(kKernelDroppedFrames, static_cast<std::uint32_t>(dropped - published_kernel_dropped_));
+  published_kernel_dropped_ = dropped;
 }
 
 IoStatus ImuCanDriver::read_available() {

@@ -7,7 +7,10 @@
 // that frame's kernel receive time (SO_TIMESTAMPNS, CLOCK_MONOTONIC) when the transport gives
 // one, else -1.
 // Counters beyond the common ones: unknown_ids, bad_dlc, non_data_frames, duplicate_frames,
-// late_frames, incomplete_samples, counter_resets, bad_packets (not one can_frame).
+// late_frames, incomplete_samples, counter_resets, bad_packets (not one can_frame),
+// kernel_dropped_frames (frames SocketCAN dropped because this reader fell behind and its
+// receive buffer was full, SO_RXQ_OVFL: the cause of the lost_samples they make, told apart
+// from losses on the bus or in the IMU).
 #pragma once
 
 #include <memory>
@@ -29,6 +32,7 @@ class ImuCanDriver final : public ImuStreamDriver {
     kIncompleteSamples,
     kCounterResets,
     kBadPackets,
+    kKernelDroppedFrames,
   };
 
   ImuCanDriver(std::string name, std::unique_ptr<CanTransport> transport, CanImuLayout layout,
@@ -47,6 +51,7 @@ class ImuCanDriver final : public ImuStreamDriver {
   std::unique_ptr<CanTransport> transport_;
   CanSampleAssembler assembler_;
   CanAssemblerStats published_{};
+  std::uint32_t published_kernel_dropped_ = 0;  // transport_->kernel_dropped() since open
 };
 
 }  // namespace sweepbench::drivers

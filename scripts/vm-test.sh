@@ -124,7 +124,7 @@ timeout "${VM_TIMEOUT_S:-900}" qemu-system-x86_64 -m 2048 -smp 2 -nographic -no-
   -kernel "$vmlinuz" -initrd "$work/initrd.gz" -append "console=ttyS0 quiet panic=-1" \
   -fsdev local,id=hostroot,path=/,security_model=none,readonly=on,multidevs=remap \
   -device virtio-9p-pci,fsdev=hostroot,mount_tag=hostroot 2>&1 | tee "$log" | grep -v "^\s*$" |
-  sed -n '/vm-test\|time source\|daemon run over\|\[ *\(RUN\|OK\|FAILED\|SKIPPED\|PASSED\) *\]\|Failure\|Expected\|Which\|actual/p'
+  sed -n '/vm-test\|flood of\|kernel_dropped\|time source\|daemon run over\|\[ *\(RUN\|OK\|FAILED\|SKIPPED\|PASSED\) *\]\|Failure\|Expected\|Which\|actual/p'
 rc=$(sed -n 's/.*vm-test: exit \([0-9]*\).*/\1/p' "$log" | tail -1)
 echo "vm-test: wall time $(($(date +%s) - start)) s"
 if [[ -z $rc ]]; then

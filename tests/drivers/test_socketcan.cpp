@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <functional>
@@ -146,6 +147,33 @@ TEST(SocketCan, FramesPassTheKernelFilterWithKernelTimestamps) {
     EXPECT_LE(t_ns, after + 1'000'000);
   }
   EXPECT_TRUE(receive(*t, 1).empty()) << "a filtered frame came through";
+}
+
+// A reader that falls behind loses frames in the kernel, not silently: the transport's
+// receive buffer holds far more than the kernel's default (about 200 frames), and what it
+// could not hold is counted (SO_RXQ_OVFL), so received + dropped = sent exactly.
+TEST(SocketCan, AReaderFallenBehindHasItsKernelDropsCounted) {
+  REQUIRE_VCAN(ifname);
+  CanTransportOptions o;
+  o.interface = ifname;
+  o.accept_ids = {0x101};
+  auto t = make_can_transport(o);
+  ASSERT_TRUE(t->open().ok);
+  Sender bus(ifname);
+  std::size_t sent = 0;
+  for (int i = 0; i < 40000; ++i) sent += bus.send(frame(0x101, 8, static_cast<std::uint8_t>(i)));
+  ASSERT_GT(sent, 30000u);
+  std::size_t received = receive(*t, sent).size();
+  // The count rides on each received frame as of its queueing: one more frame, sent once the
+  // queue is drained, carries every drop of the flood.
+  ASSERT_TRUE(bus.send(frame(0x101, 8, 0)));
+  ++sent;
+  received += receive(*t, 1).size();
+  std::printf("flood of %zu frames: %zu received, %u dropped by the kernel\n", sent, received,
+              t->kernel_dropped());
+  EXPECT_GT(received, 1000u) << "the receive buffer was not enlarged";
+  EXPECT_GT(t->kernel_dropped(), 0u);
+  EXPECT_EQ(received + t->kernel_dropped(), sent);
 }
 
 TEST(SocketCan, ErrorFramesComeThroughMarkedAndAreNotSamples) {

@@ -60,7 +60,7 @@ void capture_and_check(const char* bench_file, const std::string& vcan = "") {
             0);
   const auto cap = nlohmann::json::parse(std::ifstream(dir.path() / "capture.json"));
   EXPECT_TRUE(cap["table_used"].get<bool>());
-  EXPECT_EQ(cap["counters"]["imu"]["lost_samples"], 0);
+  EXPECT_EQ(cap["counters"]["imu"]["lost_samples"], 0) << cap["counters"]["imu"].dump();
   EXPECT_EQ(cap["counters"]["imu"]["overruns"], 0);
   EXPECT_EQ(cap["counters"]["adc"]["overruns"], 0);
   EXPECT_GT(cap["imu_samples"].get<int>(), 2000);
