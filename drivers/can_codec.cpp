@@ -50,7 +50,9 @@ CanSignalRole parse_role(const Reader& reader, const Json& value, const std::str
   return config_json::choice(reader, value, path, "signal", kRoles);
 }
 
-const char* role_name(CanSignalRole role) { return config_json::choice_name(role, kRoles); }
+const char* role_name(CanSignalRole role) {
+  return config_json::choice_name(role, kRoles);
+}
 
 std::string id_text(canid_t id) {
   char text[16];
@@ -254,6 +256,26 @@ CanImuLayout CanImuLayout::load(const std::string& file_path) {
 CanImuLayout CanImuLayout::default_can() {
   static const CanImuLayout layout = from_json(Json::parse(kDefaultCanJson));
   return layout;
+}
+
+CanImuLayout CanImuLayout::with_id_offset(std::uint32_t offset) const {
+  CanImuLayout out = *this;
+  auto shift = [offset](canid_t id) {
+    const bool extended = (id & CAN_EFF_FLAG) != 0;
+    const std::uint64_t raw = (id & (extended ? CAN_EFF_MASK : CAN_SFF_MASK));
+    const std::uint64_t max = extended ? CAN_EFF_MASK : CAN_SFF_MASK;
+    if (raw + offset > max) {
+      char text[96];
+      std::snprintf(text, sizeof text, "can layout: id 0x%llX + offset 0x%X exceeds 0x%llX",
+                    static_cast<unsigned long long>(raw), static_cast<unsigned>(offset),
+                    static_cast<unsigned long long>(max));
+      throw std::invalid_argument(text);
+    }
+    return static_cast<canid_t>((raw + offset) | (id & CAN_EFF_FLAG));
+  };
+  for (CanSignal& s : out.signals_) s.can_id = shift(s.can_id);
+  for (CanFrameSpec& f : out.frames_) f.can_id = shift(f.can_id);
+  return out;
 }
 
 int CanImuLayout::frame_index(canid_t can_id) const noexcept {

@@ -64,6 +64,10 @@ class CanImuLayout {
   static CanImuLayout load(const std::string& file_path);
   // The DESIGN.md default, identical to config/imus/default-can.json.
   static CanImuLayout default_can();
+  // The same layout with `offset` added to every frame id: one fixture position among several
+  // on one bus (bench config imus[].can.id_offset). Throws std::invalid_argument when an id
+  // would leave its format's range (11-bit: 0x7FF, 29-bit: 0x1FFFFFFF).
+  CanImuLayout with_id_offset(std::uint32_t offset) const;
 
   const std::string& name() const { return name_; }
   std::uint8_t dlc() const { return dlc_; }
