@@ -108,12 +108,14 @@ void SteadyTicker::wait() {
   }
 }
 
-std::string lateness_json(const std::string& device, const SteadyTicker::Lateness& l) {
-  char buf[320];
+std::string lateness_json(const std::string& device, const SteadyTicker::Lateness& l,
+                          const std::string& position) {
+  const std::string who = position.empty() ? device : device + "\",\"position\":\"" + position;
+  char buf[360];
   std::snprintf(buf, sizeof buf,
                 "{\"device\":\"%s\",\"ticks\":%llu,\"late_ticks\":%llu,\"skipped_ticks\":%llu,"
                 "\"max_late_ms\":%.3f,\"mean_late_ms\":%.4f}",
-                device.c_str(), static_cast<unsigned long long>(l.ticks),
+                who.c_str(), static_cast<unsigned long long>(l.ticks),
                 static_cast<unsigned long long>(l.late_ticks),
                 static_cast<unsigned long long>(l.skipped_ticks),
                 static_cast<double>(l.max_late_ns) * 1e-6, l.mean_late_ns * 1e-6);

@@ -130,6 +130,9 @@ class SteadyTicker {
   Lateness lateness_;
 };
 
-std::string lateness_json(const std::string& device, const SteadyTicker::Lateness& l);
+// {"device":..,["position":..,]"ticks":..,"late_ticks":..,"skipped_ticks":..,"max_late_ms":..,
+// "mean_late_ms":..}; "position" only when not empty (an IMU of a scenario with imus).
+std::string lateness_json(const std::string& device, const SteadyTicker::Lateness& l,
+                          const std::string& position = {});
 
 }  // namespace sweepbench::sim

@@ -64,31 +64,62 @@ std::vector<TruthPoint> Truth::sample(std::size_t n, bool imu_only) const {
   return out;
 }
 
-Recording simulate_recording(const Scenario& sc) {
-  const TableMotion motion = sc.table_motion();
-  const double t_end_s = motion.end_s();
-  ImuSimulator imu(sc.imu, motion.rate_signal(), derive_seed(sc.seed, 1), 0.0);
-  ReferenceSensor ref(sc.reference, motion, derive_seed(sc.seed, 2), 0.0);
-  RandomSource jitter(derive_seed(sc.seed, 3));
+namespace {
 
-  Recording rec{sc.name,
-                sc.reference.quantity,
-                {},
-                {},
-                Truth(imu.chain(), sc.imu_latency_s, sc.reference.delay_s, sc.reference.quantity,
-                      sc.sweep.f_min_hz(), sc.sweep.f_max_hz())};
-  rec.reference.reserve(static_cast<std::size_t>(t_end_s * sc.reference.rate_hz) + 16);
-  rec.response.reserve(static_cast<std::size_t>(t_end_s * imu.output_rate_nominal_hz()) + 16);
-  ref.advance_to(t_end_s, [&](const ReferenceSample& s) {
-    rec.reference.push_back({s.host_time_s, s.value});
-  });
-  const int axis = sc.imu.sensitive_axis;
-  const double latency_s = sc.imu_latency_s;
-  const double jitter_s = sc.imu_jitter_s;
+// The stamped responses of one IMU over [0, t_end_s]: output stamp + latency + jitter.
+std::vector<TimedValue> simulate_response(const ImuSpec& spec, const TableMotion& motion,
+                                          double latency_s, double jitter_s,
+                                          std::uint64_t noise_seed, std::uint64_t jitter_seed,
+                                          ImuChain& chain) {
+  ImuSimulator imu(spec, motion.rate_signal(), noise_seed, 0.0);
+  RandomSource jitter(jitter_seed);
+  chain = imu.chain();
+  const double t_end_s = motion.end_s();
+  std::vector<TimedValue> out;
+  out.reserve(static_cast<std::size_t>(t_end_s * imu.output_rate_nominal_hz()) + 16);
+  const int axis = spec.sensitive_axis;
   imu.advance_to(t_end_s, [&](const ImuOutputSample& s) {
     double t = s.host_time_s + latency_s;
     if (jitter_s > 0.0) t += jitter_s * (2.0 * jitter.uniform() - 1.0);
-    rec.response.push_back({t, s.rate_dps[axis]});
+    out.push_back({t, s.rate_dps[axis]});
+  });
+  return out;
+}
+
+Truth scenario_truth(const Scenario& sc, const ImuChain& chain, double latency_s) {
+  return Truth(chain, latency_s, sc.reference.delay_s, sc.reference.quantity, sc.sweep.f_min_hz(),
+               sc.sweep.f_max_hz());
+}
+
+}  // namespace
+
+Recording simulate_recording(const Scenario& sc) {
+  const TableMotion motion = sc.table_motion();
+  const double t_end_s = motion.end_s();
+  std::vector<UnitRecording> units;
+  for (const ImuPosition& p : sc.imus) {
+    ImuChain chain;
+    std::vector<TimedValue> response =
+        simulate_response(p.imu, motion, p.latency_s, p.jitter_s, derive_seed(p.seed, 1),
+                          derive_seed(p.seed, 3), chain);
+    units.push_back(
+        {p.position, p.serial_number, std::move(response), scenario_truth(sc, chain, p.latency_s)});
+  }
+  ImuChain chain;
+  std::vector<TimedValue> response;
+  if (units.empty())
+    response = simulate_response(sc.imu, motion, sc.imu_latency_s, sc.imu_jitter_s,
+                                 derive_seed(sc.seed, 1), derive_seed(sc.seed, 3), chain);
+  Recording rec{sc.name,
+                sc.reference.quantity,
+                {},
+                units.empty() ? std::move(response) : units.front().response,
+                units.empty() ? scenario_truth(sc, chain, sc.imu_latency_s) : units.front().truth,
+                std::move(units)};
+  ReferenceSensor ref(sc.reference, motion, derive_seed(sc.seed, 2), 0.0);
+  rec.reference.reserve(static_cast<std::size_t>(t_end_s * sc.reference.rate_hz) + 16);
+  ref.advance_to(t_end_s, [&](const ReferenceSample& s) {
+    rec.reference.push_back({s.host_time_s, s.value});
   });
   return rec;
 }
@@ -116,20 +147,44 @@ void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesy
   out.close();
 }
 
-void write_recording_csv(const Recording& rec, const std::filesystem::path& dir) {
+namespace {
+
+void make_dir(const std::filesystem::path& dir) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec)
     throw std::runtime_error("recording: cannot create " + dir.string() + ": " + ec.message());
-  write_samples_csv(rec.reference, dir / "reference.csv");
-  write_samples_csv(rec.response, dir / "response.csv");
-  nlohmann::json truth = truth_to_json(rec.truth);
-  truth["scenario"] = rec.scenario_name;
-  const auto path = dir / "truth.json";
+}
+
+void write_json(const nlohmann::json& j, const std::filesystem::path& path) {
   std::ofstream out(path);
-  out << truth.dump(2) << '\n';
+  out << j.dump(2) << '\n';
   out.close();
   if (!out) throw std::runtime_error("recording: cannot write " + path.string());
+}
+
+}  // namespace
+
+void write_recording_csv(const Recording& rec, const std::filesystem::path& dir) {
+  make_dir(dir);
+  write_samples_csv(rec.reference, dir / "reference.csv");
+  if (rec.units.empty()) {
+    write_samples_csv(rec.response, dir / "response.csv");
+    nlohmann::json truth = truth_to_json(rec.truth);
+    truth["scenario"] = rec.scenario_name;
+    write_json(truth, dir / "truth.json");
+    return;
+  }
+  for (const UnitRecording& u : rec.units) {
+    const std::filesystem::path unit_dir = dir / "units" / u.position;
+    make_dir(unit_dir);
+    write_samples_csv(u.response, unit_dir / "response.csv");
+    nlohmann::json truth = truth_to_json(u.truth);
+    truth["scenario"] = rec.scenario_name;
+    truth["position"] = u.position;
+    truth["serial_number"] = u.serial_number;
+    write_json(truth, unit_dir / "truth.json");
+  }
 }
 
 }  // namespace sweepbench::sim

@@ -80,12 +80,24 @@ class Truth {
   std::vector<TruthPoint> points_;
 };
 
+// One position of a scenario with `imus`: its response and truth, as Recording's for one IMU.
+struct UnitRecording {
+  std::string position;
+  std::string serial_number;
+  std::vector<TimedValue> response;
+  Truth truth;
+};
+
 struct Recording {
   std::string scenario_name;
   ReferenceQuantity reference_quantity = ReferenceQuantity::rate;
   std::vector<TimedValue> reference;
   std::vector<TimedValue> response;
   Truth truth;
+  // With scenario.imus: every position in scenario order (each with its own noise streams from
+  // ImuPosition::seed, its clock, latency and jitter); `response` and `truth` are then the first
+  // position's. Empty for a scenario with one `imu`.
+  std::vector<UnitRecording> units;
 };
 
 // Deterministic for a given scenario (its seed).
@@ -104,7 +116,9 @@ nlohmann::json truth_to_json(const Truth& truth);
 // naming the file if it cannot be written.
 void write_samples_csv(const std::vector<TimedValue>& samples, const std::filesystem::path& file);
 // Creates `dir` if needed and writes reference.csv, response.csv and truth.json (plus the
-// scenario's name in truth.json's "scenario").
+// scenario's name in truth.json's "scenario"). With units (scenario.imus): reference.csv and,
+// per position, units/<position>/response.csv and units/<position>/truth.json (with
+// "scenario", "position" and "serial_number" added); no top-level response.csv or truth.json.
 void write_recording_csv(const Recording& recording, const std::filesystem::path& dir);
 
 }  // namespace sweepbench::sim

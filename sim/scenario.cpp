@@ -1,5 +1,6 @@
 #include "sim/scenario.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -262,55 +263,137 @@ void read_reference(const Reader& r, const json& v, const std::string& path, Ref
        })});
 }
 
+// The keys of an "imu" object, which every "imus" entry has too: the chain into `imu`, the
+// transport timing into latency_s and jitter_s. cross_noise_given tells whether
+// cross_axis.noise was there (otherwise the cross axes get `noise`).
+std::vector<drivers::config_json::Field> imu_fields(ImuSpec& imu, double& latency_s,
+                                                    double& jitter_s, bool& cross_noise_given) {
+  return {
+      {"model", [&imu](const Reader& rm, const json& m,
+                       const std::string& p) { imu.model = read_model(rm, m, p); }},
+      number_field("internal_rate_hz", imu.internal_rate_hz, NumberRange::positive()),
+      integer_field("average", imu.average, 1, kIntMax),
+      integer_field("decimation", imu.decimation, 1, kIntMax),
+      object_field("noise", imu_noise_reader(imu.noise)),
+      object_field("clock", clock_reader(imu.clock)),
+      number_field("latency_s", latency_s, NumberRange::non_negative()),
+      number_field("jitter_s", jitter_s, NumberRange::non_negative()),
+      number_field("quantisation_dps", imu.quantisation_dps, NumberRange::non_negative()),
+      choice_field("axis", imu.sensitive_axis, "axis", kAxes),
+      {"axis_sign",
+       [&imu](const Reader& rs, const json& s, const std::string& p) {
+         // Judged on the exact JSON integer, as the daemon's test configs judge "sign".
+         const std::int64_t sign = rs.integer(s, p, -1, 1);
+         if (sign == 0) rs.fail(p, "must be 1 or -1 (got 0)");
+         imu.axis_sign = static_cast<double>(sign);
+       }},
+      number_field("scale_factor", imu.scale_factor, NumberRange::non_zero()),
+      object_field(
+          "cross_axis",
+          [&imu, &cross_noise_given](const Reader& rc, const json& c, const std::string& p) {
+            rc.read_object(
+                c, p,
+                {number_field("coupling", imu.cross_coupling, {-1.0, 1.0}),
+                 object_field("noise", [&](const Reader& rn, const json& n, const std::string& q) {
+                   cross_noise_given = true;
+                   imu_noise_reader(imu.cross_axis_noise)(rn, n, q);
+                 })});
+          }),
+      integer_field("quadrature_nodes", imu.quadrature_nodes, 0, 12),
+      object_field("stuck_axes", [&imu](const Reader& rs, const json& s, const std::string& p) {
+        std::array<double, 3> value{};
+        rs.read_object(s, p,
+                       {number_field("x", value[0]), number_field("y", value[1]),
+                        number_field("z", value[2])});
+        for (const auto& [name, axis] : kAxes)
+          if (s.contains(std::string(name)))
+            imu.stuck_dps[static_cast<std::size_t>(axis)] = value[static_cast<std::size_t>(axis)];
+      })};
+}
+
 void read_imu(const Reader& r, const json& v, const std::string& path, Scenario& sc) {
-  ImuSpec& imu = sc.imu;
   bool cross_noise_given = false;
-  r.read_object(
-      v, path,
-      {{"model",
-        [&imu](const Reader& rm, const json& m, const std::string& p) {
-          imu.model = read_model(rm, m, p);
-        }},
-       number_field("internal_rate_hz", imu.internal_rate_hz, NumberRange::positive()),
-       integer_field("average", imu.average, 1, kIntMax),
-       integer_field("decimation", imu.decimation, 1, kIntMax),
-       object_field("noise", imu_noise_reader(imu.noise)),
-       object_field("clock", clock_reader(imu.clock)),
-       number_field("latency_s", sc.imu_latency_s, NumberRange::non_negative()),
-       number_field("jitter_s", sc.imu_jitter_s, NumberRange::non_negative()),
-       number_field("quantisation_dps", imu.quantisation_dps, NumberRange::non_negative()),
-       choice_field("axis", imu.sensitive_axis, "axis", kAxes),
-       {"axis_sign",
-        [&imu](const Reader& rs, const json& s, const std::string& p) {
-          // Judged on the exact JSON integer, as the daemon's test configs judge "sign".
-          const std::int64_t sign = rs.integer(s, p, -1, 1);
-          if (sign == 0) rs.fail(p, "must be 1 or -1 (got 0)");
-          imu.axis_sign = static_cast<double>(sign);
-        }},
-       number_field("scale_factor", imu.scale_factor, NumberRange::non_zero()),
-       object_field("cross_axis",
-                    [&](const Reader& rc, const json& c, const std::string& p) {
-                      rc.read_object(
-                          c, p,
-                          {number_field("coupling", imu.cross_coupling, {-1.0, 1.0}),
-                           object_field("noise",
-                                        [&](const Reader& rn, const json& n, const std::string& q) {
-                                          cross_noise_given = true;
-                                          imu_noise_reader(imu.cross_axis_noise)(rn, n, q);
-                                        })});
-                    }),
-       integer_field("quadrature_nodes", imu.quadrature_nodes, 0, 12),
-       object_field("stuck_axes",
-                    [&imu](const Reader& rs, const json& s, const std::string& p) {
-                      std::array<double, 3> value{};
-                      rs.read_object(s, p,
-                                     {number_field("x", value[0]), number_field("y", value[1]),
-                                      number_field("z", value[2])});
-                      for (const auto& [name, axis] : kAxes)
-                        if (s.contains(std::string(name))) imu.stuck_dps[static_cast<std::size_t>(axis)] =
-                            value[static_cast<std::size_t>(axis)];
-                    })});
-  if (!cross_noise_given) imu.cross_axis_noise = imu.noise;
+  r.read_object(v, path, imu_fields(sc.imu, sc.imu_latency_s, sc.imu_jitter_s, cross_noise_given));
+  if (!cross_noise_given) sc.imu.cross_axis_noise = sc.imu.noise;
+}
+
+// ---- imus: several units on one table -----------------------------------------------------
+
+constexpr Choice<ImuTransportKind> kImuTransports[] = {{"serial", ImuTransportKind::serial},
+                                                       {"can", ImuTransportKind::can}};
+
+bool is_position_name(const std::string& s) {
+  if (s.empty() || s.size() > 16) return false;
+  return std::all_of(s.begin(), s.end(), [](char c) {
+    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' ||
+           c == '-';
+  });
+}
+
+bool is_printable_ascii(const std::string& s) {
+  return std::all_of(s.begin(), s.end(), [](char c) { return c >= 0x20 && c <= 0x7E; });
+}
+
+// The keys only an "imus" entry has, read before the imu keys (in table order, so transport is
+// known when can_id_offset and faults are read).
+std::vector<drivers::config_json::Field> position_fields(ImuPosition& u) {
+  return {required({"position",
+                    [&u](const Reader& r, const json& v, const std::string& p) {
+                      u.position = r.string(v, p);
+                      if (!is_position_name(u.position))
+                        r.fail(p, "must be 1-16 characters of [A-Za-z0-9_-] (got \"" +
+                                      drivers::config_json::escape_bytes(u.position) + "\")");
+                    }}),
+          {"serial_number",
+           [&u](const Reader& r, const json& v, const std::string& p) {
+             u.serial_number = r.string(v, p);
+             if (u.serial_number.empty() || u.serial_number.size() > 64 ||
+                 !is_printable_ascii(u.serial_number))
+               r.fail(p, "must be 1-64 printable ASCII characters");
+           }},
+          required(choice_field("transport", u.transport, "transport", kImuTransports)),
+          {"can_id_offset",
+           [&u](const Reader& r, const json& v, const std::string& p) {
+             if (u.transport != ImuTransportKind::can) r.fail(p, "only with transport \"can\"");
+             u.can_id_offset = static_cast<std::uint32_t>(r.uint64(v, p, 0x1FFFFFFF));
+           }},
+          {"faults", [&u](const Reader& r, const json& v, const std::string& p) {
+             u.faults = r.expect_any_object(v, p);
+           }}};
+}
+
+ImuPosition read_position(const Reader& r, const json& v, const std::string& path,
+                          std::size_t index, std::uint64_t seed) {
+  ImuPosition u;
+  bool cross_noise_given = false;
+  std::vector<drivers::config_json::Field> fields = position_fields(u);
+  for (auto& f : imu_fields(u.imu, u.latency_s, u.jitter_s, cross_noise_given))
+    fields.push_back(std::move(f));
+  r.read_object(v, path, fields);
+  if (!cross_noise_given) u.imu.cross_axis_noise = u.imu.noise;
+  if (u.serial_number.empty()) u.serial_number = "SIM-" + u.position;
+  u.seed = derive_seed(seed, kImuPositionSeedStream + index);
+  return u;
+}
+
+void read_imus(const Reader& r, const json& v, const std::string& path, Scenario& sc) {
+  if (!v.is_array() || v.empty() || v.size() > kMaxImuPositions)
+    r.fail(path,
+           "expected an array of 1 to " + std::to_string(kMaxImuPositions) +
+               " IMU positions, got " +
+               (v.is_array() ? std::to_string(v.size()) + " entries" : std::string(v.type_name())));
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    sc.imus.push_back(read_position(r, v[i], index_path(path, i), i, sc.seed));
+    for (std::size_t k = 0; k < i; ++k)
+      if (sc.imus[k].position == sc.imus[i].position)
+        r.fail(key_path(index_path(path, i), "position"),
+               "\"" + sc.imus[i].position + "\" is already " + index_path(path, k) +
+                   "'s position (positions must be unique)");
+  }
+  const ImuPosition& first = sc.imus.front();
+  sc.imu = first.imu;
+  sc.imu_latency_s = first.latency_s;
+  sc.imu_jitter_s = first.jitter_s;
 }
 
 // ---- cross-field checks ------------------------------------------------------------------
@@ -331,50 +414,65 @@ void check_consistency(const Reader& r, const Scenario& sc) {
   limit(peaks.rate_dps, lim.max_rate_dps, "max_rate_dps", "deg/s");
   limit(peaks.accel_dps2, lim.max_accel_dps2, "max_accel_dps2", "deg/s^2");
   limit(peaks.f_max_hz, lim.f_max_hz, "f_max_hz", "Hz");
+}
 
+// The sweep against one IMU's output rate, its jitter against its output period; `path` is the
+// IMU's ("imu" or "imus[i]").
+void check_imu_consistency(const Reader& r, const Scenario& sc, const ImuSpec& imu, double jitter_s,
+                           const std::string& path) {
   const double f_max = sc.sweep.f_max_hz();
-  const double imu_nyquist_hz = 0.5 * sc.imu.internal_rate_hz / sc.imu.decimation;
+  const double imu_nyquist_hz = 0.5 * imu.internal_rate_hz / imu.decimation;
   if (!(f_max < imu_nyquist_hz))
     r.fail("sweep", "highest frequency " + fmt(f_max) +
                         " Hz must be below the IMU output's Nyquist " + "frequency " +
-                        fmt(imu_nyquist_hz) + " Hz (imu.internal_rate_hz / imu.decimation / 2)");
+                        fmt(imu_nyquist_hz) + " Hz (" + path + ".internal_rate_hz / " + path +
+                        ".decimation / 2)");
+  const double half_period_s = 0.5 * imu.decimation / imu.internal_rate_hz;
+  if (!(jitter_s < half_period_s))
+    r.fail(key_path(path, "jitter_s"), "must be < half the output period (" + fmt(half_period_s) +
+                                           " s) so that response stamps stay increasing");
+}
+
+void check_reference_nyquist(const Reader& r, const Scenario& sc) {
   const double ref_nyquist_hz = 0.5 * sc.reference.rate_hz;
-  if (!(f_max < ref_nyquist_hz))
-    r.fail("sweep", "highest frequency " + fmt(f_max) +
+  if (!(sc.sweep.f_max_hz() < ref_nyquist_hz))
+    r.fail("sweep", "highest frequency " + fmt(sc.sweep.f_max_hz()) +
                         " Hz must be below the reference's Nyquist " + "frequency " +
                         fmt(ref_nyquist_hz) + " Hz (reference.rate_hz / 2)");
-  const double half_period_s = 0.5 * sc.imu.decimation / sc.imu.internal_rate_hz;
-  if (!(sc.imu_jitter_s < half_period_s))
-    r.fail("imu.jitter_s", "must be < half the output period (" + fmt(half_period_s) +
-                               " s) so that response stamps stay increasing");
 }
 
 Scenario parse(const json& j) {
   const Reader r(kScenarioContext);
   Scenario sc;
   sc.source = j;
+  if (j.is_object() && j.contains("imu") && j.contains("imus"))
+    r.fail("imus", "not with imu: give either imu (one IMU) or imus (several on one table)");
   r.read_object(
       j, "",
-      {required(string_field("name", sc.name, true)), string_field("description", sc.description),
+      {required(string_field("name", sc.name, true)),
+       string_field("description", sc.description),
        uint64_field("seed", sc.seed),
-       required({"sweep",
-                 [&sc](const Reader& rs, const json& v, const std::string& p) {
-                   sc.sweep = read_sweep(rs, v, p);
-                 }}),
-       object_field("table",
-                    [&sc](const Reader& rt, const json& v, const std::string& p) {
-                      read_table(rt, v, p, sc.table);
-                    }),
+       required({"sweep", [&sc](const Reader& rs, const json& v,
+                                const std::string& p) { sc.sweep = read_sweep(rs, v, p); }}),
+       object_field("table", [&sc](const Reader& rt, const json& v,
+                                   const std::string& p) { read_table(rt, v, p, sc.table); }),
        object_field("reference",
                     [&sc](const Reader& rr, const json& v, const std::string& p) {
                       read_reference(rr, v, p, sc.reference);
                     }),
        object_field("imu", [&sc](const Reader& ri, const json& v,
                                  const std::string& p) { read_imu(ri, v, p, sc); }),
-       any_object_field("transports", sc.transports), any_object_field("faults", sc.faults),
+       {"imus",
+        [&sc](const Reader& ri, const json& v, const std::string& p) { read_imus(ri, v, p, sc); }},
+       any_object_field("transports", sc.transports),
+       any_object_field("faults", sc.faults),
        any_object_field("gpio", sc.gpio)});
-  if (!j.contains("imu")) sc.imu.cross_axis_noise = sc.imu.noise;
+  if (!j.contains("imu") && !j.contains("imus")) sc.imu.cross_axis_noise = sc.imu.noise;
   check_consistency(r, sc);
+  if (sc.imus.empty()) check_imu_consistency(r, sc, sc.imu, sc.imu_jitter_s, "imu");
+  for (std::size_t i = 0; i < sc.imus.size(); ++i)
+    check_imu_consistency(r, sc, sc.imus[i].imu, sc.imus[i].jitter_s, index_path("imus", i));
+  check_reference_nyquist(r, sc);
   return sc;
 }
 

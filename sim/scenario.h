@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "dsp/sweep_law.h"
 #include "sim/adc_model.h"
@@ -51,6 +52,30 @@ struct TableSpec {
   TableLimits limits;
 };
 
+enum class ImuTransportKind { serial, can };
+
+// One unit of a fixture holding several IMUs on one table (the scenario's "imus", 1..8 entries;
+// docs/scenario.md "imus"): its own chain, noise streams and clock, on its own transport.
+struct ImuPosition {
+  std::string position;       // 1-16 of [A-Za-z0-9_-], unique in the scenario
+  std::string serial_number;  // default "SIM-<position>"
+  ImuTransportKind transport = ImuTransportKind::serial;
+  std::uint32_t can_id_offset = 0;  // CAN only: added to every id of the CAN layout
+  ImuSpec imu;
+  double latency_s = 0.0;  // as Scenario::imu_latency_s, for this unit
+  double jitter_s = 0.0;   // as Scenario::imu_jitter_s, for this unit
+  // This unit's seed, derive_seed(scenario seed, kImuPositionSeedStream + index): its noise
+  // (stream 1), jitter (3) and serial garbage (400) streams derive from it as the single IMU's
+  // derive from the scenario seed.
+  std::uint64_t seed = 0;
+  // imus[i].faults as given (null when absent): the keys of faults.imu_serial or faults.imu_can
+  // by transport, read by parse_device_scenario (scenario_devices.h).
+  nlohmann::json faults;
+};
+
+inline constexpr std::uint64_t kImuPositionSeedStream = 1000;
+inline constexpr std::size_t kMaxImuPositions = 8;
+
 struct Scenario {
   std::string name;
   std::string description;
@@ -63,6 +88,10 @@ struct Scenario {
   // + latency_s + a uniform draw in [-jitter_s, +jitter_s] (arrival-time jitter).
   double imu_latency_s = 0.0;
   double imu_jitter_s = 0.0;
+  // The units of a multi-IMU fixture, in scenario order; empty for a scenario with "imu" (or
+  // neither). With "imus", `imu`, imu_latency_s and imu_jitter_s are the first position's, for
+  // what knows a single IMU (the table's re-mount read-back registers).
+  std::vector<ImuPosition> imus;
   // Opaque sections for benchsim (null when absent).
   nlohmann::json transports;
   nlohmann::json faults;

@@ -1,9 +1,12 @@
 #include "sim/scenario_devices.h"
 
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <stdexcept>
 #include <vector>
 
+#include "drivers/can_codec.h"
 #include "drivers/config_json.h"
 #include "drivers/iio_scan.h"
 
@@ -11,17 +14,19 @@ namespace sweepbench::sim {
 namespace {
 
 namespace fs = std::filesystem;
-using nlohmann::json;
 using drivers::config_json::boolean_field;
 using drivers::config_json::Field;
 using drivers::config_json::FieldRead;
+using drivers::config_json::index_path;
 using drivers::config_json::integer_field;
+using drivers::config_json::key_path;
 using drivers::config_json::number_field;
 using drivers::config_json::NumberRange;
 using drivers::config_json::object_field;
 using drivers::config_json::Reader;
 using drivers::config_json::string_field;
 using drivers::config_json::uint64_field;
+using nlohmann::json;
 
 // A device section: an object enables it (with its options), true enables it with the
 // defaults, false disables it.
@@ -121,6 +126,80 @@ void read_stream_faults(const Reader& r, const json& v, const std::string& p, Im
   r.read_object(v, p, fields);
 }
 
+// "imus[2] (\"P3\")": how errors name a position.
+std::string position_label(const Scenario& sc, std::size_t i) {
+  return index_path("imus", i) + " (\"" + sc.imus[i].position + "\")";
+}
+
+drivers::CanImuLayout load_can_layout(const Reader& r, const std::string& file) {
+  try {
+    return file.empty() ? drivers::CanImuLayout::default_can() : drivers::CanImuLayout::load(file);
+  } catch (const std::invalid_argument& e) {
+    r.fail("transports.imu_can.layout", e.what());
+  }
+}
+
+// The CAN positions share one bus: each one's ids (layout + offset) valid, no id used twice.
+void check_can_ids(const Reader& r, const Scenario& sc, const std::string& layout_file) {
+  const drivers::CanImuLayout base = load_can_layout(r, layout_file);
+  std::vector<std::pair<std::size_t, std::vector<canid_t>>> seen;
+  for (std::size_t i = 0; i < sc.imus.size(); ++i) {
+    const ImuPosition& u = sc.imus[i];
+    if (u.transport != ImuTransportKind::can) continue;
+    const std::string path = key_path(index_path("imus", i), "can_id_offset");
+    std::vector<canid_t> ids;
+    try {
+      const drivers::CanImuLayout shifted = base.with_id_offset(u.can_id_offset);
+      for (const auto& f : shifted.frames()) ids.push_back(f.can_id);
+    } catch (const std::invalid_argument& e) {
+      r.fail(path, e.what());
+    }
+    for (const auto& [k, other] : seen)
+      for (const canid_t id : ids)
+        if (std::find(other.begin(), other.end(), id) != other.end()) {
+          char hex[16];
+          std::snprintf(hex, sizeof hex, "0x%X", static_cast<unsigned>(id & CAN_EFF_MASK));
+          r.fail(path,
+                 position_label(sc, i) + " and " + position_label(sc, k) + " both send CAN id " +
+                     hex +
+                     " on the shared bus (give them can_id_offsets whose ids do not overlap)");
+        }
+    seen.emplace_back(i, std::move(ids));
+  }
+}
+
+bool explicitly_disabled(const Scenario& sc, const char* transport) {
+  const json& t = sc.transports;
+  return t.is_object() && t.contains(transport) && t[transport].is_boolean() &&
+         !t[transport].get<bool>();
+}
+
+// scenario.imus: per-position faults, the transports they need, the shared bus's ids.
+void read_imu_positions(const Reader& r, const Scenario& sc, DeviceScenario& d) {
+  for (const char* key : {"imu_serial", "imu_can"})
+    if (sc.faults.is_object() && sc.faults.contains(key))
+      r.fail(key_path("faults", key),
+             "not with imus (give each position's faults in imus[i].faults)");
+  bool serial = false;
+  bool can = false;
+  for (std::size_t i = 0; i < sc.imus.size(); ++i) {
+    const ImuPosition& u = sc.imus[i];
+    const bool on_serial = u.transport == ImuTransportKind::serial;
+    (on_serial ? serial : can) = true;
+    ImuStreamFaults f;
+    if (!u.faults.is_null())
+      read_stream_faults(r, u.faults, key_path(index_path("imus", i), "faults"), f, on_serial);
+    d.position_faults.push_back(f);
+    const char* transport = on_serial ? "imu_serial" : "imu_can";
+    if (explicitly_disabled(sc, transport))
+      r.fail(key_path("transports", transport),
+             "false, but " + position_label(sc, i) + " sends on it");
+  }
+  d.transports.imu_serial.enabled = serial;
+  d.transports.imu_can.enabled = can;
+  if (can) check_can_ids(r, sc, d.transports.imu_can.layout);
+}
+
 DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_dir) {
   const Reader r(kScenarioContext);
   DeviceScenario d;
@@ -210,7 +289,10 @@ DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_d
                    boolean_field("imu_strobe", d.gpio.imu_strobe)});
     if (!t.gpio.enabled && (d.gpio.imu_strobe || d.gpio.estop_at_s != kNever))
       r.fail("gpio", "needs transports.gpio enabled");
+    if (d.gpio.imu_strobe && !scenario.imus.empty())
+      r.fail("gpio.imu_strobe", "the strobe times a single IMU; use imu (not imus)");
   }
+  if (!scenario.imus.empty()) read_imu_positions(r, scenario, d);
   return d;
 }
 

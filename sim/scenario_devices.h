@@ -10,6 +10,7 @@
 #include <limits>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "sim/scenario.h"
 
@@ -136,11 +137,18 @@ struct DeviceScenario {
   DeviceTransports transports;
   DeviceFaults faults;
   GpioSpec gpio;
+  // With scenario.imus: each position's imus[i].faults (index as scenario.imus), the keys of
+  // faults.imu_serial or faults.imu_can by its transport; faults.imu_serial / faults.imu_can
+  // themselves are then an error. transports.imu_serial / imu_can are enabled exactly when a
+  // position uses them (their objects give the shared layout and CAN interface).
+  std::vector<ImuStreamFaults> position_faults;
 };
 
-// Reads scenario.transports, .faults and .gpio (null = all defaults). Relative layout and map
-// paths are resolved against `base_dir` (the scenario file's folder) and then the source tree.
-// Throws ScenarioError naming the path.
+// Reads scenario.transports, .faults and .gpio (null = all defaults) and, with scenario.imus,
+// each position's faults and CAN ids: every CAN position's layout ids + can_id_offset must stay
+// valid ids of their format, and no two CAN positions may share an id (one bus). Relative layout
+// and map paths are resolved against `base_dir` (the scenario file's folder) and then the source
+// tree. Throws ScenarioError naming the path.
 DeviceScenario parse_device_scenario(const Scenario& scenario, const std::string& base_dir);
 
 }  // namespace sweepbench::sim

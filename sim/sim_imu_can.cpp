@@ -8,19 +8,17 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
 
+#include "drivers/monotonic_clock.h"
+
 namespace sweepbench::sim {
 
-SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults,
-                     std::string socket_path, std::string interface)
-    : layout_(std::move(layout)),
-      faults_(faults),
-      path_(std::move(socket_path)),
-      interface_(std::move(interface)) {
-  frames_.resize(layout_.frames().size());
+SimCanBus::SimCanBus(std::string socket_path, std::string interface)
+    : path_(std::move(socket_path)), interface_(std::move(interface)) {
   if (!interface_.empty()) {
     const unsigned index = if_nametoindex(interface_.c_str());
     bus_fd_ = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
@@ -47,38 +45,119 @@ SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults,
     throw std::runtime_error("imu can: cannot listen on " + path_ + ": " + std::strerror(errno));
 }
 
-SimImuCan::~SimImuCan() {
-  close_all();
+SimCanBus::~SimCanBus() {
+  close();
 }
 
-void SimImuCan::close_all() {
-  if (bus_fd_ >= 0) close(bus_fd_);
+SimCanBus::Client::~Client() {
+  ::close(fd);
+}
+
+void SimCanBus::close() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  closed_ = true;
+  if (bus_fd_ >= 0) ::close(bus_fd_);
   bus_fd_ = -1;
-  for (int fd : clients_) close(fd);
-  clients_.clear();
+  clients_.store(std::make_shared<const Clients>());  // the last snapshot closes their fds
   if (listen_fd_ >= 0) {
-    close(listen_fd_);
+    ::close(listen_fd_);
     listen_fd_ = -1;
     unlink(path_.c_str());
   }
 }
 
-void SimImuCan::poll_clients() {
-  if (listen_fd_ < 0) return;
+void SimCanBus::poll_clients() {
+  const std::int64_t now_ns = drivers::monotonic_ns();
+  if (now_ns < next_poll_ns_.load(std::memory_order_relaxed)) return;
+  std::unique_lock<std::mutex> lock(mutex_, std::try_to_lock);
+  if (!lock.owns_lock() || listen_fd_ < 0) return;
+  next_poll_ns_.store(now_ns + 1'000'000, std::memory_order_relaxed);
+  const std::shared_ptr<const Clients> old = clients_.load();
+  auto next = std::make_shared<Clients>();
+  for (const auto& c : *old)
+    if (!c->hung_up.load()) next->push_back(c);
+  bool changed = next->size() != old->size();
   for (;;) {
     const int fd = accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
     if (fd < 0) break;
-    clients_.push_back(fd);
-    ++stats_.clients_accepted;
+    // An AF_UNIX packet waiting for its reader is charged to the sender's buffer, each a whole
+    // skb: the default (net.core.wmem_default, 208 KiB) holds about 200 frames, 10 ms of four
+    // 2 kHz IMUs. Ask for kSendBufferBytes (SO_SNDBUFFORCE where allowed, else SO_SNDBUF, capped
+    // at net.core.wmem_max) so a reader descheduled for a while loses nothing.
+    constexpr int kSendBufferBytes = 4 << 20;
+    if (setsockopt(fd, SOL_SOCKET, SO_SNDBUFFORCE, &kSendBufferBytes, sizeof kSendBufferBytes) != 0)
+      setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &kSendBufferBytes, sizeof kSendBufferBytes);
+    next->push_back(std::make_shared<Client>(fd));
+    ++clients_accepted_;
+    changed = true;
+  }
+  if (changed) clients_.store(std::move(next));
+}
+
+void SimCanBus::transmit(const can_frame* frames, std::size_t count, std::uint64_t& frames_sent,
+                         std::uint64_t& frames_lost_full) {
+  // One sendmmsg per peer for a sample's frames: a third of the system calls of one send per
+  // frame.
+  std::array<iovec, drivers::CanImuLayout::kMaxFrames> iov{};
+  std::array<mmsghdr, drivers::CanImuLayout::kMaxFrames> msgs{};
+  count = std::min(count, msgs.size());
+  for (std::size_t i = 0; i < count; ++i) {
+    iov[i] = {const_cast<can_frame*>(&frames[i]), sizeof(can_frame)};
+    msgs[i].msg_hdr.msg_iov = &iov[i];
+    msgs[i].msg_hdr.msg_iovlen = 1;
+  }
+  const auto n = static_cast<unsigned>(count);
+  auto tally = [&](int sent) {
+    const std::size_t ok = sent > 0 ? static_cast<std::size_t>(sent) : 0;
+    frames_sent += ok;
+    frames_lost_full += count - ok;  // what did not fit (ENOBUFS, EAGAIN) is lost
+  };
+  if (closed_.load()) return;
+  if (bus_fd_ >= 0) {
+    tally(sendmmsg(bus_fd_, msgs.data(), n, MSG_DONTWAIT));
+    return;
+  }
+  const std::shared_ptr<const Clients> clients = clients_.load();
+  for (const auto& c : *clients) {
+    if (c->hung_up.load(std::memory_order_relaxed)) continue;
+    const int sent = sendmmsg(c->fd, msgs.data(), n, MSG_DONTWAIT | MSG_NOSIGNAL);
+    if (sent < 0 && errno != EAGAIN && errno != EWOULDBLOCK) {
+      c->hung_up = true;  // dropped by the next poll_clients
+      continue;
+    }
+    tally(sent);
   }
 }
 
+SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults, std::string socket_path,
+                     std::string interface)
+    : layout_(std::move(layout)),
+      faults_(faults),
+      bus_(std::make_shared<SimCanBus>(std::move(socket_path), std::move(interface))),
+      owns_bus_(true) {
+  frames_.resize(layout_.frames().size());
+}
+
+SimImuCan::SimImuCan(drivers::CanImuLayout layout, ImuStreamFaults faults,
+                     std::shared_ptr<SimCanBus> bus)
+    : layout_(std::move(layout)), faults_(faults), bus_(std::move(bus)), owns_bus_(false) {
+  frames_.resize(layout_.frames().size());
+}
+
+SimImuCan::Stats SimImuCan::stats() const {
+  Stats s = stats_;
+  s.clients_accepted = bus_->clients_accepted();
+  return s;
+}
+
 void SimImuCan::send(const ImuOutputSample& sample, double now_s) {
-  if (listen_fd_ < 0 && bus_fd_ < 0) return;
+  if (silent_) return;
   if (now_s >= faults_.close_at_s) {
-    close_all();
+    if (owns_bus_) bus_->close();
+    silent_ = true;
     return;
   }
+  if (owns_bus_ && !bus_->is_open()) return;
   const std::uint64_t n = static_cast<std::uint64_t>(sample.index) + 1;
   if ((now_s >= faults_.stall_at_s && now_s < faults_.stall_at_s + faults_.stall_s) ||
       (faults_.drop_every_n != 0 && n % faults_.drop_every_n == 0)) {
@@ -89,40 +168,8 @@ void SimImuCan::send(const ImuOutputSample& sample, double now_s) {
   fields.counter = sample.counter;
   for (int a = 0; a < 3; ++a) fields.rate_dps[a] = sample.rate_dps[a];
   drivers::encode_into(layout_, fields, frames_.data());
-  if (bus_fd_ >= 0) {
-    send_on_bus();
-    ++stats_.samples_sent;
-    return;
-  }
-  for (auto it = clients_.begin(); it != clients_.end();) {
-    bool hung_up = false;
-    for (const can_frame& f : frames_) {
-      if (::send(*it, &f, sizeof f, MSG_DONTWAIT | MSG_NOSIGNAL) == sizeof f) {
-        ++stats_.frames_sent;
-      } else if (errno == EAGAIN || errno == EWOULDBLOCK) {
-        ++stats_.frames_lost_full;
-      } else {
-        hung_up = true;
-        break;
-      }
-    }
-    if (hung_up) {
-      close(*it);
-      it = clients_.erase(it);
-    } else {
-      ++it;
-    }
-  }
+  bus_->transmit(frames_.data(), frames_.size(), stats_.frames_sent, stats_.frames_lost_full);
   ++stats_.samples_sent;
-}
-
-void SimImuCan::send_on_bus() {
-  for (const can_frame& f : frames_) {
-    if (write(bus_fd_, &f, sizeof f) == static_cast<ssize_t>(sizeof f))
-      ++stats_.frames_sent;
-    else
-      ++stats_.frames_lost_full;  // the interface's queue is full (ENOBUFS) or it is down
-  }
 }
 
 }  // namespace sweepbench::sim

@@ -6,14 +6,30 @@
 
 namespace sweepbench::sim {
 
+ImuUnit ImuUnit::single(const Scenario& scenario) {
+  return {"",
+          scenario.imu,
+          scenario.imu_latency_s,
+          scenario.imu_jitter_s,
+          derive_seed(scenario.seed, 1),
+          derive_seed(scenario.seed, 3)};
+}
+
+ImuUnit ImuUnit::position_of(const ImuPosition& p) {
+  return {
+      p.position, p.imu, p.latency_s, p.jitter_s, derive_seed(p.seed, 1), derive_seed(p.seed, 3)};
+}
+
 SimImuDevice::SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSerial* serial,
                            SimImuCan* can, SimGpio* gpio)
+    : SimImuDevice(world, ImuUnit::single(scenario), serial, can, gpio) {}
+
+SimImuDevice::SimImuDevice(BenchWorld& world, ImuUnit unit, SimImuSerial* serial, SimImuCan* can,
+                           SimGpio* gpio)
     : world_(world),
-      scenario_(scenario),
-      // Same seed streams as the offline recording (recording.cpp), so a live run and an
-      // offline one of the same scenario share their noise realisations.
-      imu_(scenario.imu, world.rate_signal(), derive_seed(scenario.seed, 1), 0.0),
-      jitter_(derive_seed(scenario.seed, 3)),
+      unit_(std::move(unit)),
+      imu_(unit_.spec, world.rate_signal(), unit_.noise_seed, 0.0),
+      jitter_(unit_.jitter_seed),
       serial_(serial),
       can_(can),
       gpio_(gpio) {}
@@ -47,8 +63,8 @@ void SimImuDevice::run() {
       ++remounts_;
     }
     imu_.advance_to(now, [&](const ImuOutputSample& s) {
-      const double jitter = scenario_.imu_jitter_s * (2.0 * jitter_.uniform() - 1.0);
-      queue_.push_back(Queued{s.host_time_s + scenario_.imu_latency_s + jitter, s});
+      const double jitter = unit_.jitter_s * (2.0 * jitter_.uniform() - 1.0);
+      queue_.push_back(Queued{s.host_time_s + unit_.latency_s + jitter, s});
       if (strobe) {
         gpio_->publish_edge("imu_strobe", "rising", world_.monotonic_ns(s.host_time_s),
                             static_cast<std::uint64_t>(s.index));

@@ -123,6 +123,15 @@ class LiveBenchsim {
     return exit_code_;
   }
   const nlohmann::json& endpoints() const { return endpoints_; }
+  // A scenario with imus: endpoints()["imus"], one object per position in scenario order
+  // (docs/benchsim.md); throws when the scenario has none.
+  const nlohmann::json& imus() const { return endpoints_.at("imus"); }
+  // The entry of `position` in imus(); throws std::out_of_range when there is none.
+  const nlohmann::json& imu(const std::string& position) const {
+    for (const auto& e : imus())
+      if (e.at("position") == position) return e;
+    throw std::out_of_range("benchsim endpoints: no imus position " + position);
+  }
   std::string stderr_text() const {
     std::stringstream s;
     s << std::ifstream(err_file_).rdbuf();

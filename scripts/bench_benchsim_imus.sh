@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# benchsim throughput with several IMUs on one table (docs/benchsim.md "Several IMUs on one
+# table"), in the style of scripts/bench_benchsim.sh: runs benchsim live on
+# sim/scenarios/throughput-8imu.json (8 units at 2 kHz x 3 axes: 4 serial ptys, 4 on one CAN
+# socket; ADC at 10 kHz) for SECONDS, drained by plain readers (tests/bench/benchsim_drain.cpp):
+# one per serial pty, and one for the CAN socket and the IIO FIFO that also commands a 1->180 Hz
+# sweep over Modbus. Then prints benchsim's per-worker lateness and per-transport counters (on
+# SIGTERM, each IMU line naming its position), its CPU use, and the readers' counts. The CAN
+# reader knows the default layout's ids only: it checks P5's (offset 0) counters and counts the
+# other positions' frames as unknown_id; benchsim's own per-position counters cover them all.
+#
+#   scripts/bench_benchsim_imus.sh [BUILD_DIR] [SECONDS]      (defaults: build, 60)
+#
+# Needs the targets benchsim and benchsim_drain built in BUILD_DIR.
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+build="${1:-$root/build}"
+seconds="${2:-60}"
+benchsim="$build/sim/benchsim"
+drain="$build/tests/benchsim_drain"
+for b in "$benchsim" "$drain"; do
+  [[ -x "$b" ]] || { echo "bench_benchsim_imus: $b not built" >&2; exit 2; }
+done
+work="$(mktemp -d /tmp/bench-benchsim-imus-XXXXXX)"
+trap 'rm -rf "$work"' EXIT
+
+echo "machine: $(uname -srm); $(nproc) cores; $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //')"
+echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
+clk_tck="$(getconf CLK_TCK)"
+t0="$(date +%s.%N)"
+"$benchsim" --scenario "$root/sim/scenarios/throughput-8imu.json" --endpoints "$work/endpoints.json" \
+  >"$work/stdout" 2>"$work/stderr" &
+pid=$!
+for _ in $(seq 1 200); do [[ -s "$work/endpoints.json" ]] && break; sleep 0.05; done
+[[ -s "$work/endpoints.json" ]] || { echo "benchsim did not start:" >&2; cat "$work/stderr" >&2; exit 1; }
+# One endpoints file per reader: each serial pty alone; CAN + IIO + Modbus together.
+python3 - "$work" <<'PY'
+import json, sys
+work = sys.argv[1]
+ep = json.load(open(f"{work}/endpoints.json"))
+for e in ep["imus"]:
+    if "imu_serial_pty" in e:
+        json.dump({"imu_serial_pty": e["imu_serial_pty"]}, open(f"{work}/ep-{e['position']}.json", "w"))
+shared = {k: ep[k] for k in ("modbus_tcp", "iio_dir", "iio_device", "imu_can_socket") if k in ep}
+json.dump(shared, open(f"{work}/ep-shared.json", "w"))
+PY
+readers=()
+for f in "$work"/ep-P*.json; do
+  "$drain" --endpoints "$f" --seconds "$seconds" >"${f%.json}.out" &
+  readers+=($!)
+done
+# The sweep ends 2 s before the readers stop, so the whole run is under load.
+"$drain" --endpoints "$work/ep-shared.json" --seconds "$seconds" \
+  --sweep-s "$(awk -v s="$seconds" 'BEGIN{print s - 3.5}')" >"$work/ep-shared.out"
+wait "${readers[@]}"
+t1="$(date +%s.%N)"
+read -r utime stime < <(awk '{print $14, $15}' "/proc/$pid/stat")
+threads="$(awk '{print $20}' "/proc/$pid/stat")"
+kill -TERM "$pid"
+wait "$pid" || true
+echo "load average after:  $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "command: scripts/bench_benchsim_imus.sh $build $seconds"
+awk -v u="$utime" -v s="$stime" -v hz="$clk_tck" -v t0="$t0" -v t1="$t1" -v th="$threads" 'BEGIN{
+  cpu = (u + s) / hz; wall = t1 - t0;
+  printf "benchsim cpu: user %.2f s, system %.2f s over %.1f s of its life = %.1f %% of one core (%d threads)\n",
+         u / hz, s / hz, wall, 100 * cpu / wall, th }'
+grep '^benchsim: ' "$work/stderr"
+for f in "$work"/ep-*.out; do
+  n="$(basename "$f" .out)"
+  echo "reader ${n#ep-}: $(cat "$f")"
+done
