@@ -21,44 +21,99 @@ std::int64_t clock_ns(clockid_t clock) {
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
-// One recvmsg of one frame with its SCM_TIMESTAMPNS (and, where the socket asked for it, the
-// SO_RXQ_OVFL count of frames the kernel dropped on this socket), shared by both transports.
-IoStatus receive_frame(int fd, can_frame& frame, std::int64_t& t_kernel_ns,
-                       std::uint32_t& kernel_dropped) {
-  alignas(cmsghdr) char control[CMSG_SPACE(sizeof(timespec)) + CMSG_SPACE(sizeof(std::uint32_t))];
-  iovec iov{&frame, sizeof frame};
-  msghdr msg{};
-  msg.msg_iov = &iov;
-  msg.msg_iovlen = 1;
-  msg.msg_control = control;
-  msg.msg_controllen = sizeof control;
-  const ssize_t n = recvmsg(fd, &msg, MSG_DONTWAIT);
-  if (n == 0) return IoStatus::disconnected;
-  if (n < 0) {
-    if (errno == EAGAIN || errno == EINTR) return IoStatus::would_block;
-    if (errno == ECONNRESET || errno == ENOTCONN || errno == ENETDOWN || errno == ENODEV)
-      return IoStatus::disconnected;
-    return IoStatus::error;
-  }
-  if (static_cast<std::size_t>(n) != sizeof(can_frame) || (msg.msg_flags & MSG_TRUNC))
-    return IoStatus::bad_data;
-  t_kernel_ns = -1;
-  for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
-    if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
-      timespec ts{};
-      std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
-      const std::int64_t realtime_ns =
-          static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-      // Offset realtime - monotonic now; a clock step between the stamp and here would shift
-      // this one stamp, which the clock model's outlier rejection is there for.
-      const std::int64_t offset = clock_ns(CLOCK_REALTIME) - clock_ns(CLOCK_MONOTONIC);
-      t_kernel_ns = realtime_ns - offset;
-    } else if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
-      std::memcpy(&kernel_dropped, CMSG_DATA(c), sizeof kernel_dropped);
+// Frames received in batches of up to kBatch per recvmmsg (one syscall for what queued since
+// the last wake-up instead of one per frame), each with its SCM_TIMESTAMPNS and, where the socket
+// asked for it, the SO_RXQ_OVFL count of frames the kernel dropped on this socket. Shared by
+// both transports. A packet that is not one can_frame is bad_data in its turn; an error or the
+// peer's hang-up is reported once the frames before it are handed out.
+class BatchReceiver {
+ public:
+  static constexpr unsigned kBatch = 32;
+
+  IoStatus receive(int fd, ReceivedFrame& out, std::uint32_t& kernel_dropped) {
+    if (next_ == count_) {
+      if (pending_ != IoStatus::ok) {
+        const IoStatus s = pending_;
+        pending_ = IoStatus::ok;
+        return s;
+      }
+      if (const IoStatus s = refill(fd); s != IoStatus::ok) return s;
     }
+    const unsigned k = next_++;
+    const msghdr& msg = msgs_[k].msg_hdr;
+    out.t_read_before_ns = read_before_ns_;
+    out.t_read_after_ns = read_after_ns_;
+    out.t_kernel_ns = -1;
+    if (msgs_[k].msg_len != sizeof(can_frame) || (msg.msg_flags & MSG_TRUNC))
+      return IoStatus::bad_data;
+    out.frame = frames_[k];
+    for (const cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr;
+         c = CMSG_NXTHDR(const_cast<msghdr*>(&msg), const_cast<cmsghdr*>(c))) {
+      if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+        timespec ts{};
+        std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+        const std::int64_t realtime_ns =
+            static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+        // Offset realtime - monotonic, read once per batch; a clock step between the stamp and
+        // the read would shift stamps, which the clock model's outlier rejection is there for.
+        out.t_kernel_ns = realtime_ns - realtime_offset_ns_;
+      } else if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
+        std::memcpy(&kernel_dropped, CMSG_DATA(c), sizeof kernel_dropped);
+      }
+    }
+    return IoStatus::ok;
   }
-  return IoStatus::ok;
-}
+
+  void reset() { next_ = count_ = 0, pending_ = IoStatus::ok; }
+
+ private:
+  IoStatus refill(int fd) {
+    next_ = count_ = 0;
+    for (unsigned k = 0; k < kBatch; ++k) {
+      iov_[k] = {&frames_[k], sizeof(can_frame)};
+      msghdr& m = msgs_[k].msg_hdr;
+      m = msghdr{};
+      m.msg_iov = &iov_[k];
+      m.msg_iovlen = 1;
+      m.msg_control = control_[k];
+      m.msg_controllen = sizeof control_[k];
+    }
+    read_before_ns_ = clock_ns(CLOCK_MONOTONIC);
+    const int n = recvmmsg(fd, msgs_, kBatch, MSG_DONTWAIT, nullptr);
+    read_after_ns_ = clock_ns(CLOCK_MONOTONIC);
+    realtime_offset_ns_ = clock_ns(CLOCK_REALTIME) - read_after_ns_;
+    if (n < 0) {
+      if (errno == EAGAIN || errno == EINTR) return IoStatus::would_block;
+      if (errno == ECONNRESET || errno == ENOTCONN || errno == ENETDOWN || errno == ENODEV)
+        return IoStatus::disconnected;
+      return IoStatus::error;
+    }
+    // A zero-length packet is the stream socket's end of file (the peer hung up): hand out
+    // what came before it, then report it.
+    unsigned frames = 0;
+    while (frames < static_cast<unsigned>(n) && msgs_[frames].msg_len != 0) ++frames;
+    if (frames < static_cast<unsigned>(n) || n == 0) pending_ = IoStatus::disconnected;
+    count_ = frames;
+    if (count_ == 0) {
+      const IoStatus s = pending_;
+      pending_ = IoStatus::ok;
+      return s == IoStatus::ok ? IoStatus::would_block : s;
+    }
+    return IoStatus::ok;
+  }
+
+  can_frame frames_[kBatch]{};
+  iovec iov_[kBatch]{};
+  mmsghdr msgs_[kBatch]{};
+  alignas(cmsghdr) char control_[kBatch][CMSG_SPACE(sizeof(timespec)) +
+                                         CMSG_SPACE(sizeof(std::uint32_t))]{};
+  unsigned next_ = 0;
+  unsigned count_ = 0;
+  IoStatus pending_ = IoStatus::ok;
+  std::int64_t read_before_ns_ = 0;
+  std::int64_t read_after_ns_ = 0;
+  std::int64_t realtime_offset_ns_ = 0;
+};
 
 class SocketCanTransport final : public CanTransport {
  public:
@@ -106,10 +161,11 @@ class SocketCanTransport final : public CanTransport {
   void close() override {
     if (fd_ >= 0) ::close(fd_);
     fd_ = -1;
+    batch_.reset();
   }
 
-  IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
-    return receive_frame(fd_, frame, t_kernel_ns, kernel_dropped_);
+  IoStatus receive(ReceivedFrame& out) override {
+    return batch_.receive(fd_, out, kernel_dropped_);
   }
   std::uint32_t kernel_dropped() const override { return kernel_dropped_; }
 
@@ -151,6 +207,7 @@ class SocketCanTransport final : public CanTransport {
   std::vector<canid_t> accept_ids_;
   int fd_ = -1;
   std::uint32_t kernel_dropped_ = 0;  // SO_RXQ_OVFL: cumulative over the socket's life
+  BatchReceiver batch_;
 };
 
 class SeqpacketCanTransport final : public CanTransport {
@@ -184,17 +241,19 @@ class SeqpacketCanTransport final : public CanTransport {
   void close() override {
     if (fd_ >= 0) ::close(fd_);
     fd_ = -1;
+    batch_.reset();
   }
 
-  IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) override {
+  IoStatus receive(ReceivedFrame& out) override {
     std::uint32_t no_count = 0;  // AF_UNIX has no SO_RXQ_OVFL
-    return receive_frame(fd_, frame, t_kernel_ns, no_count);
+    return batch_.receive(fd_, out, no_count);
   }
   std::uint32_t kernel_dropped() const override { return 0; }
 
  private:
   std::string path_;
   int fd_ = -1;
+  BatchReceiver batch_;
 };
 
 }  // namespace

@@ -35,6 +35,16 @@ struct CanTransportOptions {
   std::vector<canid_t> accept_ids;
 };
 
+// One received frame and its times (CLOCK_MONOTONIC ns): the kernel's receive stamp (-1 when
+// none), and the host clock read just before and after the receive call that delivered it
+// (frames come in batches: every frame of one batch has the same two).
+struct ReceivedFrame {
+  can_frame frame{};
+  std::int64_t t_kernel_ns = -1;
+  std::int64_t t_read_before_ns = 0;
+  std::int64_t t_read_after_ns = 0;
+};
+
 class CanTransport {
  public:
   virtual ~CanTransport() = default;
@@ -46,14 +56,15 @@ class CanTransport {
   virtual void close() = 0;
   // Non-negative while open (for poll()).
   virtual int fd() const = 0;
-  // Receives one frame without blocking. t_kernel_ns: kernel receive time (CLOCK_MONOTONIC)
-  // or -1. Returns ok, would_block, disconnected (peer hung up / interface gone), bad_data (a
-  // packet that is not one can_frame; skipped) or error.
-  virtual IoStatus receive(can_frame& frame, std::int64_t& t_kernel_ns) = 0;
+  // Hands out one frame without blocking, from a batch read with one recvmmsg (up to 32 frames
+  // of what is queued). Returns ok, would_block, disconnected (peer hung up / interface gone;
+  // after the frames received before it), bad_data (a packet that is not one can_frame;
+  // skipped) or error.
+  virtual IoStatus receive(ReceivedFrame& out) = 0;
   // Frames the kernel dropped because this socket's receive buffer was full (the reader fell
-  // behind), cumulative since open() and wrapping at 2^32: SocketCAN's SO_RXQ_OVFL, as of the last frame received;
-  // always 0 for the seqpacket stand-in (a full AF_UNIX socket refuses the sender instead,
-  // which benchsim counts).
+  // behind), cumulative since open() and wrapping at 2^32: SocketCAN's SO_RXQ_OVFL, as of the last
+  // frame received; always 0 for the seqpacket stand-in (a full AF_UNIX socket refuses the sender
+  // instead, which benchsim counts).
   virtual std::uint32_t kernel_dropped() const = 0;
 };
 

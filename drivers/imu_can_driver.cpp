@@ -52,11 +52,8 @@ IoStatus ImuCanDriver::read_available() {
   // Drain what is queued (bounded, so the stall watch and stop flag are looked at regularly).
   IoStatus result = IoStatus::would_block;
   for (int i = 0; i < 256; ++i) {
-    can_frame frame{};
-    std::int64_t t_kernel_ns = -1;
-    const std::int64_t before = monotonic_ns();
-    const IoStatus io = transport_->receive(frame, t_kernel_ns);
-    const std::int64_t after = monotonic_ns();
+    ReceivedFrame got;
+    const IoStatus io = transport_->receive(got);
     if (io == IoStatus::would_block) break;
     if (io == IoStatus::bad_data) {
       counters_ref().add(kBadPackets);
@@ -68,13 +65,13 @@ IoStatus ImuCanDriver::read_available() {
     }
     result = IoStatus::ok;
     note_frame();
-    if (assembler_.push(frame)) {
+    if (assembler_.push(got.frame)) {
       const DecodedImuSample& d = assembler_.sample();
       RateSample s;
       s.counter = d.counter_unwrapped;
-      s.t_host_before_ns = before;
-      s.t_host_after_ns = after;
-      s.t_kernel_ns = t_kernel_ns;
+      s.t_host_before_ns = got.t_read_before_ns;
+      s.t_host_after_ns = got.t_read_after_ns;
+      s.t_kernel_ns = got.t_kernel_ns;
       for (int k = 0; k < 3; ++k) s.rate_dps[k] = d.wire.rate_dps[k];
       s.status = d.wire.status;
       deliver(s, d.lost_before);

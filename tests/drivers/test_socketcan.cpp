@@ -46,11 +46,11 @@ std::string vcan_or_skip_reason(std::string& reason, bool& missing) {
   return name;
 }
 
-#define REQUIRE_VCAN(var)                                              \
-  std::string skip_reason;                                             \
-  bool vcan_missing = false;                                           \
+#define REQUIRE_VCAN(var)                                                 \
+  std::string skip_reason;                                                \
+  bool vcan_missing = false;                                              \
   const std::string var = vcan_or_skip_reason(skip_reason, vcan_missing); \
-  if (vcan_missing) GTEST_FAIL() << skip_reason;                       \
+  if (vcan_missing) GTEST_FAIL() << skip_reason;                          \
   if (var.empty()) GTEST_SKIP() << skip_reason
 
 std::int64_t monotonic_ns() {
@@ -68,10 +68,13 @@ class Sender {
     sockaddr_can addr{};
     addr.can_family = AF_CAN;
     addr.can_ifindex = static_cast<int>(if_nametoindex(ifname.c_str()));
-    EXPECT_EQ(bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0) << std::strerror(errno);
+    EXPECT_EQ(bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0)
+        << std::strerror(errno);
   }
   ~Sender() { close(fd_); }
-  bool send(const can_frame& f) { return write(fd_, &f, sizeof f) == static_cast<ssize_t>(sizeof f); }
+  bool send(const can_frame& f) {
+    return write(fd_, &f, sizeof f) == static_cast<ssize_t>(sizeof f);
+  }
 
  private:
   int fd_ = -1;
@@ -90,11 +93,10 @@ std::vector<std::pair<can_frame, std::int64_t>> receive(CanTransport& t, std::si
   std::vector<std::pair<can_frame, std::int64_t>> out;
   const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(2);
   while (out.size() < n && std::chrono::steady_clock::now() < end) {
-    can_frame f{};
-    std::int64_t t_ns = -1;
-    const IoStatus io = t.receive(f, t_ns);
+    ReceivedFrame got;
+    const IoStatus io = t.receive(got);
     if (io == IoStatus::ok)
-      out.push_back({f, t_ns});
+      out.push_back({got.frame, got.t_kernel_ns});
     else if (io == IoStatus::would_block)
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     else
@@ -126,11 +128,11 @@ TEST(SocketCan, FramesPassTheKernelFilterWithKernelTimestamps) {
   ASSERT_TRUE(t->open().ok);
   Sender bus(ifname);
   const std::int64_t before = monotonic_ns();
-  ASSERT_TRUE(bus.send(frame(0x101, 8, 1)));                  // ours
-  ASSERT_TRUE(bus.send(frame(0x555, 8, 2)));                  // another node's: filtered
-  ASSERT_TRUE(bus.send(frame(0x102, 8, 3)));                  // standard 0x102: not ours
-  ASSERT_TRUE(bus.send(frame(0x102 | CAN_EFF_FLAG, 8, 4)));   // extended 0x102: ours
-  ASSERT_TRUE(bus.send(frame(0x101 | CAN_RTR_FLAG, 0, 5)));   // a remote request: filtered
+  ASSERT_TRUE(bus.send(frame(0x101, 8, 1)));                 // ours
+  ASSERT_TRUE(bus.send(frame(0x555, 8, 2)));                 // another node's: filtered
+  ASSERT_TRUE(bus.send(frame(0x102, 8, 3)));                 // standard 0x102: not ours
+  ASSERT_TRUE(bus.send(frame(0x102 | CAN_EFF_FLAG, 8, 4)));  // extended 0x102: ours
+  ASSERT_TRUE(bus.send(frame(0x101 | CAN_RTR_FLAG, 0, 5)));  // a remote request: filtered
   ASSERT_TRUE(bus.send(frame(0x101, 8, 6)));
   const std::int64_t after = monotonic_ns();
   const auto got = receive(*t, 3);
