@@ -53,8 +53,7 @@ GriddedStream grid(const std::string& path, const std::vector<double>& index,
     count = seg.count;
     notes.push_back(path + ": " + std::to_string(fit.segments.size()) +
                     " clock segments (counter reset or time jump); using the longest, " +
-                    std::to_string(count) + " of " + std::to_string(fit_index.size()) +
-                    " samples");
+                    std::to_string(count) + " of " + std::to_string(fit_index.size()) + " samples");
   }
   const double i0 = fit_index[first];
   const double i1 = fit_index[first + count - 1];
@@ -208,20 +207,36 @@ std::optional<AnalysisPlan> run_test_analysis(const std::string& run_dir) {
   const nlohmann::json config = read_config(run_dir);
   if (!config.contains("test") || !config["test"].is_object()) return std::nullopt;
   try {
-    return parse_test_config(config["test"], (fs::path(run_dir) / "config.json").string())
-        .analysis;
+    return parse_test_config(config["test"], (fs::path(run_dir) / "config.json").string()).analysis;
   } catch (const std::invalid_argument& e) {
     throw InputError(e.what());
   }
 }
 
-RunStreams load_run_streams(const std::string& run_dir, int response_axis) {
+std::vector<std::string> run_imu_streams(const std::string& run_dir) {
+  const nlohmann::json config = read_config(run_dir);
+  std::vector<std::string> names;
+  const auto streams = config.find("streams");
+  if (streams == config.end() || !streams->is_object()) return names;
+  for (auto it = streams->begin(); it != streams->end(); ++it)
+    if (it.key() == "imu" || it.key().rfind("imu-", 0) == 0) names.push_back(it.key());
+  return names;
+}
+
+RunStreams load_run_streams(const std::string& run_dir, int response_axis,
+                            const std::string& imu_stream) {
   const nlohmann::json config = read_config(run_dir);
   RunStreams out;
   try {
-    const std::string imu_path = stream_file(config, run_dir, "imu");
+    if (!config.contains("streams") || !config["streams"].contains(imu_stream)) {
+      std::string recorded;
+      for (const auto& n : run_imu_streams(run_dir)) recorded += (recorded.empty() ? "" : ", ") + n;
+      throw InputError(run_dir + ": no IMU stream \"" + imu_stream + "\" recorded (" +
+                       (recorded.empty() ? std::string("none") : "recorded: " + recorded) + ")");
+    }
+    const std::string imu_path = stream_file(config, run_dir, imu_stream);
     const std::string adc_path = stream_file(config, run_dir, "adc");
-    const auto& imu_desc = config["streams"]["imu"];
+    const auto& imu_desc = config["streams"][imu_stream];
     const auto& adc_desc = config["streams"]["adc"];
     const std::string axis_name = imu_desc.value("sensitive_axis", std::string("x"));
     const int axis = response_axis >= 0 && response_axis <= 2 ? response_axis

@@ -18,8 +18,8 @@
 #include <vector>
 
 #include "daemon/analysis/offline_analysis.h"
-#include "daemon/record/recorder.h"
 #include "daemon/config/test_config.h"
+#include "daemon/record/recorder.h"
 
 namespace sweepbench::daemon {
 
@@ -40,7 +40,12 @@ struct RunStreams {
 // stream, too few samples or an unusable clock. response_axis (0 x, 1 y, 2 z) picks the IMU
 // channel for the response; -1 = the recorded stream's sensitive_axis. The response's grid (its
 // clock model) is the same for every axis.
-RunStreams load_run_streams(const std::string& run_dir, int response_axis = -1);
+// imu_stream: which IMU's stream is the response ("imu", or "imu-<position>" on a bench with
+// fixture positions; a name the run did not record is an InputError listing those it did).
+RunStreams load_run_streams(const std::string& run_dir, int response_axis = -1,
+                            const std::string& imu_stream = "imu");
+// The IMU streams the run recorded, in name order: {"imu"} or {"imu-P1", "imu-P2", ...}.
+std::vector<std::string> run_imu_streams(const std::string& run_dir);
 
 // Sweep range stored by `capture --sweep`, if any (for --f-min/--f-max defaults).
 std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_dir);

@@ -19,9 +19,9 @@ namespace fs = std::filesystem;
 using drivers::config_json::index_path;
 using drivers::config_json::Json;
 using drivers::config_json::key_path;
-using drivers::config_json::Reader;
-using drivers::config_json::NumberRange;
 using drivers::config_json::number_field;
+using drivers::config_json::NumberRange;
+using drivers::config_json::Reader;
 
 // Calibration records a bench may list: a reference chain has a handful of instruments.
 constexpr std::size_t kMaxCalibrationRecords = 64;
@@ -96,106 +96,12 @@ std::vector<CalibrationRecord> parse_calibrations(const Reader& r, const Json& j
   return out;
 }
 
-std::string resolve(const std::string& name, const std::string& base_dir) {
-  if (name.empty()) return name;
-  const fs::path p(name);
-  if (p.is_absolute()) return p.string();
-  const fs::path local = fs::path(base_dir) / p;
-  if (fs::exists(local)) return fs::absolute(local).lexically_normal().string();
-  const fs::path source = fs::path(SWEEPBENCH_SOURCE_DIR) / p;
-  if (fs::exists(source)) return source.lexically_normal().string();
-  return fs::absolute(local).lexically_normal().string();  // the error will name this one
-}
+using config_detail::resolve;
+using config_detail::string_or_endpoint;
 
 const Json* endpoint(const Json& endpoints, const char* key) {
   const auto it = endpoints.find(key);
   return it == endpoints.end() ? nullptr : &*it;
-}
-
-// A string member, or the endpoints file's key, or a failure naming both.
-std::string string_or_endpoint(const Reader& r, const Json& obj, const std::string& path,
-                               const char* key, const Json& endpoints, const char* endpoint_key) {
-  if (const Json* v = Reader::optional(obj, key)) return r.string(*v, key_path(path, key));
-  if (const Json* e = endpoint(endpoints, endpoint_key); e && e->is_string())
-    return e->get<std::string>();
-  r.fail(key_path(path, key),
-         std::string("missing (and no \"") + endpoint_key + "\" in the endpoints file)");
-}
-
-ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& base, const Json& ep) {
-  const std::string path = "imu";
-  r.expect_object(j, path,
-                  {"transport", "layout", "serial", "can", "sensitive_axis", "latency_s",
-                   "nominal_rate_hz", "stall_timeout_ms"});
-  ImuConfig c;
-  const std::string& transport = r.string(r.required(j, path, "transport"), "imu.transport");
-  if (transport == "serial") {
-    c.transport = ImuConfig::Transport::serial;
-  } else if (transport == "can") {
-    c.transport = ImuConfig::Transport::can;
-  } else {
-    r.fail("imu.transport", "'" + transport + "' is not serial or can");
-  }
-  if (const Json* v = Reader::optional(j, "layout")) {
-    c.layout_file = resolve(r.string(*v, "imu.layout"), base);
-    if (!fs::exists(c.layout_file)) r.fail("imu.layout", "no such file " + c.layout_file);
-  }
-  if (c.transport == ImuConfig::Transport::serial) {
-    static const Json kEmpty = Json::object();
-    const Json* s = Reader::optional(j, "serial");
-    const Json& sj = s ? *s : kEmpty;
-    r.expect_object(sj, "imu.serial", {"path", "baud", "parity", "stop_bits"});
-    c.serial.path = string_or_endpoint(r, sj, "imu.serial", "path", ep, "imu_serial_pty");
-    if (const Json* v = Reader::optional(sj, "baud"))
-      c.serial.baud = static_cast<int>(r.unsigned_integer(*v, "imu.serial.baud", 4'000'000));
-    if (const Json* v = Reader::optional(sj, "parity")) {
-      const std::string& p = r.string(*v, "imu.serial.parity");
-      if (p != "N" && p != "E" && p != "O")
-        r.fail("imu.serial.parity", "'" + p + "' is not N, E or O");
-      c.serial.parity = p[0];
-    }
-    if (const Json* v = Reader::optional(sj, "stop_bits")) {
-      c.serial.stop_bits = static_cast<int>(r.unsigned_integer(*v, "imu.serial.stop_bits", 2));
-      if (c.serial.stop_bits < 1) r.fail("imu.serial.stop_bits", "must be 1 or 2");
-    }
-  } else {
-    const Json& cj = r.required(j, path, "can");
-    r.expect_object(cj, "imu.can", {"kind", "interface", "socket_path"});
-    const std::string& kind = r.string(r.required(cj, "imu.can", "kind"), "imu.can.kind");
-    if (kind == "socketcan") {
-      c.can.kind = drivers::CanTransportOptions::Kind::socketcan;
-      c.can.interface = string_or_endpoint(r, cj, "imu.can", "interface", ep, "imu_can_interface");
-    } else if (kind == "seqpacket") {
-      c.can.kind = drivers::CanTransportOptions::Kind::seqpacket;
-      c.can.socket_path = string_or_endpoint(r, cj, "imu.can", "socket_path", ep, "imu_can_socket");
-    } else {
-      r.fail("imu.can.kind", "'" + kind + "' is not socketcan or seqpacket");
-    }
-  }
-  if (const Json* v = Reader::optional(j, "sensitive_axis")) {
-    const std::string& a = r.string(*v, "imu.sensitive_axis");
-    if (a == "x")
-      c.sensitive_axis = 0;
-    else if (a == "y")
-      c.sensitive_axis = 1;
-    else if (a == "z")
-      c.sensitive_axis = 2;
-    else
-      r.fail("imu.sensitive_axis", "'" + a + "' is not x, y or z");
-  }
-  if (const Json* v = Reader::optional(j, "latency_s")) {
-    c.latency_s = r.number(*v, "imu.latency_s");
-    if (c.latency_s < 0 || c.latency_s > 1) r.fail("imu.latency_s", "must be in [0, 1] s");
-  }
-  if (const Json* v = Reader::optional(j, "nominal_rate_hz"); v && !v->is_null()) {
-    c.nominal_rate_hz = r.number(*v, "imu.nominal_rate_hz");
-    if (!(*c.nominal_rate_hz > 0.0)) r.fail("imu.nominal_rate_hz", "must be > 0");
-  }
-  if (const Json* v = Reader::optional(j, "stall_timeout_ms")) {
-    c.stall_timeout_ms = static_cast<int>(r.unsigned_integer(*v, "imu.stall_timeout_ms", 60000));
-    if (c.stall_timeout_ms < 10) r.fail("imu.stall_timeout_ms", "must be >= 10");
-  }
-  return c;
 }
 
 AdcConfig parse_adc(const Reader& r, const Json& j, const Json& ep) {
@@ -382,8 +288,7 @@ ResultsConfig parse_results(const Reader& r, const Json& j, const std::string& b
   PostgresSinkConfig p;
   const Json* info = Reader::optional(*pg, "conninfo");
   const Json* file = Reader::optional(*pg, "conninfo_file");
-  if (info && file)
-    r.fail("results.postgres", "give conninfo or conninfo_file, not both");
+  if (info && file) r.fail("results.postgres", "give conninfo or conninfo_file, not both");
   if (!info && !file)
     r.fail("results.postgres", "needs conninfo (a libpq connection string) or conninfo_file");
   if (info) p.conninfo = r.non_empty_string(*info, "results.postgres.conninfo");
@@ -391,12 +296,13 @@ ResultsConfig parse_results(const Reader& r, const Json& j, const std::string& b
     p.conninfo_file =
         resolve(r.non_empty_string(*file, "results.postgres.conninfo_file"), base_dir);
   if (const Json* v = Reader::optional(*pg, "retry_initial_s"))
-    p.retry_initial_s = r.number(*v, "results.postgres.retry_initial_s",
-                                 {0.0, 3600.0, true, false, false});
+    p.retry_initial_s =
+        r.number(*v, "results.postgres.retry_initial_s", {0.0, 3600.0, true, false, false});
   if (const Json* v = Reader::optional(*pg, "retry_max_s"))
     p.retry_max_s = r.number(*v, "results.postgres.retry_max_s",
                              {p.retry_initial_s, 86400.0, false, false, false});
-  else p.retry_max_s = std::max(p.retry_max_s, p.retry_initial_s);
+  else
+    p.retry_max_s = std::max(p.retry_max_s, p.retry_initial_s);
   c.postgres = p;
   return c;
 }
@@ -408,7 +314,7 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   const Reader r(context);
   r.expect_object(j, "",
                   {"name", "station_id", "fixture_id", "calibrations", "data_dir", "storage",
-                   "validity", "from_endpoints", "imu", "adc", "table", "gpio", "results"});
+                   "validity", "from_endpoints", "imu", "imus", "adc", "table", "gpio", "results"});
   BenchConfig c;
   c.name = r.string(r.required(j, "", "name"), "name");
   if (const Json* v = Reader::optional(j, "station_id"))
@@ -429,18 +335,17 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
   }
   if (const Json* v = Reader::optional(j, "validity")) {
     ValidityLimits& l = c.validity;
-    r.read_object(*v, "validity",
-                  {number_field("max_tracking_error_pct", l.max_tracking_error_pct,
-                                NumberRange::positive()),
-                   number_field("table_ramp_s", l.table_ramp_s, {0.0, 600.0}),
-                   number_field("max_thd_pct", l.max_thd_pct, NumberRange::positive()),
-                   number_field("max_low_snr_points_pct", l.max_low_snr_points_pct, {0.0, 100.0}),
-                   {"max_lost_samples",
-                    [&l](const Reader& rl, const Json& x, const std::string& p) {
-                      l.max_lost_samples = rl.unsigned_integer(x, p, std::uint64_t{1} << 40);
-                    }},
-                   number_field("max_clock_residual_us", l.max_clock_residual_us,
-                                NumberRange::positive())});
+    r.read_object(
+        *v, "validity",
+        {number_field("max_tracking_error_pct", l.max_tracking_error_pct, NumberRange::positive()),
+         number_field("table_ramp_s", l.table_ramp_s, {0.0, 600.0}),
+         number_field("max_thd_pct", l.max_thd_pct, NumberRange::positive()),
+         number_field("max_low_snr_points_pct", l.max_low_snr_points_pct, {0.0, 100.0}),
+         {"max_lost_samples",
+          [&l](const Reader& rl, const Json& x, const std::string& p) {
+            l.max_lost_samples = rl.unsigned_integer(x, p, std::uint64_t{1} << 40);
+          }},
+         number_field("max_clock_residual_us", l.max_clock_residual_us, NumberRange::positive())});
   }
   Json endpoints = Json::object();
   std::string ep_file = endpoints_file;
@@ -450,11 +355,15 @@ BenchConfig parse_bench_config(const Json& j, const std::string& base_dir,
     endpoints = drivers::config_json::load_file(context + ": from_endpoints", ep_file);
     if (!endpoints.is_object()) r.fail("from_endpoints", ep_file + ": not a JSON object");
   }
-  c.imu = parse_imu(r, r.required(j, "", "imu"), base_dir, endpoints);
+  c.imus = parse_imu_section(r, Reader::optional(j, "imu"), Reader::optional(j, "imus"), base_dir,
+                             endpoints);
   if (const Json* v = Reader::optional(j, "adc")) c.adc = parse_adc(r, *v, endpoints);
   if (const Json* v = Reader::optional(j, "table"))
     c.table = parse_table(r, *v, base_dir, endpoints);
   if (const Json* v = Reader::optional(j, "gpio")) c.gpio = parse_gpio(r, *v, endpoints);
+  if (c.gpio && c.gpio->imu_strobe && c.imus.size() > 1)
+    r.fail("gpio.imu_strobe", "the strobe times a single IMU, the bench has " +
+                                  std::to_string(c.imus.size()) + " (imus)");
   if (const Json* v = Reader::optional(j, "results")) c.results = parse_results(r, *v, base_dir);
   return c;
 }
@@ -482,29 +391,17 @@ Json validity_json(const ValidityLimits& v) {
 }  // namespace
 
 Json to_json(const BenchConfig& c) {
-  Json imu = {
-      {"transport", c.imu.transport == ImuConfig::Transport::serial ? "serial" : "can"},
-      {"sensitive_axis", std::string(1, "xyz"[c.imu.sensitive_axis])},
-      {"latency_s", c.imu.latency_s},
-      {"nominal_rate_hz", c.imu.nominal_rate_hz ? Json(*c.imu.nominal_rate_hz) : Json(nullptr)},
-      {"stall_timeout_ms", c.imu.stall_timeout_ms}};
-  if (!c.imu.layout_file.empty()) imu["layout"] = c.imu.layout_file;
-  if (c.imu.transport == ImuConfig::Transport::serial) {
-    imu["serial"] = {{"path", c.imu.serial.path},
-                     {"baud", c.imu.serial.baud},
-                     {"parity", std::string(1, c.imu.serial.parity)},
-                     {"stop_bits", c.imu.serial.stop_bits}};
-  } else if (c.imu.can.kind == drivers::CanTransportOptions::Kind::socketcan) {
-    imu["can"] = {{"kind", "socketcan"}, {"interface", c.imu.can.interface}};
-  } else {
-    imu["can"] = {{"kind", "seqpacket"}, {"socket_path", c.imu.can.socket_path}};
-  }
   Json j = {
       {"name", c.name},
       {"data_dir", c.data_dir},
       {"storage", {{"min_free_mb", c.storage.min_free_mb}, {"reserve_mb", c.storage.reserve_mb}}},
-      {"validity", validity_json(c.validity)},
-      {"imu", imu}};
+      {"validity", validity_json(c.validity)}};
+  if (c.has_positions()) {
+    j["imus"] = Json::array();
+    for (const ImuConfig& imu : c.imus) j["imus"].push_back(imu_to_json(imu));
+  } else {
+    j["imu"] = imu_to_json(c.imu());
+  }
   if (!c.station_id.empty()) j["station_id"] = c.station_id;
   if (!c.fixture_id.empty()) j["fixture_id"] = c.fixture_id;
   if (!c.calibrations.empty()) {

@@ -18,12 +18,14 @@
 //                                                   //   is held back for its report files
 //     "from_endpoints": "/tmp/bench/endpoints.json", // optional: benchsim's endpoints file;
 //                                                   //   fills every address left out below
-//     "imu": {
+//     "imu": {                                     // or "imus": [...], one per fixture
+//                                                  //   position (imu_config.h)
 //       "transport": "serial" | "can",
 //       "layout": "config/imus/default-serial.json", // frame or CAN signal layout
 //       "serial": {"path": "/dev/ttyUSB0", "baud": 921600, "parity": "N", "stop_bits": 1},
 //       "can": {"kind": "socketcan", "interface": "can0"}   // or
 //              {"kind": "seqpacket", "socket_path": "/run/imu_can.sock"},
+//              // either with "id_offset": 0 (added to every frame id of the layout)
 //       "sensitive_axis": "x",                     // the axis aligned with the table
 //       "latency_s": 0.0,                          // known fixed transport latency, subtracted
 //       "nominal_rate_hz": 400,                    // optional: datasheet output rate (drift_ppm)
@@ -76,24 +78,13 @@
 #include <string_view>
 #include <vector>
 
+#include "daemon/config/imu_config.h"
 #include "drivers/can_transport.h"
 #include "drivers/gpio_lines.h"
 #include "drivers/iio_adc_driver.h"
 #include "drivers/imu_serial_driver.h"
 
 namespace sweepbench::daemon {
-
-struct ImuConfig {
-  enum class Transport { serial, can };
-  Transport transport = Transport::serial;
-  std::string layout_file;  // resolved; empty = the DESIGN.md default of the transport
-  drivers::SerialPortOptions serial;
-  drivers::CanTransportOptions can;
-  int sensitive_axis = 0;  // 0 x, 1 y, 2 z
-  double latency_s = 0.0;
-  std::optional<double> nominal_rate_hz;
-  int stall_timeout_ms = 200;
-};
 
 struct AdcConfig {
   drivers::IioAdcOptions iio;
@@ -159,8 +150,8 @@ struct StorageConfig {
 // retried after retry_initial_s, doubling up to retry_max_s. Not part of to_json(): where results
 // go is not a fact of the bench as run (its hash, config.json), and a conninfo may hold a password.
 struct PostgresSinkConfig {
-  std::string conninfo;       // "" when conninfo_file is given
-  std::string conninfo_file;  // resolved; "" when conninfo is given
+  std::string conninfo;          // "" when conninfo_file is given
+  std::string conninfo_file;     // resolved; "" when conninfo is given
   double retry_initial_s = 1.0;  // (0, 3600]
   double retry_max_s = 60.0;     // [retry_initial_s, 86400]
 };
@@ -208,10 +199,18 @@ struct BenchConfig {
   StorageConfig storage;
   ValidityLimits validity;
   ResultsConfig results;  // "results" (daemon/results/): the fleet database, if any
-  ImuConfig imu;
+  // The units under test: one entry without a position (`imu`), or one per fixture position
+  // (`imus`, imu_config.h), in config order. Never empty.
+  std::vector<ImuConfig> imus{ImuConfig{}};
   std::optional<AdcConfig> adc;
   std::optional<TableConfig> table;
   std::optional<GpioBenchConfig> gpio;
+
+  // The first (with `imu`: the only) IMU.
+  ImuConfig& imu() { return imus.front(); }
+  const ImuConfig& imu() const { return imus.front(); }
+  // The bench lists fixture positions (`imus`), however many.
+  bool has_positions() const { return !imus.front().position.empty(); }
 };
 
 // endpoints_file, if not empty, replaces the config's "from_endpoints".

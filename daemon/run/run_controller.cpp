@@ -12,13 +12,13 @@
 #include <stdexcept>
 #include <utility>
 
-#include "drivers/config_json.h"
 #include "daemon/record/disk.h"
 #include "daemon/record/recorder.h"
 #include "daemon/report/report.h"
 #include "daemon/results/results_service.h"
 #include "daemon/run/step_recording.h"
 #include "daemon/session/bench_devices.h"
+#include "drivers/config_json.h"
 #include "drivers/threads.h"
 
 namespace sweepbench::daemon {
@@ -28,7 +28,6 @@ namespace {
 namespace fs = std::filesystem;
 using drivers::RateSample;
 using Clock = std::chrono::steady_clock;
-
 
 std::string utc_now(const char* format) {
   const std::time_t now = std::time(nullptr);
@@ -88,6 +87,11 @@ void RunController::self_check() {
   if (!bench_.table) throw std::runtime_error("bench config: no table: the daemon needs one");
   if (!bench_.adc)
     throw std::runtime_error("bench config: no adc: the analysis needs the table's angle feedback");
+  if (bench_.has_positions())
+    throw std::runtime_error(
+        "bench config: imus (fixture positions): sweepbenchd runs a bench with one imu so far; "
+        "record several units in one sweep with `sweepbench capture` and analyse them with "
+        "`sweepbench analyze --run`");
   {
     // The table first, alone: a daemon that died mid-sweep (kill -9, power) left it moving.
     const auto table = factory_->make_table();
@@ -102,8 +106,10 @@ void RunController::self_check() {
   session.configure();
   session.activate();
   std::vector<RateSample> got;
-  const SampleSink sink{
-      [&](const RateSample* s, std::size_t n) { got.insert(got.end(), s, s + n); }, {}};
+  const SampleSink sink{[&](std::size_t imu, const RateSample* s, std::size_t n) {
+                          if (imu == 0) got.insert(got.end(), s, s + n);
+                        },
+                        {}};
   const auto end = Clock::now() + std::chrono::milliseconds(600);
   while (Clock::now() < end) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -421,10 +427,10 @@ nlohmann::json RunController::reset_table(const std::string& who) {
     throw std::runtime_error("cannot read the table's state: " + before.last_error);
   nlohmann::json reply = {{"before", table_state_json(before)}, {"reset_sent", false}};
   if (before.state == drivers::TableState::running)
-    throw std::runtime_error("the table is running (no run of this daemon drives it): nothing "
-                             "to reset");
-  if (before.state != drivers::TableState::fault &&
-      before.state != drivers::TableState::estopped) {
+    throw std::runtime_error(
+        "the table is running (no run of this daemon drives it): nothing "
+        "to reset");
+  if (before.state != drivers::TableState::fault && before.state != drivers::TableState::estopped) {
     spdlog::info("reset by {}: the table is {}: nothing to reset", who, table_state_text(before));
     reply["after"] = reply["before"];
     return reply;
@@ -438,15 +444,14 @@ nlohmann::json RunController::reset_table(const std::string& who) {
     if (table->read_status(after) != drivers::IoStatus::ok)
       throw std::runtime_error("reset_fault sent, but the table's state cannot be read: " +
                                after.last_error);
-  } while ((after.state == drivers::TableState::fault ||
-            after.state == drivers::TableState::estopped) &&
-           Clock::now() < deadline);
+  } while (
+      (after.state == drivers::TableState::fault || after.state == drivers::TableState::estopped) &&
+      Clock::now() < deadline);
   reply["after"] = table_state_json(after);
   if (after.state == drivers::TableState::fault || after.state == drivers::TableState::estopped) {
     spdlog::warn("reset by {}: the table was {}; reset_fault sent, but it is still {}", who,
                  table_state_text(before), table_state_text(after));
-    throw std::runtime_error("reset_fault sent, but the table is still " +
-                             table_state_text(after) +
+    throw std::runtime_error("reset_fault sent, but the table is still " + table_state_text(after) +
                              (after.state == drivers::TableState::estopped
                                   ? " (is the e-stop released?)"
                                   : " (the fault's cause may persist)"));

@@ -235,9 +235,9 @@ void RunMachine::open_recorder() {
   const auto& step = report_.step;
   auto& session = recording_->session();
   std::vector<Recorder::StreamInfo> streams;
-  streams.push_back(
-      {"imu", RecordKind::rate,
-       imu_stream_description(setup_.bench, step.axis, step.sign, session.strobed())});
+  streams.push_back({"imu", RecordKind::rate,
+                     imu_stream_description(setup_.bench, setup_.bench.imu(), step.axis, step.sign,
+                                            session.strobed())});
   streams.push_back(
       {"adc", RecordKind::angle, adc_stream_description(setup_.bench, *session.adc())});
   const nlohmann::json capture = {{"seconds", setup_.test.sweep.total_s()},
@@ -298,8 +298,7 @@ Phase RunMachine::step_rest() {
   recording_->drain();
   recording_->watch_disk();
   if (interrupted()) return Phase::settle;
-  if (std::chrono::duration<double>(Clock::now() - phase_start_).count() <
-      setup_.test.sweep.rest_s)
+  if (std::chrono::duration<double>(Clock::now() - phase_start_).count() < setup_.test.sweep.rest_s)
     return Phase::rest;
   nlohmann::json rest = analyse_rest_window(setup_.test, recording_->take_rest(), report_);
   recorder_->event("rest", rest);

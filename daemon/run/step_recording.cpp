@@ -61,7 +61,7 @@ void StepRecording::attach(Recorder& recorder, const dsp::BodeOptions& live_opti
   // Strobe times are the sample instants: only the IMU's declared strobe offset applies.
   const bool strobed = session_.strobed();
   live_.emplace(live_options, step.axis, step.sign,
-                strobed ? bench_.gpio->strobe_offset_s : bench_.imu.latency_s,
+                strobed ? bench_.gpio->strobe_offset_s : bench_.imu().latency_s,
                 bench_.adc->latency_s);
 }
 
@@ -87,7 +87,7 @@ void StepRecording::on_disk(F&& write) {
 }
 
 SampleSink StepRecording::sink() {
-  return {[this](const drivers::RateSample* s, std::size_t n) {
+  return {[this](std::size_t /*imu*/, const drivers::RateSample* s, std::size_t n) {
             on_disk([&] { recorder_->stream("imu").append(s, n); });
             live_->add(s, n);
             if (resting_) rest_samples_.insert(rest_samples_.end(), s, s + n);
@@ -140,8 +140,8 @@ RestCapture StepRecording::take_rest() {
   std::uint32_t span = rest_samples_.back().counter - c0;
   // Counters increase within a stream; one that did not (a device reset mid-rest) or a gap
   // far beyond the samples there are: lay the samples out in their order instead.
-  const bool by_counter = rest_samples_.back().counter >= c0 &&
-                          span <= 4 * rest_samples_.size() + 1000;
+  const bool by_counter =
+      rest_samples_.back().counter >= c0 && span <= 4 * rest_samples_.size() + 1000;
   if (!by_counter) span = static_cast<std::uint32_t>(rest_samples_.size() - 1);
   for (auto& v : out.values) v.assign(static_cast<std::size_t>(span) + 1, std::nan(""));
   for (std::size_t k = 0; k < rest_samples_.size(); ++k) {
@@ -150,12 +150,11 @@ RestCapture StepRecording::take_rest() {
     if (i > span) continue;
     for (int a = 0; a < 3; ++a) out.values[a][i] = s.rate_dps[a];
   }
-  const double t_s =
-      1e-9 * static_cast<double>(rest_samples_.back().t_host_after_ns -
-                                 rest_samples_.front().t_host_after_ns);
+  const double t_s = 1e-9 * static_cast<double>(rest_samples_.back().t_host_after_ns -
+                                                rest_samples_.front().t_host_after_ns);
   out.rate_hz = imu_rate_hz_ > 0.0 ? imu_rate_hz_
-                : t_s > 0.0       ? static_cast<double>(span) / t_s
-                                  : 0.0;
+                : t_s > 0.0        ? static_cast<double>(span) / t_s
+                                   : 0.0;
   rest_samples_.clear();
   return out;
 }

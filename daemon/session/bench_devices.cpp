@@ -12,13 +12,15 @@ std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& c) {
   if (c.transport == ImuConfig::Transport::serial) {
     auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
                                         : drivers::ImuFrameLayout::load(c.layout_file);
-    return std::make_unique<drivers::ImuSerialDriver>("imu", c.serial, std::move(layout), o);
+    return std::make_unique<drivers::ImuSerialDriver>(c.stream_name(), c.serial, std::move(layout),
+                                                      o);
   }
-  auto layout = c.layout_file.empty() ? drivers::CanImuLayout::default_can()
-                                      : drivers::CanImuLayout::load(c.layout_file);
+  auto layout = (c.layout_file.empty() ? drivers::CanImuLayout::default_can()
+                                       : drivers::CanImuLayout::load(c.layout_file))
+                    .with_id_offset(c.can_id_offset);
   drivers::CanTransportOptions can = c.can;
   for (const auto& f : layout.frames()) can.accept_ids.push_back(f.can_id);  // kernel filter
-  return std::make_unique<drivers::ImuCanDriver>("imu", drivers::make_can_transport(can),
+  return std::make_unique<drivers::ImuCanDriver>(c.stream_name(), drivers::make_can_transport(can),
                                                  std::move(layout), o);
 }
 
@@ -38,16 +40,19 @@ std::unique_ptr<drivers::GpioLines> make_gpio(const GpioBenchConfig& config) {
   return std::make_unique<drivers::LibgpiodGpio>(config.lines);
 }
 
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed) {
-  return {{"device", "imu"},
-          {"quantity", "rate_dps"},
-          {"sensitive_axis", std::string(1, "xyz"[axis])},
-          {"sign", sign},
-          {"latency_s", bench.imu.latency_s},
-          {"time_basis", strobed ? "strobe" : "arrival"},
-          {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0},
-          {"nominal_rate_hz", bench.imu.nominal_rate_hz ? nlohmann::json(*bench.imu.nominal_rate_hz)
-                                                        : nlohmann::json(nullptr)}};
+nlohmann::json imu_stream_description(const BenchConfig& bench, const ImuConfig& imu, int axis,
+                                      int sign, bool strobed) {
+  nlohmann::json d = {{"device", imu.stream_name()},
+                      {"quantity", "rate_dps"},
+                      {"sensitive_axis", std::string(1, "xyz"[axis])},
+                      {"sign", sign},
+                      {"latency_s", imu.latency_s},
+                      {"time_basis", strobed ? "strobe" : "arrival"},
+                      {"strobe_offset_s", strobed ? bench.gpio->strobe_offset_s : 0.0},
+                      {"nominal_rate_hz", imu.nominal_rate_hz ? nlohmann::json(*imu.nominal_rate_hz)
+                                                              : nlohmann::json(nullptr)}};
+  if (!imu.position.empty()) d["position"] = imu.position;
+  return d;
 }
 
 nlohmann::json adc_stream_description(const BenchConfig& bench,
@@ -70,8 +75,8 @@ std::unique_ptr<drivers::AngleStreamDevice> BenchDeviceFactory::make_adc() {
   return std::make_unique<drivers::IioAdcDriver>("adc", bench_.adc->iio);
 }
 
-std::unique_ptr<drivers::RateStreamDevice> BenchDeviceFactory::make_imu() {
-  return make_imu_driver(bench_.imu);
+std::unique_ptr<drivers::RateStreamDevice> BenchDeviceFactory::make_imu(std::size_t index) {
+  return make_imu_driver(bench_.imus.at(index));
 }
 
 std::unique_ptr<drivers::GpioLines> BenchDeviceFactory::make_gpio() {

@@ -14,7 +14,8 @@
 namespace sweepbench::daemon {
 
 // The IMU driver of the configured transport (serial or CAN) with its frame layout (the
-// shipped default when the config names none). Throws std::invalid_argument for a bad layout.
+// shipped default when the config names none; CAN ids shifted by the position's id_offset),
+// named config.stream_name(). Throws std::invalid_argument for a bad layout.
 std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& config);
 
 // The GPIO backend the config names (libgpiod chip or benchsim's socket), not yet configured.
@@ -22,10 +23,12 @@ std::unique_ptr<drivers::GpioLines> make_gpio(const GpioBenchConfig& config);
 
 // The streams' descriptions in a run's config.json, the same for capture and the daemon: what
 // the analysis applies to them later (latencies, time basis, strobe offset, nominal rates).
-//   imu: device, quantity, sensitive axis and mounting sign, latency_s, time_basis,
-//        strobe_offset_s, nominal_rate_hz (null when the bench does not give it);
+//   imu: device ("imu" or "imu-<position>"), quantity, sensitive axis and mounting sign,
+//        latency_s, time_basis, strobe_offset_s, nominal_rate_hz (null when the bench does not
+//        give it), position (only with the bench's `imus`);
 //   adc: device, quantity, sysfs sampling rate and scaling, latency_s (the filter's delay).
-nlohmann::json imu_stream_description(const BenchConfig& bench, int axis, int sign, bool strobed);
+nlohmann::json imu_stream_description(const BenchConfig& bench, const ImuConfig& imu, int axis,
+                                      int sign, bool strobed);
 nlohmann::json adc_stream_description(const BenchConfig& bench,
                                       const drivers::AngleStreamDevice& adc);
 
@@ -39,7 +42,7 @@ class BenchDeviceFactory final : public DeviceFactory {
   explicit BenchDeviceFactory(const BenchConfig& bench) : bench_(bench) {}
   std::unique_ptr<drivers::TableDevice> make_table() override;
   std::unique_ptr<drivers::AngleStreamDevice> make_adc() override;
-  std::unique_ptr<drivers::RateStreamDevice> make_imu() override;
+  std::unique_ptr<drivers::RateStreamDevice> make_imu(std::size_t index) override;
   std::unique_ptr<drivers::GpioLines> make_gpio() override;
 
  private:

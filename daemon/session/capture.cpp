@@ -62,7 +62,7 @@ class Capture {
         session_(bench, factory,
                  {.table = options.sweep.has_value(),
                   .adc = true,
-                  .imu_rate_hz = bench.imu.nominal_rate_hz.value_or(0.0)}) {}
+                  .imu_rate_hz = bench.imu().nominal_rate_hz.value_or(0.0)}) {}
 
   CaptureResult run() {
     notes();
@@ -100,9 +100,10 @@ class Capture {
 
   void open_recorder() {
     std::vector<Recorder::StreamInfo> streams;
-    streams.push_back(
-        {"imu", RecordKind::rate,
-         imu_stream_description(bench_, bench_.imu.sensitive_axis, 1, session_.strobed())});
+    for (const ImuConfig& imu : bench_.imus)
+      streams.push_back(
+          {imu.stream_name(), RecordKind::rate,
+           imu_stream_description(bench_, imu, imu.sensitive_axis, 1, session_.strobed())});
     if (session_.adc())
       streams.push_back(
           {"adc", RecordKind::angle, adc_stream_description(bench_, *session_.adc())});
@@ -113,12 +114,14 @@ class Capture {
                                      {"software_version", SWEEPBENCH_VERSION}},
                       streams, options_.recorder);
     recorder_->event("capture_start", {{"seconds", options_.seconds}});
-    session_.imu().set_on_stream_lost([this](drivers::IoStatus status, const std::string& message) {
-      stream_lost_ = true;
-      recorder_->event(
-          "stream_lost",
-          {{"device", "imu"}, {"status", drivers::to_string(status)}, {"message", message}});
-    });
+    for (std::size_t i = 0; i < session_.imu_count(); ++i)
+      session_.imu(i).set_on_stream_lost([this, name = bench_.imus[i].stream_name()](
+                                             drivers::IoStatus status, const std::string& message) {
+        ++streams_lost_;
+        recorder_->event(
+            "stream_lost",
+            {{"device", name}, {"status", drivers::to_string(status)}, {"message", message}});
+      });
     if (auto* table = session_.table())
       table->set_abort_callback([this](const std::string& reason) {
         recorder_->event("table_abort", {{"reason", reason}});
@@ -141,7 +144,9 @@ class Capture {
   }
 
   SampleSink sink() {
-    return {[this](const RateSample* s, std::size_t n) { recorder_->stream("imu").append(s, n); },
+    return {[this](std::size_t imu, const RateSample* s, std::size_t n) {
+              recorder_->stream(bench_.imus[imu].stream_name()).append(s, n);
+            },
             [this](const AngleSample* s, std::size_t n) { recorder_->stream("adc").append(s, n); }};
   }
 
@@ -164,8 +169,9 @@ class Capture {
         log("e-stop: table stopped, capture ended");
         break;
       }
-      if (stream_lost_ && session_.table() && !table_stopped_for_loss) {
-        // The table stops when the IMU stream is lost.
+      if (streams_lost_ == session_.imu_count() && session_.table() && !table_stopped_for_loss) {
+        // The table stops when no IMU stream is left (one lost among several leaves the
+        // others recording).
         table_stopped_for_loss = true;
         stop_table("IMU stream lost");
         log("IMU stream lost: table stopped");
@@ -189,7 +195,10 @@ class Capture {
     result_.adc_samples = session_.adc_samples();
     result_.imu_discarded = session_.imu_discarded();
     result_.adc_discarded = session_.adc_discarded();
-    result_.stream_lost = stream_lost_;
+    result_.stream_lost = streams_lost_ > 0;
+    for (std::size_t i = 0; i < session_.imu_count(); ++i)
+      result_.imu_samples_by_stream.emplace_back(bench_.imus[i].stream_name(),
+                                                 session_.imu_samples(i));
     const nlohmann::json counters = session_.counters();
     for (auto it = counters.begin(); it != counters.end(); ++it) {
       if (it.key() == "estop") continue;
@@ -229,7 +238,7 @@ class Capture {
   std::optional<Recorder> recorder_;
   BenchSession session_;
   nlohmann::json capture_;
-  std::atomic<bool> stream_lost_{false};
+  std::atomic<std::size_t> streams_lost_{0};
   CaptureResult result_;
 };
 

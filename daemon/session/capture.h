@@ -1,11 +1,11 @@
 // `sweepbench capture`: records every stream of a bench to a run directory without the daemon
 // (docs/run-directory.md). Opens the bench's devices through a BenchSession (daemon/session/
-// bench_session.h: the IMU over serial or CAN, the IIO angle feedback if configured, the GPIO
-// lines), waits for the streams to settle like the daemon does, and, when the config has a
-// table and a sweep is requested, commands that sweep over Modbus and stops the table at the
-// end and on every early exit. The recorder loop runs on the calling thread ("recorder" in the
-// thread table): it drains the rings every few ms into the Recorder and flushes at least twice
-// a second. `seconds` counts from the end of the settle.
+// bench_session.h: the IMU over serial or CAN, or one per fixture position, each its own
+// stream; the IIO angle feedback if configured, the GPIO lines), waits for the streams to settle
+// like the daemon does, and, when the config has a table and a sweep is requested, commands that
+// sweep over Modbus and stops the table at the end and on every early exit. The recorder loop runs
+// on the calling thread ("recorder" in the thread table): it drains the rings every few ms into the
+// Recorder and flushes at least twice a second. `seconds` counts from the end of the settle.
 #pragma once
 
 #include <cstdint>
@@ -45,15 +45,18 @@ struct DeviceCounters {
 };
 
 struct CaptureResult {
-  std::uint64_t imu_samples = 0;  // recorded
+  std::uint64_t imu_samples = 0;  // recorded, of every IMU together
+  // Recorded per IMU stream ("imu", or "imu-<position>" for each of the bench's imus).
+  std::vector<std::pair<std::string, std::uint64_t>> imu_samples_by_stream;
   std::uint64_t adc_samples = 0;
   // Discarded at the stream start, before recording (daemon/session/bench_session.h, the settle).
   std::uint64_t imu_discarded = 0;
   std::uint64_t adc_discarded = 0;
   std::vector<DeviceCounters> counters;
   bool table_used = false;
-  bool stream_lost = false;  // the IMU stream was lost at least once (table stopped then)
-  bool estop = false;        // the e-stop input tripped: table stopped, capture ended early
+  // An IMU stream was lost at least once (the table is stopped once every IMU's is).
+  bool stream_lost = false;
+  bool estop = false;  // the e-stop input tripped: table stopped, capture ended early
   std::vector<std::string> notes;
   double cpu_user_s = 0.0;  // of this process over the capture (getrusage)
   double cpu_system_s = 0.0;

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -55,8 +56,8 @@ TEST(BenchConfig, StrobeBenchLoadsWithGpioFromTheEndpointsAndRoundTrips) {
   EXPECT_EQ(c.gpio->lines.sim_socket_path, "/tmp/gpio.sock");
   EXPECT_TRUE(c.gpio->estop);
   EXPECT_TRUE(c.gpio->imu_strobe);
-  ASSERT_TRUE(c.imu.nominal_rate_hz.has_value());
-  EXPECT_EQ(*c.imu.nominal_rate_hz, 400.0);
+  ASSERT_TRUE(c.imu().nominal_rate_hz.has_value());
+  EXPECT_EQ(*c.imu().nominal_rate_hz, 400.0);
   EXPECT_EQ(c.table->port, 1502);
   // The config as run parses back to the same thing.
   const json out = to_json(c);
@@ -69,17 +70,19 @@ TEST(BenchConfig, SocketCanInterfaceFromTheConfigOrTheEndpoints) {
   b.erase("from_endpoints");
   // No interface in the config and none in the endpoints: named, with where it was looked for.
   const std::string missing = error_of(b);
-  EXPECT_NE(missing.find("imu.can.interface: missing (and no \"imu_can_interface\""), std::string::npos)
+  EXPECT_NE(missing.find("imu.can.interface: missing (and no \"imu_can_interface\""),
+            std::string::npos)
       << missing;
   const std::string ep = ::testing::TempDir() + "/bench-config-endpoints-can.json";
   json e = endpoints();
   e["imu_can_interface"] = "vcan0";
   std::ofstream(ep) << e.dump();
   const BenchConfig from_endpoints = parse_bench_config(b, kSrc, "bench config: test.json", ep);
-  EXPECT_EQ(from_endpoints.imu.can.kind, sweepbench::drivers::CanTransportOptions::Kind::socketcan);
-  EXPECT_EQ(from_endpoints.imu.can.interface, "vcan0");
+  EXPECT_EQ(from_endpoints.imu().can.kind,
+            sweepbench::drivers::CanTransportOptions::Kind::socketcan);
+  EXPECT_EQ(from_endpoints.imu().can.interface, "vcan0");
   b["imu"]["can"]["interface"] = "can1";  // the config's own wins
-  EXPECT_EQ(parse_bench_config(b, kSrc, "bench config: test.json", ep).imu.can.interface, "can1");
+  EXPECT_EQ(parse_bench_config(b, kSrc, "bench config: test.json", ep).imu().can.interface, "can1");
 }
 
 TEST(BenchConfig, LibgpiodLinesRoundTrip) {
@@ -154,6 +157,118 @@ TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
       << error_of(b);
   b["gpio"] = {{"backend", "libgpiod"}, {"imu_strobe", false}, {"lines", {{"estop", 5000}}}};
   EXPECT_NE(error_of(b).find("gpio.lines.estop"), std::string::npos) << error_of(b);
+}
+
+// The shipped four-position bench: two serial, two CAN on one seqpacket bus told apart by
+// id_offset; addresses from the endpoints' "imus" entries of the same position, the bus from
+// the top.
+json four_position_bench() {
+  json b = json::parse(std::ifstream(kSrc + "/config/benches/sim-four-units.json"));
+  b.erase("from_endpoints");
+  return b;
+}
+
+BenchConfig parse_positions(const json& b) {
+  json ep = endpoints();
+  ep["imu_can_socket"] = "/tmp/bus.sock";
+  ep["imus"] = {{{"position", "P1"}, {"imu_serial_pty", "/dev/pts/11"}},
+                {{"position", "P2"}, {"imu_serial_pty", "/dev/pts/12"}},
+                {{"position", "P3"}, {"imu_can_socket", "/tmp/bus.sock"}},
+                {{"position", "P4"}, {"imu_can_socket", "/tmp/bus.sock"}}};
+  const std::string file = ::testing::TempDir() + "/bench-config-endpoints-imus.json";
+  std::ofstream(file) << ep.dump();
+  return parse_bench_config(b, kSrc, "bench config: test.json", file);
+}
+
+std::string positions_error(const json& b) {
+  try {
+    parse_positions(b);
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(BenchConfig, FixturePositionsTakeTheirOwnAddressesAndRoundTrip) {
+  const BenchConfig c = parse_positions(four_position_bench());
+  ASSERT_EQ(c.imus.size(), 4u);
+  EXPECT_TRUE(c.has_positions());
+  EXPECT_EQ(c.imus[0].position, "P1");
+  EXPECT_EQ(c.imus[0].serial.path, "/dev/pts/11");
+  EXPECT_EQ(c.imus[1].serial.path, "/dev/pts/12");
+  EXPECT_EQ(c.imus[2].can.socket_path, "/tmp/bus.sock");
+  EXPECT_EQ(c.imus[2].can_id_offset, 0u);
+  EXPECT_EQ(c.imus[3].can_id_offset, 0x10u);
+  EXPECT_EQ(c.imus[3].stream_name(), "imu-P4");
+  const json j = to_json(c);
+  EXPECT_FALSE(j.contains("imu"));
+  ASSERT_EQ(j["imus"].size(), 4u);
+  EXPECT_EQ(j["imus"][3]["can"]["id_offset"], 16);
+  const BenchConfig again = parse_bench_config(j, kSrc, "again");
+  EXPECT_EQ(to_json(again), j);
+  // A single imu is no position: its config (and so its hash) is as it always was.
+  const BenchConfig one = parse(strobe_bench());
+  EXPECT_FALSE(one.has_positions());
+  EXPECT_EQ(one.imu().stream_name(), "imu");
+  EXPECT_FALSE(to_json(one).contains("imus"));
+  EXPECT_FALSE(to_json(one)["imu"].contains("position"));
+}
+
+TEST(BenchConfig, BadFixturePositionsNameTheirEntry) {
+  struct Case {
+    const char* what;
+    std::function<void(json&)> edit;
+    const char* expect;
+  };
+  const Case cases[] = {
+      {"both", [](json& b) { b["imu"] = b["imus"][0]; }, "imus: give either imu"},
+      {"neither", [](json& b) { b.erase("imus"); }, "imu: missing (or imus"},
+      {"empty", [](json& b) { b["imus"] = json::array(); },
+       "imus: must hold 1-8 positions (got 0)"},
+      {"nine",
+       [](json& b) {
+         while (b["imus"].size() < 9) b["imus"].push_back(b["imus"][0]);
+       },
+       "imus: must hold 1-8 positions (got 9)"},
+      {"no position", [](json& b) { b["imus"][1].erase("position"); }, "imus[1].position: missing"},
+      {"twice", [](json& b) { b["imus"][1]["position"] = "P1"; },
+       "imus[1].position: 'P1' is given twice"},
+      {"bad name", [](json& b) { b["imus"][2]["position"] = "P 3"; },
+       "imus[2].position: 'P 3' may hold only"},
+      {"long name", [](json& b) { b["imus"][2]["position"] = std::string(17, 'P'); },
+       "imus[2].position: must be 1-16"},
+      {"shared ids", [](json& b) { b["imus"][3]["can"].erase("id_offset"); },
+       "imus[3].can.id_offset: frame id 0x101 on socket /tmp/bus.sock is also imus[2]'s (position "
+       "P3)"},
+      {"offset too far", [](json& b) { b["imus"][3]["can"]["id_offset"] = 0x700; },
+       "imus[3].can.id_offset: can layout: id 0x101 + offset 0x700 exceeds 0x7FF"},
+      {"serial with can",
+       [](json& b) {
+         b["imus"][0]["can"] = {{"kind", "seqpacket"}};
+       },
+       "imus[0].can: only for transport can"},
+      {"bad axis", [](json& b) { b["imus"][1]["sensitive_axis"] = "w"; },
+       "imus[1].sensitive_axis: 'w' is not x, y or z"},
+      {"unknown key", [](json& b) { b["imus"][2]["colour"] = 1; }, "imus[2].colour: unknown key"},
+      {"strobe",
+       [](json& b) {
+         b["gpio"] = {{"backend", "sim"}, {"socket_path", "/x"}, {"imu_strobe", true}};
+       },
+       "gpio.imu_strobe: the strobe times a single IMU, the bench has 4"},
+  };
+  for (const auto& c : cases) {
+    json b = four_position_bench();
+    c.edit(b);
+    const std::string e = positions_error(b);
+    EXPECT_NE(e.find(c.expect), std::string::npos) << c.what << ": " << e;
+    EXPECT_NE(e.find("test.json"), std::string::npos) << c.what << ": " << e;
+  }
+  // A position without its own endpoints entry has no serial port to take.
+  json b = four_position_bench();
+  b["imus"][0]["position"] = "P9";
+  EXPECT_NE(positions_error(b).find("imus[0].serial.path: missing (and no \"imu_serial_pty\""),
+            std::string::npos)
+      << positions_error(b);
 }
 
 json traced_bench() {

@@ -2,6 +2,7 @@
 // configure/activate/teardown, the settle, the drain, and `sweepbench capture` built on it.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <chrono>
 #include <filesystem>
 #include <thread>
@@ -47,7 +48,7 @@ TEST(BenchSession, SettlesDrainsAndTearsDownInReverse) {
   EXPECT_GT(session.imu_discarded(), 0u);
   std::uint64_t rates = 0, angles = 0;
   const d::SampleSink sink{
-      [&](const sweepbench::drivers::RateSample*, std::size_t n) { rates += n; },
+      [&](std::size_t, const sweepbench::drivers::RateSample*, std::size_t n) { rates += n; },
       [&](const sweepbench::drivers::AngleSample*, std::size_t n) { angles += n; }};
   std::this_thread::sleep_for(200ms);
   session.drain(sink);
@@ -63,6 +64,48 @@ TEST(BenchSession, SettlesDrainsAndTearsDownInReverse) {
         static_cast<const sweepbench::drivers::Device*>(twins.adc()),
         static_cast<const sweepbench::drivers::Device*>(twins.gpio())})
     EXPECT_EQ(dev->state(), sweepbench::drivers::LifecycleState::inactive) << dev->name();
+}
+
+// A bench with fixture positions: one driver (and ring) per IMU, each drained into its own
+// index, counted apart; counters keyed by each stream's name.
+TEST(BenchSession, SeveralImusAreDrainedEachIntoItsOwnIndex) {
+  auto bench = sweepbench::testing::twin_bench("/nonexistent");
+  bench.imus.assign(3, bench.imu());
+  for (std::size_t i = 0; i < 3; ++i) bench.imus[i].position = "P" + std::to_string(i + 1);
+  TwinFactory twins;
+  d::BenchSession session(bench, twins, {.table = true, .adc = true, .imu_rate_hz = 1000.0});
+  ASSERT_EQ(session.imu_count(), 3u);
+  session.configure();
+  session.activate();
+  while (!session.settle_window()) {
+  }
+  std::array<std::uint64_t, 3> rates{};
+  std::array<std::uint32_t, 3> last_counter{};
+  bool ordered = true;
+  const d::SampleSink sink{
+      [&](std::size_t imu, const sweepbench::drivers::RateSample* s, std::size_t n) {
+        ASSERT_LT(imu, 3u);
+        for (std::size_t k = 0; k < n; ++k) {
+          if (rates[imu] + k > 0 && s[k].counter <= last_counter[imu]) ordered = false;
+          last_counter[imu] = s[k].counter;
+        }
+        rates[imu] += n;
+      },
+      {}};
+  std::this_thread::sleep_for(200ms);
+  session.drain(sink);
+  EXPECT_TRUE(session.teardown(sink).empty());
+  EXPECT_TRUE(ordered) << "each index carries one IMU's stream, in order";
+  for (std::size_t i = 0; i < 3; ++i) {
+    EXPECT_GT(rates[i], 100u) << i;
+    EXPECT_EQ(session.imu_samples(i), rates[i]) << i;
+    EXPECT_EQ(twins.imu(i)->state(), sweepbench::drivers::LifecycleState::inactive) << i;
+  }
+  EXPECT_EQ(session.imu_samples(), rates[0] + rates[1] + rates[2]);
+  const auto counters = session.counters();
+  for (const char* name : {"imu-P1", "imu-P2", "imu-P3"})
+    EXPECT_TRUE(counters.contains(name)) << name;
+  EXPECT_FALSE(counters.contains("imu"));
 }
 
 class CaptureTwins : public ::testing::Test {

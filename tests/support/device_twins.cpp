@@ -387,10 +387,10 @@ std::unique_ptr<drivers::AngleStreamDevice> TwinFactory::make_adc() {
   return a;
 }
 
-std::unique_ptr<drivers::RateStreamDevice> TwinFactory::make_imu() {
+std::unique_ptr<drivers::RateStreamDevice> TwinFactory::make_imu(std::size_t index) {
   auto i = std::make_unique<TwinImu>(motion_, options_.imu_rate_hz, options_.imu_axis,
                                      take_failure("imu"));
-  imu_ = i.get();
+  if (index < imus_.size()) imus_[index] = i.get();
   return i;
 }
 

@@ -17,6 +17,7 @@
 // TwinFactory::fail_configure (a device whose configure() fails).
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <memory>
 #include <mutex>
@@ -201,7 +202,7 @@ class TwinFactory final : public daemon::DeviceFactory {
 
   std::unique_ptr<drivers::TableDevice> make_table() override;
   std::unique_ptr<drivers::AngleStreamDevice> make_adc() override;
-  std::unique_ptr<drivers::RateStreamDevice> make_imu() override;
+  std::unique_ptr<drivers::RateStreamDevice> make_imu(std::size_t index) override;
   std::unique_ptr<drivers::GpioLines> make_gpio() override;
 
   // The next device of that name ("table", "adc", "imu", "gpio") fails configure() with
@@ -210,7 +211,8 @@ class TwinFactory final : public daemon::DeviceFactory {
 
   // The latest of each (nullptr before one was made). Valid while the session that owns it is.
   TwinTable* table() const { return table_.load(); }
-  TwinImu* imu() const { return imu_.load(); }
+  // The IMU made for bench index `index` (a bench's imus: one twin each, same motion).
+  TwinImu* imu(std::size_t index = 0) const { return index < 8 ? imus_[index].load() : nullptr; }
   TwinAdc* adc() const { return adc_.load(); }
   TwinGpio* gpio() const { return gpio_.load(); }
   TwinMotion& motion() { return *motion_; }
@@ -222,7 +224,7 @@ class TwinFactory final : public daemon::DeviceFactory {
   std::mutex mutex_;
   std::vector<std::pair<std::string, std::string>> failures_;
   std::atomic<TwinTable*> table_{nullptr};
-  std::atomic<TwinImu*> imu_{nullptr};
+  std::array<std::atomic<TwinImu*>, 8> imus_{};
   std::atomic<TwinAdc*> adc_{nullptr};
   std::atomic<TwinGpio*> gpio_{nullptr};
 };

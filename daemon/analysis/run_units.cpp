@@ -1,0 +1,71 @@
+#include "daemon/analysis/run_units.h"
+
+#include <algorithm>
+#include <atomic>
+#include <stdexcept>
+#include <thread>
+
+namespace sweepbench::daemon {
+
+namespace {
+
+UnitAnalysis analyze_unit(const std::string& run_dir, const std::string& stream,
+                          const dsp::BodeOptions& options, const std::vector<double>& at_hz,
+                          BandCoverage coverage) {
+  UnitAnalysis u;
+  u.stream = stream;
+  u.position = stream.rfind("imu-", 0) == 0 ? stream.substr(4) : "";
+  try {
+    RunStreams streams = load_run_streams(run_dir, -1, stream);
+    for (double& v : streams.response.values) v *= streams.response_sign;
+    u.result = analyze_gridded(streams.reference, streams.response, options, at_hz, coverage);
+    u.time_source_response = streams.time_source_response;
+    u.time_source_reference = streams.time_source_reference;
+    u.notes = std::move(streams.notes);
+  } catch (const std::exception& e) {  // InputError, a bad option: this unit's, on its thread
+    u.error = e.what();
+  }
+  return u;
+}
+
+}  // namespace
+
+std::vector<UnitAnalysis> analyze_run_units(const std::string& run_dir,
+                                            const std::vector<std::string>& streams,
+                                            const dsp::BodeOptions& options,
+                                            const std::vector<double>& at_hz, BandCoverage coverage,
+                                            std::size_t threads) {
+  std::vector<UnitAnalysis> out(streams.size());
+  if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  threads = std::min(threads, streams.size());
+  std::atomic<std::size_t> next{0};
+  auto work = [&] {
+    for (std::size_t i = next++; i < streams.size(); i = next++)
+      out[i] = analyze_unit(run_dir, streams[i], options, at_hz, coverage);
+  };
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  return out;
+}
+
+nlohmann::json units_to_json(const std::string& run_dir, const std::vector<UnitAnalysis>& units) {
+  nlohmann::json list = nlohmann::json::array();
+  for (const UnitAnalysis& u : units) {
+    nlohmann::json j = u.error.empty() ? result_to_json(u.result) : nlohmann::json::object();
+    j["stream"] = u.stream;
+    j["position"] = u.position;
+    if (!u.error.empty()) {
+      j["error"] = u.error;
+    } else {
+      j["run"] = {{"time_source",
+                   {{"reference", u.time_source_reference}, {"response", u.time_source_response}}},
+                  {"notes", u.notes}};
+    }
+    list.push_back(std::move(j));
+  }
+  return {{"run", {{"run_dir", run_dir}}}, {"units", list}};
+}
+
+}  // namespace sweepbench::daemon
