@@ -64,3 +64,9 @@ target_link_libraries(sweepbench PRIVATE sweepbench_cli sweepbench_session sweep
   sweepbench_report sweepbench_results CLI11::CLI11)
 add_executable(sweepbenchd service/sweepbenchd_main.cpp)
 target_link_libraries(sweepbenchd PRIVATE sweepbench_service sweepbench_results CLI11::CLI11)
+
+# plan/: `sweepbench plan`, the shortest sweep that meets a test's accuracy need (docs/plan.md):
+# synthetic recordings (sim/) analysed and judged as the daemon does.
+sweepbench_room(sweepbench_plan plan sweepbench_report sweepbench_analysis sweepbench_config
+                sweepbench_sim CLI11::CLI11)
+target_link_libraries(sweepbench PRIVATE sweepbench_plan)

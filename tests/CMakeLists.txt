@@ -121,3 +121,7 @@ set_tests_properties(daemon_function_and_file_sizes PROPERTIES LABELS unit)
 # (scripts/package-test.sh). About 10 s once the binaries are built.
 add_test(NAME package_deb COMMAND ${PROJECT_SOURCE_DIR}/scripts/package-test.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(package_deb PROPERTIES LABELS e2e TIMEOUT 300)
+
+# `sweepbench plan` (daemon/plan/, docs/plan.md): its unit tests and its Monte Carlo validation.
+target_link_libraries(test_daemon PRIVATE sweepbench_plan)
+target_link_libraries(test_accuracy PRIVATE sweepbench_plan)

@@ -3,6 +3,7 @@
 //   simulate  write a simulated recording (runs benchsim's offline mode)
 //   capture   record a bench's streams to a run directory (no daemon needed)
 //   calibrate the bench's residual delay from a run with a reference IMU (docs/timing.md)
+//   plan      the shortest sweep that meets a test's accuracy need (docs/plan.md)
 //   analyze --run DIR  the same analysis on a run directory
 //   history, stats, outbox, db migrate  the results index and the fleet database
 //             (daemon/results/results_commands.h, docs/results.md)
@@ -22,9 +23,11 @@
 #include "daemon/analysis/calibration.h"
 #include "daemon/analysis/offline_analysis.h"
 #include "daemon/analysis/run_analysis.h"
+#include "daemon/analysis/run_units.h"
 #include "daemon/cli/cli_client.h"
 #include "daemon/cli/table_check_command.h"
 #include "daemon/config/bench_config.h"
+#include "daemon/plan/plan_command.h"
 #include "daemon/record/disk.h"
 #include "daemon/report/report.h"
 #include "daemon/results/results_commands.h"
@@ -37,9 +40,41 @@ namespace {
 
 constexpr int kExitError = 2;
 
-int run_analyze(const std::string& run_dir, const std::string& ref_path,
-                const std::string& resp_path, const std::string& quantity, double f_min,
-                double f_max, const std::string& json_path, const std::string& csv_path,
+// A run with several units (fixture positions), each analysed on its own thread: a line per
+// unit, --json holds them all (daemon/analysis/run_units.h). Exit 2 when any unit failed.
+int analyze_units(const std::string& run_dir, const std::vector<std::string>& streams,
+                  const dsp::BodeOptions& options, const std::vector<double>& at_hz,
+                  daemon::BandCoverage coverage, const std::string& json_path,
+                  const std::string& csv_path) {
+  if (!csv_path.empty())
+    throw std::invalid_argument(run_dir + " holds " + std::to_string(streams.size()) +
+                                " units: --csv writes one unit's table, give --position");
+  const auto units = daemon::analyze_run_units(run_dir, streams, options, at_hz, coverage);
+  if (!json_path.empty())
+    daemon::write_file_atomically(json_path,
+                                  daemon::report_json_text(daemon::units_to_json(run_dir, units)));
+  bool ok = true;
+  for (const auto& u : units) {
+    const auto& s = u.result.summary;
+    if (!u.error.empty())
+      std::printf("%s: error: %s\n", u.position.c_str(), u.error.c_str());
+    else if (s.bandwidth_hz)
+      std::printf(
+          "%s: %zu points over %.4g-%.4g Hz; -3 dB bandwidth %.4f Hz, phase there %.3f deg\n",
+          u.position.c_str(), s.points.size(), s.valid_f_min_hz, s.valid_f_max_hz, *s.bandwidth_hz,
+          *s.phase_at_bandwidth_deg);
+    else
+      std::printf("%s: %zu points over %.4g-%.4g Hz; -3 dB bandwidth not reached\n",
+                  u.position.c_str(), s.points.size(), s.valid_f_min_hz, s.valid_f_max_hz);
+    ok = ok && u.error.empty();
+  }
+  return ok ? 0 : kExitError;
+}
+
+int run_analyze(const std::string& run_dir, const std::string& position,
+                const std::string& ref_path, const std::string& resp_path,
+                const std::string& quantity, double f_min, double f_max,
+                const std::string& json_path, const std::string& csv_path,
                 const std::string& method, int points, double w0, const std::vector<double>& at_hz,
                 bool require_band) {
   const auto coverage =
@@ -56,7 +91,13 @@ int run_analyze(const std::string& run_dir, const std::string& ref_path,
     nlohmann::json run_fields;
     daemon::OfflineResult result;
     if (!run_dir.empty()) {
-      daemon::RunStreams streams = daemon::load_run_streams(run_dir);
+      const std::vector<std::string> names = position.empty()
+                                                 ? daemon::run_imu_streams(run_dir)
+                                                 : std::vector<std::string>{"imu-" + position};
+      if (names.size() > 1)
+        return analyze_units(run_dir, names, options, at_hz, coverage, json_path, csv_path);
+      daemon::RunStreams streams =
+          daemon::load_run_streams(run_dir, -1, names.empty() ? "imu" : names.front());
       // As the daemon did: the response times the step's mounting sign.
       for (double& v : streams.response.values) v *= streams.response_sign;
       result =
@@ -131,8 +172,14 @@ int run_capture_command(const std::string& config_path, const std::string& endpo
       options.sweep = sweep;
     }
     const daemon::CaptureResult r = daemon::run_capture(bench, options);
+    auto by_stream = [](const daemon::CaptureResult& res) {
+      nlohmann::json j = nlohmann::json::object();
+      for (const auto& [name, n] : res.imu_samples_by_stream) j[name] = n;
+      return j;
+    };
     std::printf("%s\n", nlohmann::json({{"run_dir", out_dir},
                                         {"imu_samples", r.imu_samples},
+                                        {"imu_samples_by_stream", by_stream(r)},
                                         {"imu_discarded", r.imu_discarded},
                                         {"adc_discarded", r.adc_discarded},
                                         {"adc_samples", r.adc_samples},
@@ -222,7 +269,8 @@ int run_calibrate(const std::string& run_dir, const std::string& known, double f
 
 struct AnalyzeCommand {
   CLI::App* sub = nullptr;
-  std::string run_dir, ref_path, resp_path, quantity, json_path, csv_path, method = "default";
+  std::string run_dir, position, ref_path, resp_path, quantity, json_path, csv_path,
+      method = "default";
   double f_min = 0.0, f_max = 0.0, w0 = 0.0;
   int points = 400;
   std::vector<double> at_hz;
@@ -248,6 +296,10 @@ void add_analyze(CLI::App& app, AnalyzeCommand& c) {
   // unasked: its report.json is the daemon's). Without --run all are required as before
   // (checked by require_analyze_inputs, so the messages stay CLI11's).
   auto* run_opt = analyze->add_option("--run", c.run_dir, "a run directory written by `capture`");
+  auto* position_opt = analyze->add_option(
+      "--position", c.position,
+      "with --run on a bench with fixture positions: that unit only (default: every unit)");
+  position_opt->needs(run_opt);
   c.ref_opt = analyze->add_option("--reference", c.ref_path, "reference CSV (t_s,value)");
   c.resp_opt = analyze->add_option("--response", c.resp_path, "response CSV (t_s,value), deg/s");
   c.quantity_opt =
@@ -299,7 +351,7 @@ void default_analyze_from_run(AnalyzeCommand& c) {
 
 int analyze_command(AnalyzeCommand& c) {
   if (c.run_dir.empty())
-    return run_analyze("", c.ref_path, c.resp_path, c.quantity, c.f_min, c.f_max, c.json_path,
+    return run_analyze("", "", c.ref_path, c.resp_path, c.quantity, c.f_min, c.f_max, c.json_path,
                        c.csv_path, c.method, c.points, c.w0, c.at_hz, c.require_band);
   try {
     default_analyze_from_run(c);
@@ -307,8 +359,8 @@ int analyze_command(AnalyzeCommand& c) {
     std::fprintf(stderr, "sweepbench analyze: %s\n", e.what());
     return kExitError;
   }
-  return run_analyze(c.run_dir, "", "", "angle", c.f_min, c.f_max, c.json_path, c.csv_path,
-                     c.method, c.points, c.w0, c.at_hz, c.require_band);
+  return run_analyze(c.run_dir, c.position, "", "", "angle", c.f_min, c.f_max, c.json_path,
+                     c.csv_path, c.method, c.points, c.w0, c.at_hz, c.require_band);
 }
 
 struct SimulateCommand {
@@ -474,6 +526,8 @@ int main(int argc, char** argv) {
   daemon::results::ResultsSource db;
   CLI::App* db_migrate = nullptr;
   add_db(app, db, db_migrate);
+  daemon::plan::PlanArgs plan;
+  CLI::App* plan_sub = daemon::plan::add_plan_command(app, plan);
 
   try {
     app.parse(argc, argv);
@@ -497,6 +551,7 @@ int main(int argc, char** argv) {
   if (*outbox_sub) return daemon::results::outbox_command(outbox.source, outbox.json);
   if (*db_migrate) return daemon::results::db_migrate_command(db);
   if (*table_check_sub) return daemon::table_check_command(table_check);
+  if (*plan_sub) return daemon::plan::plan_command(plan);
   if (const int code = daemon::run_client_command(client); code >= 0) return code;
   return kExitError;
 }
