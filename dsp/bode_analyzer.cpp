@@ -378,7 +378,8 @@ BodePoint BodeAnalyzer::compute_same_instant(double f_hz, double b_s) const {
       near_start ? 0 : reference_.level_for_rate(minimum_read_rate_hz(f_hz, sigma_newton)));
   double f_read = f_hz;
   for (int iteration = 0; iteration < 4 && rate > 0.0; ++iteration) {
-    const MorletCoefficient c = morlet_coefficient(ref_newton, f_hz, b_s, sigma_newton);
+    const MorletCoefficient c =
+        morlet_coefficient(ref_newton, f_hz, b_s, sigma_newton, kMorletSupportSigmas, 1);
     if (std::abs(c.w) == 0.0) break;
     const double f_inst = std::imag(c.dw_db / c.w) / kTwoPi;
     if (!(f_inst > 0.0)) break;
@@ -480,7 +481,8 @@ BodePoint BodeAnalyzer::compute_paper(double f_hz) const {
   // The ridge of one channel at this scale: argmax over b of |W|, grid then golden section.
   auto ridge = [&](const UniformView& v, bool derivative) {
     auto value = [&](double b) {
-      const MorletCoefficient c = morlet_coefficient(v, f_hz, b, sigma);
+      const MorletCoefficient c =
+          morlet_coefficient(v, f_hz, b, sigma, kMorletSupportSigmas, derivative ? 1 : 0);
       return std::abs(derivative ? c.dw_db : c.w);
     };
     constexpr int kGrid = 48;
@@ -601,7 +603,8 @@ double edge_level(const UniformView& v, bool at_start) {
 double cut_error_bound(const UniformView& reference, double record_t0_s, bool record_complete,
                        double f_hz, double b_s, double sigma_s, std::complex<double> ratio) {
   const double delay_s = kCutDelayFactor * std::abs(std::arg(ratio)) / (kTwoPi * f_hz);
-  const MorletCoefficient c = morlet_coefficient(reference, f_hz, b_s, sigma_s);
+  const MorletCoefficient c =
+      morlet_coefficient(reference, f_hz, b_s, sigma_s, kMorletSupportSigmas, 0);
   const double reach_s = kMorletSupportSigmas * sigma_s;
   double bound = 0.0;
   auto add_edge = [&](double t_edge_s, bool at_start) {

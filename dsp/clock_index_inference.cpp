@@ -461,11 +461,18 @@ void finish_result(const Times& tau, std::size_t n, double period0, const CheckS
                                 to_string_g(slots) +
                                 " slots empty; the stream is slower or irregular");
   }
-  reject_sustained_skipping(k, n, global.period, options);
+  // Steps that skip slots are at most n_lost: when even all of them in one window could not
+  // exceed the allowed share, the window check cannot fail (and with none lost there are no gaps
+  // to count).
+  if (static_cast<double>(out.n_lost) >
+      options.max_local_skip_fraction * static_cast<double>(std::min(n - 1, kWindow)))
+    reject_sustained_skipping(k, n, global.period, options);
+  if (out.n_lost > 0) {
+    for (std::size_t i = 1; i < n; ++i) out.n_gaps += k[i] - k[i - 1] > 1.0 ? 1 : 0;
+  }
   const double k_first = k[0];
-  for (std::size_t i = 0; i < n; ++i) {
-    out.n_gaps += i > 0 && k[i] - k[i - 1] > 1.0 ? 1 : 0;
-    k[i] -= k_first;
+  if (k_first != 0.0) {
+    for (std::size_t i = 0; i < n; ++i) k[i] -= k_first;
   }
   out.jitter_s = residuals.empty() ? 0.0 : mad_sigma(residuals, median(residuals));
 }

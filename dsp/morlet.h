@@ -37,23 +37,25 @@ struct UniformView {
 };
 
 struct MorletCoefficient {
-  std::complex<double> w;      // W(f, b), amplitude-normalised as above
-  std::complex<double> dw_db;  // dW/db in 1/s: the coefficient of dx/dt
+  std::complex<double> w;        // W(f, b), amplitude-normalised as above
+  std::complex<double> dw_db;    // dW/db in 1/s: the coefficient of dx/dt
   std::complex<double> d2w_db2;  // d2W/db2 in 1/s^2: the coefficient of d2x/dt2
   std::complex<double> d3w_db3;  // d3W/db3 in 1/s^3
   std::complex<double> d4w_db4;  // d4W/db4 in 1/s^4
-  double coverage = 0.0;       // share of the window's Gaussian weight present in the data (0..1)
+  double coverage = 0.0;         // share of the window's Gaussian weight present in the data (0..1)
 };
 
 // Default half-width of the evaluated window in standard deviations: beyond 6 sigma the weight is
 // below exp(-18) = 1.5e-8 of the peak, and the area left out is 2e-9.
 inline constexpr double kMorletSupportSigmas = 6.0;
 
-// Evaluates W and dW/db at (f_hz, b_s) with window sigma_t_s. Samples outside the view or NaN
-// contribute nothing (coverage says how much was missing). Does not allocate.
+// Evaluates W and its b-derivatives up to `derivatives` (0, 1 or 4; the others are left 0, and
+// each one fewer is less work per sample: W alone costs about half of all four) at (f_hz, b_s)
+// with window sigma_t_s. W is the same (to rounding) whatever `derivatives` is. Samples outside the
+// view or NaN contribute nothing (coverage says how much was missing). Does not allocate.
 MorletCoefficient morlet_coefficient(const UniformView& x, double f_hz, double b_s,
-                                     double sigma_t_s,
-                                     double support_sigmas = kMorletSupportSigmas);
+                                     double sigma_t_s, double support_sigmas = kMorletSupportSigmas,
+                                     int derivatives = 4);
 
 // The same at up to kMaxMorletFrequencies frequencies sharing one instant and one window, in a
 // single pass over the data (the probes of one Bode point). out[i] belongs to f_hz[i]; only out[0]
@@ -62,6 +64,19 @@ inline constexpr std::size_t kMaxMorletFrequencies = 4;
 void morlet_coefficients(const UniformView& x, std::span<const double> f_hz, double b_s,
                          double sigma_t_s, std::span<MorletCoefficient> out,
                          double support_sigmas = kMorletSupportSigmas);
+
+// The inner loop takes 2 samples per step (2-double vectors: SSE2, NEON) on any CPU, and 4 (AVX2
+// with FMA, x86-64 only) where the CPU has them, chosen once at run time: 2.4 times fewer
+// instructions for a Bode point's sums. The two differ only by rounding (the order of the
+// additions, fused multiply-adds): relative 1e-15 of the sums of |terms|.
+namespace morlet_detail {
+bool four_lanes_available();
+// morlet_coefficients with a given inner loop (lanes 2, or 4 where four_lanes_available(); else
+// std::invalid_argument): for tests and benchmarks.
+void evaluate_with_lanes(int lanes, const UniformView& x, std::span<const double> f_hz, double b_s,
+                         double sigma_t_s, std::span<MorletCoefficient> out,
+                         double support_sigmas = kMorletSupportSigmas, int derivatives = 4);
+}  // namespace morlet_detail
 
 // sigma_t for a given w0 at f, and back.
 inline double morlet_sigma_t_s(double w0, double f_hz) {

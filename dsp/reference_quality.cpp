@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <limits>
 #include <numbers>
 #include <utility>
 
@@ -12,6 +13,9 @@ namespace {
 constexpr double kWindowSigmas = 6.0;
 constexpr double kSamplesPerFundamental = 40.0;
 constexpr double kNyquistWidths = 4.0;
+// Samples between exact anchors of motion_at_point's recurrences: their rounding drift grows
+// with the cube of this (the phasor's third difference), ~1e-13 relative at 32.
+constexpr std::ptrdiff_t kAnchorSteps = 32;
 
 // The sweep's local rate and its change at point i: a least-squares parabola f = c + a tau +
 // b tau^2 through the points read within 2 window sigmas of it (tau = t - t_i; the points'
@@ -51,6 +55,88 @@ std::pair<double, double> local_sweep_law(std::span<const BodePoint> points, std
   return {a, 2.0 * b};
 }
 
+// motion_at_point's sums: samples i = i_mid + j stride, |j| <= reach, tau = (i - i_centre) dt.
+struct Demodulation {
+  const double* values;
+  std::ptrdiff_t n;
+  std::ptrdiff_t i_mid;
+  double i_centre;
+  std::ptrdiff_t stride;
+  std::ptrdiff_t reach;
+  double dt_s;
+  double sigma_t_s;
+  double f0_hz;
+  double rate_hz_per_s;
+  double accel_hz_per_s2;
+};
+
+// acc[k] = sum x g exp(-j (k + 1) P(tau)) for k = 0..H, weight = sum g (samples present). The
+// window and the chirp's phasor come by recurrences from exact anchors every kAnchorSteps samples
+// (no exp or sincos per sample): g steps by r, r by the constant q; the phase
+// P(tau) = 2 pi tau (f0 + tau (fdot / 2 + tau fddot / 6)) is a cubic, so its phasor steps by its
+// first difference's, that one by the second's, and that one by the constant third's.
+template <int H>
+void demodulate(const Demodulation& d, std::array<std::complex<double>, kHighestHarmonic>& acc,
+                double& weight) {
+  const double h = d.dt_s * static_cast<double>(d.stride);
+  const double pa = 2.0 * std::numbers::pi * d.f0_hz, pb = std::numbers::pi * d.rate_hz_per_s,
+               pc = std::numbers::pi * d.accel_hz_per_s2 / 3.0;
+  const double inv_var = 1.0 / (d.sigma_t_s * d.sigma_t_s);
+  const double q = std::exp(-h * h * inv_var);
+  const std::complex<double> d3 = std::polar(1.0, -6.0 * pc * h * h * h);
+  const double d3_re = d3.real(), d3_im = d3.imag();
+  double acc_re[H + 1] = {}, acc_im[H + 1] = {};
+  double sum_g = 0.0, g = 0.0, g_step = 0.0;
+  double z_re = 0.0, z_im = 0.0, d1_re = 0.0, d1_im = 0.0, d2_re = 0.0, d2_im = 0.0;
+  for (std::ptrdiff_t j = -d.reach; j <= d.reach; ++j) {
+    const std::ptrdiff_t i = d.i_mid + j * d.stride;
+    if ((j + d.reach) % kAnchorSteps == 0) {
+      const double tau = (static_cast<double>(i) - d.i_centre) * d.dt_s;
+      g = std::exp(-0.5 * (tau / d.sigma_t_s) * (tau / d.sigma_t_s));
+      g_step = std::exp(-(2.0 * tau * h + h * h) * 0.5 * inv_var);
+      const std::complex<double> z = std::polar(1.0, -tau * (pa + tau * (pb + tau * pc)));
+      const std::complex<double> d1 =
+          std::polar(1.0, -(pa * h + pb * (2.0 * tau * h + h * h) +
+                            pc * (3.0 * tau * tau * h + 3.0 * tau * h * h + h * h * h)));
+      const std::complex<double> d2 =
+          std::polar(1.0, -(2.0 * pb * h * h + pc * (6.0 * tau * h * h + 6.0 * h * h * h)));
+      z_re = z.real();
+      z_im = z.imag();
+      d1_re = d1.real();
+      d1_im = d1.imag();
+      d2_re = d2.real();
+      d2_im = d2.imag();
+    }
+    const double x = i >= 0 && i < d.n ? d.values[i] : std::numeric_limits<double>::quiet_NaN();
+    if (std::isfinite(x)) {
+      const double gx = g * x;
+      double zk_re = z_re, zk_im = z_im;
+#pragma GCC unroll 5
+      for (int k = 0; k <= H; ++k) {
+        acc_re[k] += gx * zk_re;
+        acc_im[k] += gx * zk_im;
+        const double next_re = zk_re * z_re - zk_im * z_im;
+        zk_im = zk_re * z_im + zk_im * z_re;
+        zk_re = next_re;
+      }
+      sum_g += g;
+    }
+    g *= g_step;
+    g_step *= q;
+    double t = z_re * d1_re - z_im * d1_im;
+    z_im = z_re * d1_im + z_im * d1_re;
+    z_re = t;
+    t = d1_re * d2_re - d1_im * d2_im;
+    d1_im = d1_re * d2_im + d1_im * d2_re;
+    d1_re = t;
+    t = d2_re * d3_re - d2_im * d3_im;
+    d2_im = d2_re * d3_im + d2_im * d3_re;
+    d2_re = t;
+  }
+  for (int k = 0; k <= H; ++k) acc[static_cast<std::size_t>(k)] = {acc_re[k], acc_im[k]};
+  weight = sum_g;
+}
+
 }  // namespace
 
 MotionAtPoint motion_at_point(std::span<const double> values, const StreamGrid& grid, double t0_s,
@@ -71,26 +157,35 @@ MotionAtPoint motion_at_point(std::span<const double> values, const StreamGrid& 
   int harmonics = 0;
   for (int k = 2; k <= kHighestHarmonic; ++k)
     if (k * f0_hz * (1.0 + kNyquistWidths / w0) < nyquist_hz) harmonics = k - 1;
+  const Demodulation d{values.data(),
+                       n,
+                       i_mid,
+                       i_centre,
+                       stride,
+                       reach,
+                       grid.dt_s,
+                       sigma_t,
+                       f0_hz,
+                       sweep_rate_hz_per_s,
+                       sweep_accel_hz_per_s2};
   std::array<std::complex<double>, kHighestHarmonic> acc{};
   double weight = 0.0;
-  const double two_pi = 2.0 * std::numbers::pi;
-  for (std::ptrdiff_t j = -reach; j <= reach; ++j) {
-    const std::ptrdiff_t i = i_mid + j * stride;
-    if (i < 0 || i >= n) continue;
-    const double x = values[static_cast<std::size_t>(i)];
-    if (!std::isfinite(x)) continue;
-    const double tau = (static_cast<double>(i) - i_centre) * grid.dt_s;
-    const double g = std::exp(-0.5 * (tau / sigma_t) * (tau / sigma_t));
-    const double phase =
-        two_pi * tau *
-        (f0_hz + tau * (0.5 * sweep_rate_hz_per_s + tau * sweep_accel_hz_per_s2 / 6.0));
-    const std::complex<double> z = std::polar(1.0, -phase);
-    std::complex<double> zk = z;
-    for (int k = 0; k <= harmonics; ++k) {
-      acc[static_cast<std::size_t>(k)] += g * x * zk;
-      zk *= z;
-    }
-    weight += g;
+  switch (harmonics) {
+    case 0:
+      demodulate<0>(d, acc, weight);
+      break;
+    case 1:
+      demodulate<1>(d, acc, weight);
+      break;
+    case 2:
+      demodulate<2>(d, acc, weight);
+      break;
+    case 3:
+      demodulate<3>(d, acc, weight);
+      break;
+    default:
+      demodulate<4>(d, acc, weight);
+      break;
   }
   if (!(weight > 0.0)) return out;
   const double c1 = std::abs(acc[0]) / weight;

@@ -138,7 +138,7 @@ Scalogram compute_scalogram(StreamGrid grid, std::span<const double> values,
       const double b = out.t_s[j];
       const bool near_end = b - reach_s < t_begin_s || b + reach_s > t_end_s;
       const MorletCoefficient c =
-          morlet_coefficient(near_end ? edge : inside, f, b, sigma_t_s, kScalogramSupportSigmas);
+          morlet_coefficient(near_end ? edge : inside, f, b, sigma_t_s, kScalogramSupportSigmas, 0);
       out.magnitude[i * n_cols + j] = std::abs(c.w) / (near_end ? 1.0 : gain);
     }
   }

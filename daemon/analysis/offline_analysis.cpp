@@ -46,6 +46,8 @@ GriddedStream grid_stream(const TimedStream& stream) {
   }
   const auto n_slots = static_cast<std::size_t>(inferred.index.back()) + 1;
   out.grid = {fit.time_s(0.0), fit.period_s};
+  out.values.reserve(n_slots);
+  advise_huge_pages(out.values.data(), n_slots * sizeof(double));
   out.values.assign(n_slots, std::numeric_limits<double>::quiet_NaN());
   for (std::size_t i = 0; i < inferred.index.size(); ++i)
     out.values[static_cast<std::size_t>(inferred.index[i])] = stream.value[i];

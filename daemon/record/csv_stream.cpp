@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <string_view>
@@ -174,6 +175,16 @@ std::size_t expected_lines(std::string_view text) {
 
 }  // namespace
 
+void advise_huge_pages(const void* data, std::size_t bytes) {
+  constexpr std::uintptr_t kHuge = std::uintptr_t{1} << 21;
+  const auto begin = reinterpret_cast<std::uintptr_t>(data);
+  const std::uintptr_t first = (begin + kHuge - 1) & ~(kHuge - 1);
+  const std::uintptr_t last = (begin + bytes) & ~(kHuge - 1);
+  if (last > first)
+    ::madvise(reinterpret_cast<void*>(first), static_cast<std::size_t>(last - first),
+              MADV_HUGEPAGE);
+}
+
 TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
   MappedFile file(path);
   const std::string_view text = file.text();
@@ -183,6 +194,10 @@ TimedStream read_stream_csv(const std::string& path, std::size_t min_samples) {
   const std::size_t lines = expected_lines(text);
   out.t_s.reserve(lines);
   out.value.reserve(lines);
+  // The part that will surely be filled: the estimate without its quarter to spare, less 10 %.
+  const std::size_t surely_filled_bytes = lines / 5 * 4 / 10 * 9 * sizeof(double);
+  advise_huge_pages(out.t_s.data(), surely_filled_bytes);
+  advise_huge_pages(out.value.data(), surely_filled_bytes);
   const char* const text_end = text.data() + text.size();
   std::size_t pos = 0;
   std::size_t line_no = 0;

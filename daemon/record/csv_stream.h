@@ -28,4 +28,10 @@ struct TimedStream {
 // min_samples samples. Throws InputError.
 TimedStream read_stream_csv(const std::string& path, std::size_t min_samples = 16);
 
+// Asks for transparent huge pages over the whole 2 MB pages inside [data, data + bytes), which
+// the caller is about to write in full (the big sample vectors): one page fault per 2 MB instead
+// of 512. Only pages that will be written should be advised, so that the peak RSS does not grow.
+// A hint: does nothing where THP is off ("never"); the kernel's default here is "madvise".
+void advise_huge_pages(const void* data, std::size_t bytes);
+
 }  // namespace sweepbench::daemon

@@ -166,35 +166,72 @@ MorletCoefficient DirectSums(const UniformView& x, double f_hz, double b_s, doub
 }
 }  // namespace
 
-// The recurrences and the two-lane sums agree with the direct sums to rounding error, relative
-// to the size each quantity has for a unit tone (|W| ~ amplitude, each b-derivative one more
-// factor of w + 1/sigma), for windows inside the data, cut by either end, odd and even sample
-// counts, missing samples, and all four probe counts.
+// The recurrences and the lane sums (both inner loops: 2 samples per step, and 4 where this CPU
+// has AVX2 and FMA) agree with the direct sums to rounding error, relative to the size each
+// quantity has for a unit tone (|W| ~ amplitude, each b-derivative one more factor of
+// w + 1/sigma), for windows inside the data, cut by either end, sample counts of every remainder
+// modulo 4, missing samples, and all four probe counts.
 TEST(Morlet, RecurrencesMatchDirectSums) {
   std::vector<double> x(4001);
   for (std::size_t n = 0; n < x.size(); ++n)
     x[n] = std::cos(0.37 * static_cast<double>(n)) + 0.3 * std::sin(1.9 * static_cast<double>(n));
   for (std::size_t n = 1500; n < 1507; ++n) x[n] = std::nan("");
   const UniformView v{0.25, 1.0 / 400.0, x};
-  for (const double b : {0.3, 4.0, 5.2, 10.2}) {
-    for (const double sigma : {0.01, 0.0337, 0.2}) {
-      const double f[4] = {23.5, 30.0, 17.0, 101.0};
-      for (std::size_t count = 1; count <= 4; ++count) {
-        MorletCoefficient out[4];
-        morlet_coefficients(v, std::span<const double>(f, count), b, sigma,
-                            std::span<MorletCoefficient>(out, count));
-        for (std::size_t i = 0; i < count; ++i) {
-          const MorletCoefficient ref = DirectSums(v, f[i], b, sigma);
-          const double scale = 2.0 * kPi * f[i] + 1.0 / sigma;
-          EXPECT_NEAR(std::abs(out[i].w - ref.w), 0.0, 1e-12) << b << " " << sigma << " " << i;
-          EXPECT_NEAR(out[i].coverage, ref.coverage, 1e-12);
-          if (i > 0) continue;
-          EXPECT_NEAR(std::abs(out[0].dw_db - ref.dw_db) / scale, 0.0, 1e-12);
-          EXPECT_NEAR(std::abs(out[0].d2w_db2 - ref.d2w_db2) / std::pow(scale, 2), 0.0, 1e-12);
-          EXPECT_NEAR(std::abs(out[0].d3w_db3 - ref.d3w_db3) / std::pow(scale, 3), 0.0, 1e-12);
-          EXPECT_NEAR(std::abs(out[0].d4w_db4 - ref.d4w_db4) / std::pow(scale, 4), 0.0, 1e-12);
+  std::vector<int> lanes{2};
+  if (morlet_detail::four_lanes_available()) lanes.push_back(4);
+  for (const int lane_count : lanes) {
+    for (const double b : {0.3, 4.0, 5.2, 5.2025, 5.205, 5.2075, 10.2}) {
+      for (const double sigma : {0.01, 0.0337, 0.2}) {
+        const double f[4] = {23.5, 30.0, 17.0, 101.0};
+        for (std::size_t count = 1; count <= 4; ++count) {
+          MorletCoefficient out[4];
+          morlet_detail::evaluate_with_lanes(lane_count, v, std::span<const double>(f, count), b,
+                                             sigma, std::span<MorletCoefficient>(out, count));
+          for (std::size_t i = 0; i < count; ++i) {
+            const MorletCoefficient ref = DirectSums(v, f[i], b, sigma);
+            const double scale = 2.0 * kPi * f[i] + 1.0 / sigma;
+            EXPECT_NEAR(std::abs(out[i].w - ref.w), 0.0, 1e-12)
+                << lane_count << " " << b << " " << sigma << " " << i;
+            EXPECT_NEAR(out[i].coverage, ref.coverage, 1e-12);
+            if (i > 0) continue;
+            EXPECT_NEAR(std::abs(out[0].dw_db - ref.dw_db) / scale, 0.0, 1e-12);
+            EXPECT_NEAR(std::abs(out[0].d2w_db2 - ref.d2w_db2) / std::pow(scale, 2), 0.0, 1e-12);
+            EXPECT_NEAR(std::abs(out[0].d3w_db3 - ref.d3w_db3) / std::pow(scale, 3), 0.0, 1e-12);
+            EXPECT_NEAR(std::abs(out[0].d4w_db4 - ref.d4w_db4) / std::pow(scale, 4), 0.0, 1e-12);
+          }
         }
       }
     }
+  }
+}
+
+// Asking for fewer b-derivatives leaves W (and the first derivative, when asked for) the same to
+// rounding (a compiler may contract the sums into fused multiply-adds differently), and the
+// derivatives not asked for at 0.
+TEST(Morlet, FewerDerivativesLeaveTheCoefficientUnchanged) {
+  std::vector<double> x(3001);
+  for (std::size_t n = 0; n < x.size(); ++n) x[n] = std::sin(0.21 * static_cast<double>(n));
+  x[1234] = std::nan("");
+  const UniformView v{0.0, 1.0 / 500.0, x};
+  for (const double b : {0.05, 2.5, 3.1, 5.97}) {
+    const MorletCoefficient all = morlet_coefficient(v, 16.7, b, 0.09);
+    const MorletCoefficient first = morlet_coefficient(v, 16.7, b, 0.09, kMorletSupportSigmas, 1);
+    const MorletCoefficient none = morlet_coefficient(v, 16.7, b, 0.09, kMorletSupportSigmas, 0);
+    const double tolerance = 1e-14 * std::abs(all.w);
+    EXPECT_NEAR(std::abs(first.w - all.w), 0.0, tolerance) << b;
+    EXPECT_NEAR(std::abs(none.w - all.w), 0.0, tolerance) << b;
+    EXPECT_NEAR(std::abs(first.dw_db - all.dw_db), 0.0, tolerance * 2.0 * kPi * 16.7 * 10.0) << b;
+    EXPECT_EQ(none.coverage, all.coverage) << b;
+    EXPECT_NE(all.d2w_db2, std::complex<double>(0.0, 0.0)) << b;
+    EXPECT_EQ(first.d2w_db2, std::complex<double>(0.0, 0.0)) << b;
+    EXPECT_EQ(first.d4w_db4, std::complex<double>(0.0, 0.0)) << b;
+    EXPECT_EQ(none.dw_db, std::complex<double>(0.0, 0.0)) << b;
+    MorletCoefficient same;
+    const double f = 16.7;
+    morlet_detail::evaluate_with_lanes(morlet_detail::four_lanes_available() ? 4 : 2, v,
+                                       std::span<const double>(&f, 1), b, 0.09,
+                                       std::span<MorletCoefficient>(&same, 1));
+    EXPECT_EQ(same.w, all.w) << b;
+    EXPECT_EQ(same.d4w_db4, all.d4w_db4) << b;
   }
 }
