@@ -45,6 +45,9 @@ class ImuCanDriver final : public ImuStreamDriver {
   std::string transport_name() const override { return transport_->describe(); }
   int transport_fd() const override { return transport_->fd(); }
   IoStatus read_available() override;
+  // Frames carry kernel receive stamps (SocketCAN, and the seqpacket stand-in's): a read every
+  // millisecond loses nothing (the receive buffer holds seconds) and costs half the wake-ups.
+  int read_coalesce_us() const override { return 1000; }
   void reset_decoder() override;
   void publish_assembler_stats();
 

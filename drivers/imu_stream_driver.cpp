@@ -126,6 +126,10 @@ void ImuStreamDriver::run() {
       // Recovered only once a frame came (bytes of garbage do not make a stream).
       if (link_status_ != IoStatus::ok && now - last_frame_ns_ <= stall_ns)
         link_status_ = IoStatus::ok;
+      if (const int us = read_coalesce_us(); us > 0) {
+        const timespec ts{0, static_cast<long>(us) * 1000};
+        nanosleep(&ts, nullptr);
+      }
     } else if (io == IoStatus::disconnected) {
       counters_.add(kDisconnects);
       const std::string transport = transport_name();

@@ -95,6 +95,12 @@ class ImuStreamDriver : public RateStreamDevice {
   virtual IoStatus read_available() = 0;
   // Forget partial frames and the counter history after a reopen.
   virtual void reset_decoder() = 0;
+  // How long the capture thread waits after a read that delivered data before it polls again,
+  // us (0: poll at once). Batching the wake-ups matters where every sample's time comes from
+  // the kernel (CAN's receive stamps), so waiting costs no accuracy: at 2 kHz and three frames
+  // a sample, 1 ms turns ~2000 wake-ups a second into ~1000 reads of a few samples each. A
+  // transport timed by its reads (a serial port) must not wait.
+  virtual int read_coalesce_us() const { return 0; }
 
   // For read_available(): puts one sample in the ring and notes that the stream is alive.
   void deliver(const RateSample& sample, std::uint32_t lost_before);

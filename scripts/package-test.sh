@@ -150,7 +150,8 @@ for bench in "$sr"/etc/sweepbench/config/benches/*.json; do
 import json, os, sys
 bench, base = sys.argv[1], sys.argv[2]
 j = json.load(open(bench))
-files = [j["imu"].get("layout"), j.get("table", {}).get("register_map")]
+imus = j["imus"] if "imus" in j else [j["imu"]]
+files = [i.get("layout") for i in imus] + [j.get("table", {}).get("register_map")]
 for f in filter(None, files):
     p = f if os.path.isabs(f) else os.path.join(base, f)
     if not os.path.isfile(p):

@@ -203,6 +203,16 @@ std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_
   return std::make_pair(std::min(a, b), std::max(a, b));
 }
 
+dsp::BodeOptions bode_options(const AnalysisPlan& a) {
+  dsp::BodeOptions o;
+  o.method = a.method;
+  o.reference = dsp::ReferenceQuantity::angle;
+  o.f_min_hz = a.f_min_hz;
+  o.f_max_hz = a.f_max_hz;
+  o.n_points = a.points;
+  return o;
+}
+
 std::optional<AnalysisPlan> run_test_analysis(const std::string& run_dir) {
   const nlohmann::json config = read_config(run_dir);
   if (!config.contains("test") || !config["test"].is_object()) return std::nullopt;

@@ -55,4 +55,8 @@ std::optional<std::pair<double, double>> run_sweep_range(const std::string& run_
 // InputError when config.json cannot be read or its test config does not parse.
 std::optional<AnalysisPlan> run_test_analysis(const std::string& run_dir);
 
+// The analyser's options of a test's analysis plan (reference: the table's angle): what the
+// daemon and `sweepbench plan` analyse a test's recordings with.
+dsp::BodeOptions bode_options(const AnalysisPlan& plan);
+
 }  // namespace sweepbench::daemon

@@ -6,24 +6,13 @@
 #include <limits>
 #include <numbers>
 
+#include "daemon/analysis/run_analysis.h"
 #include "daemon/record/csv_stream.h"
 #include "dsp/bode_metrics.h"
 
 namespace sweepbench::daemon::plan {
 
 namespace {
-
-// The daemon's analyser options for a test (daemon/run/step_analysis.cpp bode_options: the
-// reference is the table's angle), repeated here because plan/ does not depend on run/.
-dsp::BodeOptions analysis_options(const AnalysisPlan& a) {
-  dsp::BodeOptions o;
-  o.method = a.method;
-  o.reference = dsp::ReferenceQuantity::angle;
-  o.f_min_hz = a.f_min_hz;
-  o.f_max_hz = a.f_max_hz;
-  o.n_points = a.points;
-  return o;
-}
 
 TimedStream to_stream(const std::vector<sim::TimedValue>& samples, double latency_s,
                       const std::string& name) {
@@ -82,8 +71,8 @@ SyntheticRun run_synthetic(const PlanInputs& in, double duration_s, std::uint64_
   std::vector<double> at_hz;
   for (const auto& g : in.test.limits.gains) at_hz.push_back(g.f_hz);
   SyntheticRun run;
-  run.result = analyze_recordings(ref, resp, analysis_options(in.test.analysis), at_hz,
-                                  BandCoverage::require);
+  run.result =
+      analyze_recordings(ref, resp, bode_options(in.test.analysis), at_hz, BandCoverage::require);
   run.verdicts = judge(in.test.limits, run.result);
   SweepPlan sweep = in.test.sweep;
   sweep.duration_s = duration_s;

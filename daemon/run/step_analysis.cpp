@@ -4,16 +4,6 @@
 
 namespace sweepbench::daemon {
 
-dsp::BodeOptions bode_options(const AnalysisPlan& a) {
-  dsp::BodeOptions o;
-  o.method = a.method;
-  o.reference = dsp::ReferenceQuantity::angle;
-  o.f_min_hz = a.f_min_hz;
-  o.f_max_hz = a.f_max_hz;
-  o.n_points = a.points;
-  return o;
-}
-
 namespace {
 
 // The unit at rest's verdicts, or one not evaluated when its limits could not be judged.

@@ -3,14 +3,12 @@
 // two channels not aligned with the table.
 #pragma once
 
+#include "daemon/analysis/run_analysis.h"
 #include "daemon/config/test_config.h"
 #include "daemon/report/report.h"
 #include "dsp/bode_analyzer.h"
 
 namespace sweepbench::daemon {
-
-// The analyser's options of a test's analysis plan (reference: the table's angle).
-dsp::BodeOptions bode_options(const AnalysisPlan& plan);
 
 // Fills `step`'s result, verdicts, validity, coupling, time sources and notes from its recording in
 // step.dir. Throws (InputError, std::runtime_error) when the sensitive axis cannot be analysed;

@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <functional>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
@@ -105,6 +106,17 @@ std::vector<std::pair<can_frame, std::int64_t>> receive(CanTransport& t, std::si
   return out;
 }
 
+// A SocketCAN transport on the interface passing `ids`, opened (fd() < 0 when it failed).
+std::unique_ptr<CanTransport> open_transport(const std::string& ifname, std::vector<canid_t> ids) {
+  CanTransportOptions o;
+  o.interface = ifname;
+  o.accept_ids = std::move(ids);
+  auto t = make_can_transport(o);
+  const DeviceStatus s = t->open();
+  EXPECT_TRUE(s.ok) << s.message;
+  return t;
+}
+
 bool set_link_up(const std::string& ifname, bool up) {
   const int fd = socket(AF_INET, SOCK_DGRAM, 0);
   ifreq ifr{};
@@ -121,11 +133,8 @@ bool set_link_up(const std::string& ifname, bool up) {
 
 TEST(SocketCan, FramesPassTheKernelFilterWithKernelTimestamps) {
   REQUIRE_VCAN(ifname);
-  CanTransportOptions o;
-  o.interface = ifname;
-  o.accept_ids = {0x101, 0x102 | CAN_EFF_FLAG};
-  auto t = make_can_transport(o);
-  ASSERT_TRUE(t->open().ok);
+  auto t = open_transport(ifname, {0x101, 0x102 | CAN_EFF_FLAG});
+  ASSERT_TRUE(t->fd() >= 0);
   Sender bus(ifname);
   const std::int64_t before = monotonic_ns();
   ASSERT_TRUE(bus.send(frame(0x101, 8, 1)));                 // ours
@@ -156,11 +165,8 @@ TEST(SocketCan, FramesPassTheKernelFilterWithKernelTimestamps) {
 // could not hold is counted (SO_RXQ_OVFL), so received + dropped = sent exactly.
 TEST(SocketCan, AReaderFallenBehindHasItsKernelDropsCounted) {
   REQUIRE_VCAN(ifname);
-  CanTransportOptions o;
-  o.interface = ifname;
-  o.accept_ids = {0x101};
-  auto t = make_can_transport(o);
-  ASSERT_TRUE(t->open().ok);
+  auto t = open_transport(ifname, {0x101});
+  ASSERT_TRUE(t->fd() >= 0);
   Sender bus(ifname);
   std::size_t sent = 0;
   for (int i = 0; i < 40000; ++i) sent += bus.send(frame(0x101, 8, static_cast<std::uint8_t>(i)));
@@ -180,11 +186,8 @@ TEST(SocketCan, AReaderFallenBehindHasItsKernelDropsCounted) {
 
 TEST(SocketCan, ErrorFramesComeThroughMarkedAndAreNotSamples) {
   REQUIRE_VCAN(ifname);
-  CanTransportOptions o;
-  o.interface = ifname;
-  o.accept_ids = {0x101};
-  auto t = make_can_transport(o);
-  ASSERT_TRUE(t->open().ok);
+  auto t = open_transport(ifname, {0x101});
+  ASSERT_TRUE(t->fd() >= 0);
   Sender bus(ifname);
   // A controller's bus-off report (on vcan any node may send one; real controllers do).
   ASSERT_TRUE(bus.send(frame(CAN_ERR_FLAG | CAN_ERR_BUSOFF, CAN_ERR_DLC, 0)));

@@ -8,6 +8,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "tests/support/shell.h"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -15,29 +17,16 @@ const std::string kBin = SWEEPBENCH_BINARY_DIR;
 const std::string kSweepbench = kBin + "/daemon/sweepbench";
 const std::string kScenarios = std::string(SWEEPBENCH_SOURCE_DIR) + "/sim/scenarios/";
 
-struct CommandResult {
-  int status = -1;
-  std::string output;  // stdout + stderr
-};
-
-CommandResult Shell(const std::string& command) {
-  CommandResult r;
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int rc = pclose(p);
-  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  return r;
-}
+using sweepbench::testing::CommandResult;
+using sweepbench::testing::Shell;
 
 // One simulated recording (the CI scenario) shared by the tests.
 const fs::path& Recording() {
   static const fs::path dir = [] {
     const fs::path d = fs::temp_directory_path() / "sweepbench-cli-ci-short";
     fs::remove_all(d);
-    const CommandResult r = Shell(kSweepbench + " simulate --scenario " + kScenarios + "ci-short.json --out " + d.string());
+    const CommandResult r = Shell(kSweepbench + " simulate --scenario " + kScenarios +
+                                  "ci-short.json --out " + d.string());
     EXPECT_EQ(r.status, 0) << r.output;
     return d;
   }();
@@ -73,9 +62,9 @@ void ExpectRejected(const std::string& ref, const std::string& resp, const std::
 
 TEST(AnalyzeCli, SimulatedRecordingGivesTheDesignJson) {
   const fs::path out = Recording() / "analysis.json";
-  const CommandResult r = Shell(Analyze((Recording() / "reference.csv").string(),
-                              (Recording() / "response.csv").string(), out.string(),
-                              "--csv " + (Recording() / "bode.csv").string() + " --at-hz 10 --at-hz 100"));
+  const CommandResult r = Shell(Analyze(
+      (Recording() / "reference.csv").string(), (Recording() / "response.csv").string(),
+      out.string(), "--csv " + (Recording() / "bode.csv").string() + " --at-hz 10 --at-hz 100"));
   ASSERT_EQ(r.status, 0) << r.output;
   std::ifstream in(out);
   const auto j = nlohmann::json::parse(in);
@@ -92,8 +81,9 @@ TEST(AnalyzeCli, SimulatedRecordingGivesTheDesignJson) {
 
 TEST(AnalyzeCli, PaperMethodAndAngleOptionsRun) {
   const fs::path out = Recording() / "analysis-paper.json";
-  const CommandResult r = Shell(Analyze((Recording() / "reference.csv").string(),
-                              (Recording() / "response.csv").string(), out.string(), "--method paper"));
+  const CommandResult r =
+      Shell(Analyze((Recording() / "reference.csv").string(),
+                    (Recording() / "response.csv").string(), out.string(), "--method paper"));
   ASSERT_EQ(r.status, 0) << r.output;
   std::ifstream in(out);
   EXPECT_EQ(nlohmann::json::parse(in)["method"], "paper");
@@ -119,7 +109,8 @@ TEST(AnalyzeCli, ASweepCoveringPartOfTheRangeIsAnalysedOverTheOverlapOrRejectedO
   std::string line, text;
   std::getline(in, line);
   text = line + "\n";
-  while (std::getline(in, line) && std::stod(line.substr(0, line.find(','))) < 16.0) text += line + "\n";
+  while (std::getline(in, line) && std::stod(line.substr(0, line.find(','))) < 16.0)
+    text += line + "\n";
   const std::string cut = Write("cut-ref.csv", text);
   const std::string resp = (Recording() / "response.csv").string();
   // By default: the overlap, a warning naming the covered band, exit 0.
@@ -144,9 +135,9 @@ TEST(AnalyzeCli, ASweepCoveringPartOfTheRangeIsAnalysedOverTheOverlapOrRejectedO
   // --require-band: the strict rule.
   ExpectRejected(cut, resp, cut + ": the sweep in this file covers", "--require-band");
   // No overlap at all, and no recognisable sweep: bad input either way.
-  const CommandResult none = Shell(kSweepbench + " analyze --reference " + cut + " --response " +
-                                   resp + " --reference-quantity rate --f-min 100 --f-max 180" +
-                                   " --json " + out + ".none");
+  const CommandResult none =
+      Shell(kSweepbench + " analyze --reference " + cut + " --response " + resp +
+            " --reference-quantity rate --f-min 100 --f-max 180" + " --json " + out + ".none");
   EXPECT_EQ(none.status, 2) << none.output;
   EXPECT_NE(none.output.find(cut + ": the sweep in this file covers"), std::string::npos)
       << none.output;
@@ -156,12 +147,14 @@ TEST(AnalyzeCli, ASweepCoveringPartOfTheRangeIsAnalysedOverTheOverlapOrRejectedO
   std::string flat = "t_s,value\n";
   for (int i = 0; i < 20000; ++i) flat += std::to_string(i * 0.0005) + ",1.0\n";
   const std::string flat_ref = Write("flat-ref.csv", flat);
-  ExpectRejected(flat_ref, resp, flat_ref + ": the sweep in this file covers no recognisable sweep");
+  ExpectRejected(flat_ref, resp,
+                 flat_ref + ": the sweep in this file covers no recognisable sweep");
   // And a response that stops early.
   std::ifstream rin(Recording() / "response.csv");
   std::getline(rin, line);
   text = line + "\n";
-  while (std::getline(rin, line) && std::stod(line.substr(0, line.find(','))) < 10.0) text += line + "\n";
+  while (std::getline(rin, line) && std::stod(line.substr(0, line.find(','))) < 10.0)
+    text += line + "\n";
   const std::string cut_resp = Write("cut-resp.csv", text);
   ExpectRejected((Recording() / "reference.csv").string(), cut_resp, cut_resp + ": spans");
 }
@@ -201,13 +194,16 @@ TEST(AnalyzeCli, ARecordingWithoutPrerollIsAnalysedOverItsWholeBand) {
 TEST(AnalyzeCli, MissingRequiredOptionsExitTwo) {
   const CommandResult r = Shell(kSweepbench + " analyze --reference x.csv");
   EXPECT_EQ(r.status, 2) << r.output;
-  const CommandResult bad = Shell(kSweepbench + " analyze --reference a --response b --reference-quantity speed --f-min 1 --f-max 2 --json o");
+  const CommandResult bad = Shell(kSweepbench +
+                                  " analyze --reference a --response b --reference-quantity speed "
+                                  "--f-min 1 --f-max 2 --json o");
   EXPECT_EQ(bad.status, 2) << bad.output;
 }
 
 TEST(SimulateCli, BadScenarioIsRejected) {
   const std::string bad = Write("bad-scenario.json", R"({"name":"x","sweep":{"kind":"log"}})");
-  const CommandResult r = Shell(kSweepbench + " simulate --scenario " + bad + " --out /tmp/sweepbench-cli-never");
+  const CommandResult r =
+      Shell(kSweepbench + " simulate --scenario " + bad + " --out /tmp/sweepbench-cli-never");
   EXPECT_EQ(r.status, 2) << r.output;
   EXPECT_NE(r.output.find("sweep"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists("/tmp/sweepbench-cli-never/reference.csv"));

@@ -9,6 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "tests/support/shell.h"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -19,22 +21,8 @@ const std::string kTest = kSource + "/config/tests/sim-short-x.json";
 const std::string kBench = kSource + "/config/benches/sim-serial-strobe.json";
 const std::string kModel = kSource + "/sim/scenarios/paper-live.json";
 
-struct CommandResult {
-  int status = -1;
-  std::string output;  // stdout + stderr
-};
-
-CommandResult Shell(const std::string& command) {
-  CommandResult r;
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int rc = pclose(p);
-  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  return r;
-}
+using sweepbench::testing::CommandResult;
+using sweepbench::testing::Shell;
 
 std::string Write(const std::string& name, const std::string& text) {
   const fs::path p = fs::temp_directory_path() / ("sweepbench-plan-cli-" + name);
