@@ -3,6 +3,7 @@
 #include <sys/resource.h>
 
 #include <atomic>
+#include <bit>
 #include <chrono>
 #include <stdexcept>
 #include <thread>
@@ -115,9 +116,9 @@ class Capture {
                       streams, options_.recorder);
     recorder_->event("capture_start", {{"seconds", options_.seconds}});
     for (std::size_t i = 0; i < session_.imu_count(); ++i)
-      session_.imu(i).set_on_stream_lost([this, name = bench_.imus[i].stream_name()](
+      session_.imu(i).set_on_stream_lost([this, i, name = bench_.imus[i].stream_name()](
                                              drivers::IoStatus status, const std::string& message) {
-        ++streams_lost_;
+        lost_imus_ |= 1u << i;  // a stream lost twice is still one IMU
         recorder_->event(
             "stream_lost",
             {{"device", name}, {"status", drivers::to_string(status)}, {"message", message}});
@@ -169,7 +170,8 @@ class Capture {
         log("e-stop: table stopped, capture ended");
         break;
       }
-      if (streams_lost_ == session_.imu_count() && session_.table() && !table_stopped_for_loss) {
+      if (std::popcount(lost_imus_.load()) == static_cast<int>(session_.imu_count()) &&
+          session_.table() && !table_stopped_for_loss) {
         // The table stops when no IMU stream is left (one lost among several leaves the
         // others recording).
         table_stopped_for_loss = true;
@@ -195,7 +197,7 @@ class Capture {
     result_.adc_samples = session_.adc_samples();
     result_.imu_discarded = session_.imu_discarded();
     result_.adc_discarded = session_.adc_discarded();
-    result_.stream_lost = streams_lost_ > 0;
+    result_.stream_lost = lost_imus_.load() != 0;
     for (std::size_t i = 0; i < session_.imu_count(); ++i)
       result_.imu_samples_by_stream.emplace_back(bench_.imus[i].stream_name(),
                                                  session_.imu_samples(i));
@@ -238,7 +240,8 @@ class Capture {
   std::optional<Recorder> recorder_;
   BenchSession session_;
   nlohmann::json capture_;
-  std::atomic<std::size_t> streams_lost_{0};
+  // Bit i: IMU i's stream was lost at least once (kMaxImuPositions <= 32).
+  std::atomic<std::uint32_t> lost_imus_{0};
   CaptureResult result_;
 };
 

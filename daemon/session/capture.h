@@ -54,7 +54,7 @@ struct CaptureResult {
   std::uint64_t adc_discarded = 0;
   std::vector<DeviceCounters> counters;
   bool table_used = false;
-  // An IMU stream was lost at least once (the table is stopped once every IMU's is).
+  // An IMU stream was lost at least once (the table is stopped once every IMU's has been).
   bool stream_lost = false;
   bool estop = false;  // the e-stop input tripped: table stopped, capture ended early
   std::vector<std::string> notes;
