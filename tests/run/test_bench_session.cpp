@@ -2,10 +2,15 @@
 // configure/activate/teardown, the settle, the drain, and `sweepbench capture` built on it.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "daemon/session/capture.h"
 #include "drivers/monotonic_clock.h"
@@ -154,6 +159,51 @@ TEST_F(CaptureTwins, EstopEndsTheCaptureEarly) {
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 20s) << "the capture ran on after the e-stop";
   EXPECT_GE(twins.motion().estop_commands.load(), 1u);
   EXPECT_FALSE(twins.motion().moving(sweepbench::drivers::monotonic_ns()));
+}
+
+// Several units: one unit's stream lost (twice) is that unit's event; the table keeps running
+// for the other. Once every unit's stream has been lost, the capture stops the table.
+std::vector<std::string> stop_reasons(const fs::path& run, int& lost_p1, int& lost_p2) {
+  std::vector<std::string> reasons;
+  std::ifstream events(run / "events.jsonl");
+  std::string line;
+  while (std::getline(events, line)) {
+    const auto e = nlohmann::json::parse(line);
+    if (e["event"] == "table_stopped") reasons.push_back(e["reason"]);
+    if (e["event"] == "stream_lost") ++(e["device"] == "imu-P1" ? lost_p1 : lost_p2);
+  }
+  return reasons;
+}
+
+TEST_F(CaptureTwins, OneUnitsLostStreamLeavesTheTableToTheOthersTheLastOneStopsIt) {
+  for (const bool both : {false, true}) {
+    auto bench = sweepbench::testing::twin_bench(dir_.string());
+    bench.imus.assign(2, bench.imu());
+    bench.imus[0].position = "P1";
+    bench.imus[1].position = "P2";
+    TwinFactory twins;
+    d::CaptureOptions o;
+    o.seconds = 1.0;
+    o.out_dir = (dir_ / (both ? "both" : "one")).string();
+    o.sweep = d::SweepRequest{2.0, 20.0, 5.0, 10.0, 0.1, 0.1};
+    std::thread lose([&] {
+      while (twins.motion().sweeps_started.load() == 0) std::this_thread::sleep_for(5ms);
+      std::this_thread::sleep_for(100ms);
+      twins.imu(0)->lose_stream();
+      twins.imu(0)->lose_stream();  // lost again: still one unit
+      if (both) twins.imu(1)->lose_stream();
+    });
+    const d::CaptureResult r = d::run_capture(bench, o, twins);
+    lose.join();
+    EXPECT_TRUE(r.stream_lost);
+    int lost_p1 = 0, lost_p2 = 0;
+    const auto reasons = stop_reasons(o.out_dir, lost_p1, lost_p2);
+    EXPECT_EQ(lost_p1, 2);
+    EXPECT_EQ(lost_p2, both ? 1 : 0);
+    const auto for_loss = std::count(reasons.begin(), reasons.end(), "IMU stream lost");
+    EXPECT_EQ(for_loss, both ? 1 : 0)
+        << (both ? "every unit lost: the table stops" : "one unit lost: the sweep goes on");
+  }
 }
 
 }  // namespace
