@@ -211,14 +211,15 @@ void check_shared_buses(const Reader& r, const std::vector<ImuConfig>& imus,
     const std::string bus = c.can.kind == drivers::CanTransportOptions::Kind::socketcan
                                 ? "interface " + c.can.interface
                                 : "socket " + c.can.socket_path;
-    for (const canid_t id : bus_ids(r, c, path))
+    const std::vector<canid_t> ids = bus_ids(r, c, path);
+    for (const canid_t id : ids)
       for (const Owner& o : seen)
         if (o.bus == bus && o.id == id)
           r.fail(key_path(path, "can.id_offset"),
                  "frame id " + hex_id(id) + " on " + bus + " is also " +
                      index_path(section, o.entry) + "'s (position " + imus[o.entry].position +
                      "): give each position on a bus its own id_offset");
-    for (const canid_t id : bus_ids(r, c, path)) seen.push_back({bus, id, i});
+    for (const canid_t id : ids) seen.push_back({bus, id, i});
   }
 }
 

@@ -29,9 +29,9 @@ json four_units() {
   return json::parse(std::ifstream(kSrc + "/sim/scenarios/four-units.json"));
 }
 
-// Captures the scenario's sweep with the four-unit bench into dir/run; the capture's JSON.
-json capture(const LiveBenchsim& bench, const ScratchDir& dir) {
-  (void)bench;
+// Captures the scenario's sweep with the four-unit bench (benchsim live, its endpoints in dir)
+// into dir/run; the capture's JSON.
+json capture(const ScratchDir& dir) {
   const std::string cmd = kSweepbench + " capture --config " + kSrc +
                           "/config/benches/sim-four-units.json --endpoints " +
                           (dir.path() / "endpoints.json").string() +
@@ -71,7 +71,7 @@ std::map<std::string, json> truths(const LiveBenchsim& bench) {
 TEST(CaptureUnits, FourUnitsInOneSweepEachMatchTheirOwnTruth) {
   ScratchDir dir;
   LiveBenchsim bench(four_units().dump(), dir);
-  const json cap = capture(bench, dir);
+  const json cap = capture(dir);
   EXPECT_TRUE(cap["table_used"].get<bool>());
   EXPECT_FALSE(cap["stream_lost"].get<bool>());
   for (const char* p : {"imu-P1", "imu-P2", "imu-P3", "imu-P4"}) {
@@ -138,7 +138,7 @@ TEST(CaptureUnits, AUnitStalledMidSweepIsLostAloneTheOthersRecordOn) {
   json scenario = four_units();
   scenario["imus"][1]["faults"] = {{"stall_at_s", 4.0}, {"stall_s", 1.5}};
   LiveBenchsim bench(scenario.dump(), dir);
-  const json cap = capture(bench, dir);
+  const json cap = capture(dir);
   EXPECT_TRUE(cap["stream_lost"].get<bool>());
   const std::string run = (dir.path() / "run").string();
   std::ifstream events(run + "/events.jsonl");
