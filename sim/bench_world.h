@@ -60,9 +60,16 @@ class BenchWorld {
   std::uint64_t estop_presses() const { return estop_presses_.load(); }
 
   // An IMU that stops talking (cable pulled, firmware hang) until world time until_s: it keeps
-  // sampling (and strobing) but sends nothing. Any thread; the IMU device polls it.
-  void stall_imu_output(double until_s) { imu_stalled_until_s_.store(until_s); }
-  bool imu_output_stalled(double now_s) const { return now_s < imu_stalled_until_s_.load(); }
+  // sampling (and strobing) but sends nothing. ordinal 0: every IMU; k: the k-th position of
+  // the scenario's imus[] alone (ImuUnit::ordinal). Any thread; the IMU devices poll it.
+  void stall_imu_output(double until_s, int ordinal = 0) {
+    imu_stalled_ordinal_.store(ordinal);
+    imu_stalled_until_s_.store(until_s);
+  }
+  bool imu_output_stalled(double now_s, int ordinal = 0) const {
+    const int target = imu_stalled_ordinal_.load();
+    return now_s < imu_stalled_until_s_.load() && (target == 0 || target == ordinal);
+  }
 
   // The operator re-mounts the IMU (magic register inject 7): `axis` (0 x, 1 y, 2 z) aligned
   // with the table, `sign` +1 or -1. Any thread; the IMU device polls imu_mounting() every tick
@@ -98,6 +105,7 @@ class BenchWorld {
   std::shared_ptr<const Episodes> episodes_ = std::make_shared<Episodes>();
   std::atomic<std::uint64_t> estop_presses_{0};
   std::atomic<double> imu_stalled_until_s_{-1.0};
+  std::atomic<int> imu_stalled_ordinal_{0};
   std::atomic<std::uint32_t> imu_mounting_{0};  // serial << 8 | axis << 1 | (sign < 0)
 };
 

@@ -66,8 +66,9 @@ LiveImuPositions::LiveImuPositions(BenchWorld& world, const Scenario& scenario,
     else
       u.can = std::make_unique<SimImuCan>(can_layout(tr).with_id_offset(p.can_id_offset),
                                           devices.position_faults[i], bus_);
-    u.device = std::make_unique<SimImuDevice>(world, ImuUnit::position_of(p), u.serial.get(),
-                                              u.can.get(), nullptr);
+    u.device =
+        std::make_unique<SimImuDevice>(world, ImuUnit::position_of(p, static_cast<int>(i) + 1),
+                                       u.serial.get(), u.can.get(), nullptr);
     nlohmann::json truth = live_truth_json(scenario, world, *u.device);
     truth["position"] = p.position;
     truth["serial_number"] = p.serial_number;

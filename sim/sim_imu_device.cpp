@@ -8,6 +8,7 @@ namespace sweepbench::sim {
 
 ImuUnit ImuUnit::single(const Scenario& scenario) {
   return {"",
+          0,
           scenario.imu,
           scenario.imu_latency_s,
           scenario.imu_jitter_s,
@@ -15,9 +16,9 @@ ImuUnit ImuUnit::single(const Scenario& scenario) {
           derive_seed(scenario.seed, 3)};
 }
 
-ImuUnit ImuUnit::position_of(const ImuPosition& p) {
-  return {
-      p.position, p.imu, p.latency_s, p.jitter_s, derive_seed(p.seed, 1), derive_seed(p.seed, 3)};
+ImuUnit ImuUnit::position_of(const ImuPosition& p, int ordinal) {
+  return {p.position, ordinal,  p.imu, p.latency_s, p.jitter_s, derive_seed(p.seed, 1),
+          derive_seed(p.seed, 3)};
 }
 
 SimImuDevice::SimImuDevice(BenchWorld& world, const Scenario& scenario, SimImuSerial* serial,
@@ -72,7 +73,7 @@ void SimImuDevice::run() {
       ++samples_;
     });
     if (can_ != nullptr) can_->poll_clients();
-    const bool stalled = world_.imu_output_stalled(now);
+    const bool stalled = world_.imu_output_stalled(now, unit_.ordinal);
     while (!queue_.empty() && queue_.front().send_s <= now) {
       if (stalled) {
         ++stalled_frames_;

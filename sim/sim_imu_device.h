@@ -28,6 +28,7 @@ namespace sweepbench::sim {
 // One live IMU: its chain, its transport timing and its random streams.
 struct ImuUnit {
   std::string position;  // "" for the single `imu`
+  int ordinal = 0;       // 1-based index in the scenario's imus[]; 0 for the single `imu`
   ImuSpec spec;
   double latency_s = 0.0;
   double jitter_s = 0.0;
@@ -38,7 +39,7 @@ struct ImuUnit {
   // run and an offline one of the same scenario share their noise realisations.
   static ImuUnit single(const Scenario& scenario);
   // One position of `imus`, seeded from the position's own seed (scenario.h ImuPosition).
-  static ImuUnit position_of(const ImuPosition& position);
+  static ImuUnit position_of(const ImuPosition& position, int ordinal);
 };
 
 class SimImuDevice {

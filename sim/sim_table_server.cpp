@@ -54,7 +54,7 @@ SimTableServer::SimTableServer(BenchWorld& world, const Scenario& scenario,
     comm_timeout_ = map_.find(tp::comm_timeout_ms);
   }
   const int holding_n = std::max(registers_needed(map_, drivers::RegisterTable::holding),
-                                 kMagicIgnoreKeepaliveRegister + 1);
+                                 kMagicImuStallPositionRegister + 1);
   const int input_n = registers_needed(map_, drivers::RegisterTable::input);
   mapping_ = modbus_mapping_new(0, 0, holding_n, input_n);
   if (mapping_ == nullptr) throw std::runtime_error("modbus table: cannot allocate registers");
@@ -345,7 +345,8 @@ void SimTableServer::run() {
         heartbeat_frozen_until_s_ =
             t_s + mapping_->tab_registers[kMagicHeartbeatFreezeMsRegister] * 1e-3;
       } else if (inject == 6) {
-        world_.stall_imu_output(t_s + mapping_->tab_registers[kMagicImuStallMsRegister] * 1e-3);
+        world_.stall_imu_output(t_s + mapping_->tab_registers[kMagicImuStallMsRegister] * 1e-3,
+                                mapping_->tab_registers[kMagicImuStallPositionRegister]);
       } else if (inject == 7) {
         const std::uint16_t axis = mapping_->tab_registers[kMagicRemountAxisRegister];
         const std::uint16_t sign = mapping_->tab_registers[kMagicRemountSignRegister];

@@ -26,7 +26,9 @@
 //          5 freeze the heartbeat now for register 103 ms (default 2000; the other inputs go
 //            on), as when the table's controller hangs while its Modbus interface answers;
 //          6 the IMU sends nothing for register 104 ms (default 2000; it keeps sampling and
-//            strobing), as when its cable is pulled (BenchWorld::stall_imu_output);
+//            strobing), as when its cable is pulled (BenchWorld::stall_imu_output); with
+//            imus[], register 108 picks the position: 0 every IMU (default), k the k-th of
+//            imus[] alone;
 //          7 re-mount the IMU now: register 105 = the axis aligned with the table (0 x, 1 y,
 //            2 z), register 106 = its sign (1 = +1, 0 = -1); the new sensitive axis gets
 //            axis_sign * scale_factor, the others cross_coupling (ImuSimulator::remount, which
@@ -36,6 +38,7 @@
 //    the scenario's faults.modbus does the same by request number, faults.table by time.
 //    107 (not an inject code, a level): nonzero = the table ignores the keep-alive (a
 //      non-conforming table: it accepts keepalive and comm_timeout_ms but never trips).
+//    108: inject 6's position (above).
 //  - faults.table.nonconforming (docs/benchsim.md "A table that breaks the rules"): each
 //    named deviation breaks one rule of docs/table-interface.md, for `sweepbench table-check`.
 //  - Host keep-alive (only when the map has the points `keepalive` and `comm_timeout_ms`;
@@ -71,10 +74,11 @@ inline constexpr int kMagicInjectRegister = 100;
 inline constexpr int kMagicExceptionCodeRegister = 101;
 inline constexpr int kMagicStallMsRegister = 102;
 inline constexpr int kMagicHeartbeatFreezeMsRegister = 103;
-inline constexpr int kMagicImuStallMsRegister = 104;  // inject 6: the IMU sends nothing for N ms
+inline constexpr int kMagicImuStallMsRegister = 104;   // inject 6: the IMU sends nothing for N ms
 inline constexpr int kMagicRemountAxisRegister = 105;  // inject 7: 0 x, 1 y, 2 z
 inline constexpr int kMagicRemountSignRegister = 106;  // inject 7: 1 = +1, 0 = -1
-inline constexpr int kMagicIgnoreKeepaliveRegister = 107;  // nonzero: no comm-loss watchdog
+inline constexpr int kMagicIgnoreKeepaliveRegister = 107;   // nonzero: no comm-loss watchdog
+inline constexpr int kMagicImuStallPositionRegister = 108;  // inject 6: 0 every IMU, k imus[k-1]
 // The comm_timeout_ms values the simulated table accepts (0 = off is accepted too).
 inline constexpr int kMinCommTimeout_ms = 50;
 inline constexpr int kMaxCommTimeout_ms = 60000;

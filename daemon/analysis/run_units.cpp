@@ -36,18 +36,24 @@ std::vector<UnitAnalysis> analyze_run_units(const std::string& run_dir,
                                             const std::vector<double>& at_hz, BandCoverage coverage,
                                             std::size_t threads) {
   std::vector<UnitAnalysis> out(streams.size());
+  for_each_in_parallel(streams.size(), threads, [&](std::size_t i) {
+    out[i] = analyze_unit(run_dir, streams[i], options, at_hz, coverage);
+  });
+  return out;
+}
+
+void for_each_in_parallel(std::size_t n, std::size_t threads,
+                          const std::function<void(std::size_t)>& work) {
   if (threads == 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  threads = std::min(threads, streams.size());
+  threads = std::min(threads, n);
   std::atomic<std::size_t> next{0};
-  auto work = [&] {
-    for (std::size_t i = next++; i < streams.size(); i = next++)
-      out[i] = analyze_unit(run_dir, streams[i], options, at_hz, coverage);
+  auto worker = [&] {
+    for (std::size_t i = next++; i < n; i = next++) work(i);
   };
   std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(work);
-  work();
+  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
   for (auto& t : pool) t.join();
-  return out;
 }
 
 nlohmann::json units_to_json(const std::string& run_dir, const std::vector<UnitAnalysis>& units) {

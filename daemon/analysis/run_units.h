@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -13,6 +14,11 @@
 #include "daemon/analysis/run_analysis.h"
 
 namespace sweepbench::daemon {
+
+// work(0) .. work(n - 1), each once, on up to `threads` threads (0: one per hardware thread),
+// the calling thread among them; returns when all are done. work must not throw.
+void for_each_in_parallel(std::size_t n, std::size_t threads,
+                          const std::function<void(std::size_t)>& work);
 
 struct UnitAnalysis {
   std::string stream;    // "imu-P1"

@@ -8,9 +8,9 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
@@ -27,7 +27,7 @@ struct ClientCommands {
   CLI::App* run = nullptr;
   std::string test_file;
   bool wait = false;
-  std::string operator_name;              // the request's "operator" ("" = none)
+  std::string operator_name;               // the request's "operator" ("" = none)
   std::string expired_calibration_reason;  // its "override": {"expired_calibration": ...}
   CLI::App* status = nullptr;
   CLI::App* abort = nullptr;
@@ -114,12 +114,12 @@ const char* outcome_word(const Json& v) {
   return v.value("pass", false) ? "pass" : "FAIL";  // a report from before outcomes
 }
 
-void print_summary(const Json& report) {
-  std::printf("run %s: %s (%s)%s%s\n", report.value("run_id", "?").c_str(),
-              report.value("verdict", "error").c_str(), report.value("state", "?").c_str(),
-              report.value("reason", "").empty() ? "" : ": ", report.value("reason", "").c_str());
+// A report's steps: per step its verdict and figures, the failed validity checks and every
+// limit's line, indented by `pad`.
+void print_steps(const Json& report, const std::string& pad) {
   for (const auto& st : report.value("steps", Json::array())) {
-    std::printf("  axis %s (sign %+d): ", st.value("axis", "?").c_str(), st.value("sign", 1));
+    std::printf("%saxis %s (sign %+d): ", pad.c_str(), st.value("axis", "?").c_str(),
+                st.value("sign", 1));
     if (!st.value("analysed", false)) {
       std::printf("not analysed\n");
       continue;
@@ -133,7 +133,7 @@ void print_summary(const Json& report) {
     // A failed validity check (the measurement is bad: the step is invalid) first.
     for (const auto& c : st.value("validity", Json::array()))
       if (!c.value("ok", true))
-        std::printf("    %-4s %-24s %s\n", "INV", c.value("check", "?").c_str(),
+        std::printf("%s  %-4s %-24s %s\n", pad.c_str(), "INV", c.value("check", "?").c_str(),
                     c.value("text", "").c_str());
     // One line per limit: outcome, limit, margin +- its guard (guard_sigma x sigma), the text.
     for (const auto& v : st.value("verdicts", Json::array())) {
@@ -145,9 +145,33 @@ void print_summary(const Json& report) {
                     num(Json(v["sigma"].get<double>() * v["guard_sigma"].get<double>()), "%.3g") +
                     ")";
       }
-      std::printf("    %-4s %-24s margin %s  %s\n", outcome_word(v),
+      std::printf("%s  %-4s %-24s margin %s  %s\n", pad.c_str(), outcome_word(v),
                   v.value("limit", "?").c_str(), margin.c_str(), v.value("text", "").c_str());
     }
+  }
+}
+
+Json read_json_file(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  if (!in) return Json();
+  return Json::parse(in, nullptr, false);
+}
+
+// The run's line, then per unit of a several-unit run one verdict line ("unit <serial> at
+// <position>: <verdict> (<state>)[: reason]") and its steps from its own report (run_dir is
+// local: the socket is).
+void print_summary(const Json& report, const std::filesystem::path& run_dir) {
+  std::printf("run %s: %s (%s)%s%s\n", report.value("run_id", "?").c_str(),
+              report.value("verdict", "error").c_str(), report.value("state", "?").c_str(),
+              report.value("reason", "").empty() ? "" : ": ", report.value("reason", "").c_str());
+  print_steps(report, "  ");
+  for (const auto& u : report.value("units", Json::array())) {
+    const std::string reason = u.value("reason", "");
+    std::printf("  unit %s at %s: %s (%s)%s%s\n", u.value("serial_number", "?").c_str(),
+                u.value("position", "?").c_str(), u.value("verdict", "error").c_str(),
+                u.value("state", "?").c_str(), reason.empty() ? "" : ": ", reason.c_str());
+    const Json unit = read_json_file(run_dir / u.value("report", ""));
+    if (unit.is_object()) print_steps(unit, "    ");
   }
 }
 
@@ -212,16 +236,21 @@ int do_run(ClientCommands& c) {
                                 .dump(1)
                                 .c_str());
       } else {
+        const std::filesystem::path dir = e.value("run_dir", "");
         if (report.is_object())
-          print_summary(report);
+          print_summary(report, dir);
         else
           std::printf("run %s: %s\n", run_id.c_str(), verdict.c_str());
         // Only the files that exist (the socket is local: the daemon's paths are ours): a
         // run refused at arming or faulted before its analysis has fewer, or none.
-        const std::filesystem::path dir = e.value("run_dir", "");
+        std::vector<std::filesystem::path> dirs{dir};
+        if (report.is_object())
+          for (const auto& u : report.value("units", Json::array()))
+            dirs.push_back(dir / "units" / u.value("serial_number", ""));
         std::string files;
-        for (const char* name : {"report.json", "report.html", "bode.csv"})
-          if (std::filesystem::exists(dir / name)) files += " " + (dir / name).string();
+        for (const auto& d : dirs)
+          for (const char* name : {"report.json", "report.html", "bode.csv"})
+            if (std::filesystem::exists(d / name)) files += " " + (d / name).string();
         if (files.empty())
           std::printf("no report files (%s)\n", e.value("reason", "").c_str());
         else
@@ -269,7 +298,7 @@ int simple(ClientCommands& c, const Json& request) {
       std::printf("table %s: nothing to reset\n", text(reply["before"]).c_str());
   } else if (cmd == "get") {
     if (reply["report"].is_object())
-      print_summary(reply["report"]);
+      print_summary(reply["report"], reply.value("run_dir", ""));
     else
       std::printf("run %s: no report (%s)\n", c.run_id.c_str(), reply.value("state", "").c_str());
   } else {
@@ -317,8 +346,9 @@ ClientCommands* add_client_commands(CLI::App& app) {
   };
   c->run = app.add_subcommand("run", "run an acceptance test on sweepbenchd");
   c->run->add_option("test", c->test_file, "test config JSON (config/tests/)")->required();
-  c->run->add_flag("--wait", c->wait,
-                   "follow the run to its verdict (exit 0 pass, 1 fail, 2 error, 3 invalid, 4 retest)");
+  c->run->add_flag(
+      "--wait", c->wait,
+      "follow the run to its verdict (exit 0 pass, 1 fail, 2 error, 3 invalid, 4 retest)");
   c->run->add_option("--operator", c->operator_name,
                      "who runs the test, recorded in the report beside the socket peer's user");
   c->run->add_option("--override-expired-calibration", c->expired_calibration_reason,

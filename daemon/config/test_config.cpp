@@ -1,10 +1,11 @@
 #include "daemon/config/test_config.h"
 
+#include <algorithm>
 #include <cfloat>
 #include <cinttypes>
 #include <cmath>
-#include <numbers>
 #include <cstdio>
+#include <numbers>
 #include <stdexcept>
 
 #include "drivers/config_json.h"
@@ -80,8 +81,9 @@ const char* axis_name(int axis) {
 }
 
 double SweepPlan::commanded_angle_deg(double f_hz) const {
-  return amplitude_unit == drivers::AmplitudeUnitCode::deg ? amplitude
-                                                            : amplitude / (2.0 * std::numbers::pi * f_hz);
+  return amplitude_unit == drivers::AmplitudeUnitCode::deg
+             ? amplitude
+             : amplitude / (2.0 * std::numbers::pi * f_hz);
 }
 
 drivers::SweepCommand SweepPlan::command() const {
@@ -105,10 +107,10 @@ namespace {
 // limits inside the analysis band).
 
 // unit.firmware / unit.revision: optional traceability strings, one line each in the reports.
-std::string unit_text(const Reader& r, const Json& unit, const char* key) {
+std::string unit_text(const Reader& r, const Json& unit, const std::string& at, const char* key) {
   const Json* v = Reader::optional(unit, key);
   if (!v) return "";
-  const std::string path = key_path("unit", key);
+  const std::string path = key_path(at, key);
   const std::string& text = r.string(*v, path);
   if (text.size() > kMaxUnitTextBytes)
     r.fail(path, "longer than " + std::to_string(kMaxUnitTextBytes) + " characters (got " +
@@ -119,23 +121,72 @@ std::string unit_text(const Reader& r, const Json& unit, const char* key) {
   return text;
 }
 
-void parse_unit(const Reader& r, const Json& j, TestConfig& t) {
-  const Json& unit = r.required(j, "", "unit");
-  r.expect_object(unit, "unit", {"serial_number", "part_number", "firmware", "revision"});
-  t.serial_number = r.string(r.required(unit, "unit", "serial_number"), "unit.serial_number");
-  t.part_number = r.string(r.required(unit, "unit", "part_number"), "unit.part_number");
-  if (t.serial_number.empty()) r.fail("unit.serial_number", "must not be empty");
-  if (t.serial_number.size() > kMaxSerialNumberBytes)
-    r.fail("unit.serial_number", "longer than " + std::to_string(kMaxSerialNumberBytes) +
-                                     " characters (got " + std::to_string(t.serial_number.size()) +
-                                     ")");
-  // The serial number goes into run ids and file names.
-  for (char c : t.serial_number)
+// The serial number goes into run ids and file names: 1-64 of [A-Za-z0-9._-].
+std::string serial_number(const Reader& r, const Json& unit, const std::string& at) {
+  const std::string path = key_path(at, "serial_number");
+  const std::string s = r.string(r.required(unit, at, "serial_number"), path);
+  if (s.empty()) r.fail(path, "must not be empty");
+  if (s.size() > kMaxSerialNumberBytes)
+    r.fail(path, "longer than " + std::to_string(kMaxSerialNumberBytes) + " characters (got " +
+                     std::to_string(s.size()) + ")");
+  for (char c : s)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
-      r.fail("unit.serial_number",
-             "only letters, digits, '-', '_' and '.' (got '" + t.serial_number + "')");
-  t.firmware = unit_text(r, unit, "firmware");
-  t.revision = unit_text(r, unit, "revision");
+      r.fail(path, "only letters, digits, '-', '_' and '.' (got '" + s + "')");
+  if (s == "." || s == "..") r.fail(path, "'" + s + "' is not a serial number");
+  return s;
+}
+
+UnitSpec parse_unit_spec(const Reader& r, const Json& unit, const std::string& at,
+                         bool positioned) {
+  if (positioned)
+    r.expect_object(unit, at, {"position", "serial_number", "part_number", "firmware", "revision"});
+  else
+    r.expect_object(unit, at, {"serial_number", "part_number", "firmware", "revision"});
+  UnitSpec u;
+  if (positioned) {
+    const std::string path = key_path(at, "position");
+    u.position = r.string(r.required(unit, at, "position"), path);
+    if (u.position.empty() || u.position.size() > 16)
+      r.fail(path, "must be 1-16 characters (got " + std::to_string(u.position.size()) + ")");
+    for (char c : u.position)
+      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_'))
+        r.fail(path, "only letters, digits, '-' and '_' (got '" + u.position + "')");
+  }
+  u.serial_number = serial_number(r, unit, at);
+  u.part_number = r.string(r.required(unit, at, "part_number"), key_path(at, "part_number"));
+  u.firmware = unit_text(r, unit, at, "firmware");
+  u.revision = unit_text(r, unit, at, "revision");
+  return u;
+}
+
+// `unit` (one unit) or `units` (several, each at a fixture position), not both.
+void parse_unit(const Reader& r, const Json& j, TestConfig& t) {
+  const Json* one = Reader::optional(j, "unit");
+  const Json* several = Reader::optional(j, "units");
+  if (one && several) r.fail("units", "give either unit (one unit) or units (several), not both");
+  if (!one && !several) r.fail("unit", "missing (or units: one entry per unit on the fixture)");
+  if (several) {
+    r.expect_array(*several, "units");
+    if (several->empty() || several->size() > kMaxTestUnits)
+      r.fail("units", "must hold 1-" + std::to_string(kMaxTestUnits) + " units (got " +
+                          std::to_string(several->size()) + ")");
+    for (std::size_t i = 0; i < several->size(); ++i) {
+      const std::string at = "units[" + std::to_string(i) + "]";
+      UnitSpec u = parse_unit_spec(r, (*several)[i], at, true);
+      for (const UnitSpec& before : t.units) {
+        if (before.position == u.position)
+          r.fail(key_path(at, "position"), "'" + u.position + "' is given twice");
+        if (before.serial_number == u.serial_number)
+          r.fail(key_path(at, "serial_number"), "'" + u.serial_number + "' is given twice");
+      }
+      t.units.push_back(std::move(u));
+    }
+  }
+  const UnitSpec first = several ? t.units.front() : parse_unit_spec(r, *one, "unit", false);
+  t.serial_number = first.serial_number;
+  t.part_number = first.part_number;
+  t.firmware = first.firmware;
+  t.revision = first.revision;
 }
 
 AxisStep parse_step(const Reader& r, const Json& step, const std::string& p) {
@@ -327,8 +378,8 @@ void check_bound_spans(const Reader& r, const SpecMask& mask, const std::string&
 SpecMask parse_mask(const Reader& r, const Json& v, const std::string& p, const MaskKeys& keys,
                     const AnalysisPlan& a) {
   const Json& arr = r.expect_array(v, p);
-  if (arr.size() < 2) r.fail(p, "at least two breakpoints are needed (got " +
-                                    std::to_string(arr.size()) + ")");
+  if (arr.size() < 2)
+    r.fail(p, "at least two breakpoints are needed (got " + std::to_string(arr.size()) + ")");
   if (arr.size() > kMaxMaskBreakpoints)
     r.fail(p, "at most " + std::to_string(kMaxMaskBreakpoints) + " breakpoints (got " +
                   std::to_string(arr.size()) + ")");
@@ -338,8 +389,10 @@ SpecMask parse_mask(const Reader& r, const Json& v, const std::string& p, const 
     r.expect_object(arr[i], pi, {"f_hz", keys.min, keys.max});
     MaskBreakpoint b;
     b.f_hz = positive(r, r.required(arr[i], pi, "f_hz"), key_path(pi, "f_hz"));
-    if (const Json* m = Reader::optional(arr[i], keys.min)) b.min = r.number(*m, key_path(pi, keys.min));
-    if (const Json* m = Reader::optional(arr[i], keys.max)) b.max = r.number(*m, key_path(pi, keys.max));
+    if (const Json* m = Reader::optional(arr[i], keys.min))
+      b.min = r.number(*m, key_path(pi, keys.min));
+    if (const Json* m = Reader::optional(arr[i], keys.max))
+      b.max = r.number(*m, key_path(pi, keys.max));
     if (!b.min && !b.max)
       r.fail(pi, std::string("give ") + keys.min + ", " + keys.max + " or both");
     if (b.min && b.max && *b.min > *b.max)
@@ -383,11 +436,11 @@ void parse_bandwidth_limits(const Reader& r, const Json& lim, const AnalysisPlan
 // "limits": at least one, each one that can be shown inside the analysis band.
 AcceptanceLimits parse_limits(const Reader& r, const Json& j, const AnalysisPlan& a) {
   const Json& lim = r.required(j, "", "limits");
-  r.expect_object(lim, "limits",
-                  {"min_bandwidth_hz", "max_bandwidth_hz", "phase_at_bandwidth_deg", "gains",
-                   "max_cross_coupling_pct", "magnitude_mask", "phase_mask", "max_peaking_db",
-                   "guard_sigma", "max_bias_dps", "max_noise_density_dps_per_rthz",
-                   "min_noise_density_dps_per_rthz"});
+  r.expect_object(
+      lim, "limits",
+      {"min_bandwidth_hz", "max_bandwidth_hz", "phase_at_bandwidth_deg", "gains",
+       "max_cross_coupling_pct", "magnitude_mask", "phase_mask", "max_peaking_db", "guard_sigma",
+       "max_bias_dps", "max_noise_density_dps_per_rthz", "min_noise_density_dps_per_rthz"});
   AcceptanceLimits l;
   parse_bandwidth_limits(r, lim, a, l);
   if (const Json* v = Reader::optional(lim, "phase_at_bandwidth_deg")) parse_phase_limit(r, *v, l);
@@ -419,8 +472,7 @@ AcceptanceLimits parse_limits(const Reader& r, const Json& j, const AnalysisPlan
                fmt(*l.max_noise_density_dps_per_rthz) + ")");
   if (!l.min_bandwidth_hz && !l.max_bandwidth_hz && !l.phase_at_bandwidth_min_deg &&
       !l.phase_at_bandwidth_max_deg && l.gains.empty() && !l.max_cross_coupling_pct &&
-      l.magnitude_mask.empty() && l.phase_mask.empty() && !l.max_peaking_db &&
-      !l.has_rest_limits())
+      l.magnitude_mask.empty() && l.phase_mask.empty() && !l.max_peaking_db && !l.has_rest_limits())
     r.fail("limits", "no acceptance limit given: a test without limits cannot pass or fail");
   return l;
 }
@@ -430,7 +482,7 @@ AcceptanceLimits parse_limits(const Reader& r, const Json& j, const AnalysisPlan
 TestConfig parse_test_config(const Json& j, const std::string& context) {
   const Reader r("test config: " + context);
   r.expect_object(j, "",
-                  {"name", "unit", "steps", "confirm_between_steps", "sweep", "amplitude",
+                  {"name", "unit", "units", "steps", "confirm_between_steps", "sweep", "amplitude",
                    "analysis", "limits"});
   TestConfig t;
   t.source = j;
@@ -444,14 +496,42 @@ TestConfig parse_test_config(const Json& j, const std::string& context) {
   t.analysis = parse_analysis(r, j, t.sweep);
   t.limits = parse_limits(r, j, t.analysis);
   if (t.limits.has_rest_limits() && t.sweep.rest_s == 0.0)
-    r.fail("sweep.rest_s", "is 0, but the limits judge the unit at rest (max_bias_dps, "
-                           "max/min_noise_density_dps_per_rthz)");
+    r.fail("sweep.rest_s",
+           "is 0, but the limits judge the unit at rest (max_bias_dps, "
+           "max/min_noise_density_dps_per_rthz)");
   return t;
 }
 
 TestConfig load_test_config(const std::string& file) {
   return parse_test_config(drivers::config_json::load_file("test config", file), file);
 }
+
+namespace {
+
+void check_units(const TestConfig& test, const std::vector<std::string>& positions,
+                 std::vector<std::string>& problems) {
+  if (test.units.empty()) {
+    if (!positions.empty())
+      problems.push_back(
+          "unit: the bench has fixture positions (imus[]): name each unit and its "
+          "position in units[]");
+    return;
+  }
+  if (positions.empty()) {
+    problems.push_back(
+        "units: the bench has one IMU and no fixture positions: test its unit "
+        "with unit, not units");
+    return;
+  }
+  std::string known;
+  for (const auto& p : positions) known += (known.empty() ? "" : ", ") + p;
+  for (std::size_t i = 0; i < test.units.size(); ++i)
+    if (std::find(positions.begin(), positions.end(), test.units[i].position) == positions.end())
+      problems.push_back("units[" + std::to_string(i) + "].position: '" + test.units[i].position +
+                         "' is not one of the bench's fixture positions (" + known + ")");
+}
+
+}  // namespace
 
 std::vector<std::string> check_against_bench(const TestConfig& test,
                                              const BenchCapabilities& bench) {
@@ -478,7 +558,24 @@ std::vector<std::string> check_against_bench(const TestConfig& test,
                          " Hz is not below the IMU's Nyquist frequency " + fmt(nyquist_hz) +
                          " Hz (output rate " + fmt(*bench.imu_rate_hz) + " Hz)");
   }
+  check_units(test, bench.positions, problems);
   return problems;
+}
+
+std::vector<UnitSpec> TestConfig::tested_units() const {
+  if (!units.empty()) return units;
+  return {UnitSpec{"", serial_number, part_number, firmware, revision}};
+}
+
+TestConfig TestConfig::for_unit(std::size_t index) const {
+  const UnitSpec u = tested_units().at(index);
+  TestConfig t = *this;
+  t.units.clear();
+  t.serial_number = u.serial_number;
+  t.part_number = u.part_number;
+  t.firmware = u.firmware;
+  t.revision = u.revision;
+  return t;
 }
 
 std::string config_hash(const nlohmann::json& j) {

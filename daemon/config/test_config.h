@@ -129,18 +129,40 @@ struct AcceptanceLimits {
   double guard_sigma = kDefaultGuardSigma;
 };
 
+// units[]: one unit at one fixture position of the bench (bench config imus[].position).
+struct UnitSpec {
+  std::string position;
+  std::string serial_number;
+  std::string part_number;
+  std::string firmware;  // "" when absent
+  std::string revision;  // "" when absent
+};
+// units[]: at most this many, like the bench's fixture positions.
+inline constexpr std::size_t kMaxTestUnits = 8;
+
 struct TestConfig {
   std::string name;
+  // `unit`: the one unit tested. With `units` (several units in one sweep), the first unit's:
+  // the run is named after it.
   std::string serial_number;
   std::string part_number;
   std::string firmware;  // unit.firmware, "" when absent (traceability)
   std::string revision;  // unit.revision, "" when absent
+  // `units`: several units in one sweep, each at its own fixture position, in the order given
+  // (unique positions and serial numbers); empty for a test of one unit (`unit`).
+  std::vector<UnitSpec> units;
   std::vector<AxisStep> steps;
   bool confirm_between_steps = true;
   SweepPlan sweep;
   AnalysisPlan analysis;
   AcceptanceLimits limits;
   nlohmann::json source;  // the JSON as given (stored in the run directory, hashed)
+
+  // The units the run tests: units, or the one `unit` (position "").
+  std::vector<UnitSpec> tested_units() const;
+  // This test as unit `index` of tested_units() sees it: its serial number, part number,
+  // firmware and revision; units empty.
+  TestConfig for_unit(std::size_t index) const;
 };
 
 // context names the source in messages (a file name, or "request").
@@ -151,9 +173,13 @@ TestConfig load_test_config(const std::string& file);
 struct BenchCapabilities {
   drivers::MotionLimits table_limits;  // effective (table registers and bench config)
   std::optional<double> imu_rate_hz;   // output sample rate, when known
+  // The bench's fixture positions (bench config imus[].position); empty for a bench of one IMU.
+  std::vector<std::string> positions;
 };
 
-// Every violation, each "<json.path>: <problem>" (empty = the test fits the bench).
+// Every violation, each "<json.path>: <problem>" (empty = the test fits the bench). A test of
+// `units` needs a bench with fixture positions and every unit's position on it; a bench with
+// positions needs `units`.
 std::vector<std::string> check_against_bench(const TestConfig& test,
                                              const BenchCapabilities& bench);
 

@@ -28,6 +28,7 @@ namespace sweepbench::daemon {
 struct StepReport {
   AxisStep step;
   std::string dir;  // the step's recording
+  std::string stream = "imu";  // the unit's IMU stream in it ("imu-<position>" of several units)
   bool analysed = false;
   OfflineResult result;  // when analysed
   std::vector<LimitVerdict> verdicts;  // the limits', then the unit at rest's ("rest.*")

@@ -67,6 +67,7 @@ Json step_json(const StepReport& st) {
   s["axis"] = axis_name(st.step.axis);
   s["sign"] = st.step.sign;
   s["dir"] = st.dir;
+  s["stream"] = st.stream;
   s["analysed"] = st.analysed;
   s["imu_samples"] = st.imu_samples;
   s["adc_samples"] = st.adc_samples;

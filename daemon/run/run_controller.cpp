@@ -87,11 +87,6 @@ void RunController::self_check() {
   if (!bench_.table) throw std::runtime_error("bench config: no table: the daemon needs one");
   if (!bench_.adc)
     throw std::runtime_error("bench config: no adc: the analysis needs the table's angle feedback");
-  if (bench_.has_positions())
-    throw std::runtime_error(
-        "bench config: imus (fixture positions): sweepbenchd runs a bench with one imu so far; "
-        "record several units in one sweep with `sweepbench capture` and analyse them with "
-        "`sweepbench analyze --run`");
   {
     // The table first, alone: a daemon that died mid-sweep (kill -9, power) left it moving.
     const auto table = factory_->make_table();
@@ -105,9 +100,9 @@ void RunController::self_check() {
   BenchSession session(bench_, *factory_, {.table = false, .adc = true, .imu_rate_hz = 0.0});
   session.configure();
   session.activate();
-  std::vector<RateSample> got;
+  std::vector<std::vector<RateSample>> got(session.imu_count());
   const SampleSink sink{[&](std::size_t imu, const RateSample* s, std::size_t n) {
-                          if (imu == 0) got.insert(got.end(), s, s + n);
+                          if (got[imu].size() < 100000) got[imu].insert(got[imu].end(), s, s + n);
                         },
                         {}};
   const auto end = Clock::now() + std::chrono::milliseconds(600);
@@ -116,13 +111,7 @@ void RunController::self_check() {
     session.drain(sink);
   }
   (void)session.teardown(sink);
-  if (got.size() < 16)
-    throw std::runtime_error("imu: self-check: only " + std::to_string(got.size()) +
-                             " samples in 0.6 s (is the IMU streaming?)");
-  const double dt_s =
-      static_cast<double>(got.back().t_host_before_ns - got.front().t_host_before_ns) * 1e-9;
-  const double n = static_cast<double>(got.back().counter - got.front().counter);
-  if (dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
+  check_imu_streams(got);
   if (const double hz = session.adc()->sampling_frequency_hz(); std::isfinite(hz) && hz > 0)
     adc_rate_hz_ = hz;
   prepare_runs_dir();
@@ -132,6 +121,37 @@ void RunController::self_check() {
       capabilities_.table_limits.max_angle_deg, capabilities_.table_limits.max_rate_dps,
       capabilities_.table_limits.max_accel_dps2, capabilities_.table_limits.f_max_hz,
       capabilities_.imu_rate_hz.value_or(0.0), adc_rate_hz_);
+}
+
+void RunController::check_imu_streams(const std::vector<std::vector<RateSample>>& got) {
+  // One IMU must stream now. Fixture positions hold the units of the day: an empty one is
+  // quiet, and a run of the units present judges their own streams.
+  std::vector<std::string> quiet;
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    const auto& s = got[i];
+    if (s.size() < 16) {
+      quiet.push_back(bench_.imus[i].stream_name());
+      continue;
+    }
+    const double dt_s =
+        static_cast<double>(s.back().t_host_before_ns - s.front().t_host_before_ns) * 1e-9;
+    const double n = static_cast<double>(s.back().counter - s.front().counter);
+    if (!capabilities_.imu_rate_hz && dt_s > 0 && n > 0) capabilities_.imu_rate_hz = n / dt_s;
+  }
+  if (!bench_.has_positions() && !quiet.empty())
+    throw std::runtime_error("imu: self-check: only " + std::to_string(got[0].size()) +
+                             " samples in 0.6 s (is the IMU streaming?)");
+  if (quiet.size() == got.size())
+    throw std::runtime_error(
+        "imus: self-check: no fixture position streams (fewer than 16 "
+        "samples in 0.6 s from each): is any unit mounted and powered?");
+  for (const auto& q : quiet)
+    spdlog::warn(
+        "self-check: {} is quiet (no unit mounted there?): a run testing it will fail "
+        "its stream alone",
+        q);
+  for (const auto& imu : bench_.imus)
+    if (!imu.position.empty()) capabilities_.positions.push_back(imu.position);
 }
 
 void RunController::prepare_runs_dir() {

@@ -115,6 +115,7 @@ class RunController final : private RunHost {
   // {"data_dir", "free_bytes", "total_bytes", "low"} for status.
   nlohmann::json disk_status() const;
   // Creates <data_dir>/runs/ and removes the space reserves a dead daemon left there.
+  void check_imu_streams(const std::vector<std::vector<drivers::RateSample>>& got);
   void prepare_runs_dir();
   // <runs>/.reserve-<run_id>: the run's SpaceReserve (daemon/record/disk.h).
   std::string reserve_path(const std::string& run_id) const;

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "daemon/analysis/run_units.h"
 #include "daemon/run/step_analysis.h"
 #include "daemon/session/bench_devices.h"
 #include "drivers/monotonic_clock.h"
@@ -24,15 +25,26 @@ std::string fault_text(std::uint16_t code) {
          (f ? std::string(" (") + drivers::to_string(*f) + ")" : "");
 }
 
-// Samples lost on the way, whatever the device calls them.
+// Samples lost on the way, whatever the device calls them (every IMU's and the ADC's).
 std::uint64_t drops(const nlohmann::json& counters) {
   std::uint64_t n = 0;
-  for (const char* device : {"imu", "adc"}) {
-    if (!counters.contains(device)) continue;
-    for (const char* name : {"lost_samples", "overruns"})
-      n += counters[device].value(name, std::uint64_t{0});
+  for (const auto& [device, c] : counters.items()) {
+    if (device != "adc" && device.rfind("imu", 0) != 0) continue;
+    for (const char* name : {"lost_samples", "overruns"}) n += c.value(name, std::uint64_t{0});
   }
   return n;
+}
+
+// A unit's share of the session's counters: its own IMU's as "imu", and the shared devices'.
+nlohmann::json unit_counters(const nlohmann::json& counters, const std::string& stream) {
+  nlohmann::json out = nlohmann::json::object();
+  for (const auto& [device, c] : counters.items()) {
+    if (device == stream)
+      out["imu"] = c;
+    else if (device.rfind("imu", 0) != 0)
+      out[device] = c;
+  }
+  return out;
 }
 
 nlohmann::json point_json(const LivePoint& p) {
@@ -66,14 +78,20 @@ RunMachine::RunMachine(RunSetup setup, RunHost& host)
       wall0_(Clock::now()),
       table_io_(setup_.run_id),
       // Space for the report files, held from now until they are written (daemon/record/disk.h).
-      reserve_(setup_.reserve_path, setup_.bench.storage.reserve_mb << 20) {
+      reserve_(setup_.reserve_path, setup_.bench.storage.reserve_mb << 20),
+      units_(make_unit_runs(setup_.test, setup_.run_dir, setup_.traceability.run_uuid)),
+      run_bench_(bench_for_units(setup_.bench, units_)),
+      run_factory_(setup_.factory, setup_.bench, units_) {
   const auto& test = setup_.test;
   spdlog::info("run {}: {} ({} {}), {} step(s), config {}", setup_.run_id, test.name,
                test.part_number, test.serial_number, test.steps.size(), hash_);
   record_state(RunState::idle, RunState::arming, "");
+  nlohmann::json serials = nlohmann::json::array();
+  for (const auto& u : units_) serials.push_back(u.spec.serial_number);
   host_.set_status({{"total_s", test.sweep.total_s() * static_cast<double>(test.steps.size())},
                     {"steps", test.steps.size()},
-                    {"serial_number", test.serial_number}});
+                    {"serial_number", test.serial_number},
+                    {"units", serials}});
   phase_start_ = Clock::now();
 }
 
@@ -85,8 +103,8 @@ bool RunMachine::done() const {
 
 RunEnd RunMachine::end() const {
   RunEnd e = end_.value_or(RunEnd{});
-  e.verdict = report_json_.value("verdict", "error");
-  e.summary = report_json_.value("summary", nlohmann::json::object());
+  e.verdict = reports_json_.run.value("verdict", "error");
+  e.summary = reports_json_.run.value("summary", nlohmann::json::object());
   return e;
 }
 
@@ -213,11 +231,15 @@ Phase RunMachine::step_confirm() {
 
 Phase RunMachine::step_arm() {
   if (multi_ && step_index_ == 0) fs::create_directories(setup_.run_dir);
-  report_ = StepReport{};
-  report_.step = setup_.test.steps[step_index_];
-  report_.dir = step_dir();
+  for (UnitRun& u : units_) {
+    u.current = StepReport{};
+    u.current.step = setup_.test.steps[step_index_];
+    u.current.dir = step_dir();
+    u.current.stream = u.stream;
+  }
+  swept_ = true;
   activated_ = stop_sent_ = seen_running_ = false;
-  recording_ = std::make_unique<StepRecording>(setup_.bench, setup_.factory,
+  recording_ = std::make_unique<StepRecording>(run_bench_, run_factory_,
                                                setup_.capabilities.imu_rate_hz.value_or(0.0),
                                                table_io_, setup_.run_id);
   recording_->configure();
@@ -227,17 +249,19 @@ Phase RunMachine::step_arm() {
   if (!problems.empty())
     throw std::invalid_argument("test config: the table's limits changed: " + problems.front());
   open_recorder();
-  recording_->attach(*recorder_, bode_options(setup_.test.analysis), report_.step);
+  recording_->attach(*recorder_, bode_options(setup_.test.analysis),
+                     setup_.test.steps[step_index_]);
   return Phase::stream_start;
 }
 
 void RunMachine::open_recorder() {
-  const auto& step = report_.step;
+  const auto& step = setup_.test.steps[step_index_];
   auto& session = recording_->session();
   std::vector<Recorder::StreamInfo> streams;
-  streams.push_back({"imu", RecordKind::rate,
-                     imu_stream_description(setup_.bench, setup_.bench.imu(), step.axis, step.sign,
-                                            session.strobed())});
+  for (const ImuConfig& imu : run_bench_.imus)
+    streams.push_back(
+        {imu.stream_name(), RecordKind::rate,
+         imu_stream_description(run_bench_, imu, step.axis, step.sign, session.strobed())});
   streams.push_back(
       {"adc", RecordKind::angle, adc_stream_description(setup_.bench, *session.adc())});
   const nlohmann::json capture = {{"seconds", setup_.test.sweep.total_s()},
@@ -247,7 +271,7 @@ void RunMachine::open_recorder() {
   table_io_.detach();
   recorder_.reset();
   recorder_ = std::make_unique<Recorder>(
-      report_.dir,
+      step_dir(),
       nlohmann::json{
           {"bench", to_json(setup_.bench)},
           {"capture", capture},
@@ -300,21 +324,41 @@ Phase RunMachine::step_rest() {
   if (interrupted()) return Phase::settle;
   if (std::chrono::duration<double>(Clock::now() - phase_start_).count() < setup_.test.sweep.rest_s)
     return Phase::rest;
-  nlohmann::json rest = analyse_rest_window(setup_.test, recording_->take_rest(), report_);
-  recorder_->event("rest", rest);
-  nlohmann::json event = rest;
-  event["event"] = "rest";
-  event["step"] = step_index_;
-  host_.emit(std::move(event));
-  const auto& failed = rest["failed"];
-  if (!failed.empty() && !setup_.test.sweep.sweep_after_rest_failure) {
-    spdlog::warn("run {}: step {}: the unit failed at rest ({}): its sweep is skipped",
-                 setup_.run_id, step_index_, failed.front().get<std::string>());
-    report_.swept = false;
-    recorder_->event("sweep_skipped", {{"reason", "the unit failed at rest"}});
+  if (!judge_rest()) {
+    spdlog::warn("run {}: step {}: every unit failed at rest: the sweep is skipped", setup_.run_id,
+                 step_index_);
+    swept_ = false;
+    recorder_->event(
+        "sweep_skipped",
+        {{"reason", units_.size() == 1 ? "the unit failed at rest" : "every unit failed at rest"}});
     return Phase::settle;
   }
   return start_sweep();
+}
+
+bool RunMachine::judge_rest() {
+  const bool several = units_.size() > 1;
+  bool any_sweeps = false;
+  for (std::size_t k = 0; k < units_.size(); ++k) {
+    UnitRun& u = units_[k];
+    if (!u.fault.empty()) continue;
+    nlohmann::json rest = analyse_rest_window(u.test, recording_->take_rest(k), u.current);
+    if (several) rest["position"] = u.spec.position;
+    recorder_->event("rest", rest);
+    nlohmann::json event = rest;
+    event["event"] = "rest";
+    event["step"] = step_index_;
+    host_.emit(std::move(event));
+    const auto& failed = rest["failed"];
+    if (!failed.empty() && !setup_.test.sweep.sweep_after_rest_failure) {
+      spdlog::warn("run {}: step {}: unit {} failed at rest ({}): it is not swept", setup_.run_id,
+                   step_index_, u.spec.serial_number, failed.front().get<std::string>());
+      u.current.swept = false;
+    } else {
+      any_sweeps = true;
+    }
+  }
+  return any_sweeps;
 }
 
 Phase RunMachine::start_sweep() {
@@ -358,8 +402,29 @@ bool RunMachine::interrupted() {
     end_as(RunState::aborted, "e-stop pressed");
     return true;
   }
+  mark_lost_units();
   if (const std::string f = recording_->fault(); !f.empty()) return stop_for(RunState::fault, f);
   return false;
+}
+
+void RunMachine::mark_lost_units() {
+  if (units_.size() < 2) return;  // one unit: its lost stream is the run's fault
+  const auto lost = recording_->lost_streams();
+  for (std::size_t k = 0; k < units_.size() && k < lost.size(); ++k) {
+    UnitRun& u = units_[k];
+    if (lost[k].empty() || !u.fault.empty()) continue;
+    u.fault = "IMU stream lost: " + lost[k];
+    spdlog::warn("run {}: unit {} at {}: {}; the sweep goes on for the others", setup_.run_id,
+                 u.spec.serial_number, u.spec.position, u.fault);
+    const nlohmann::json fields = {{"step", step_index_},
+                                   {"position", u.spec.position},
+                                   {"serial_number", u.spec.serial_number},
+                                   {"reason", u.fault}};
+    recorder_->event("unit_fault", fields);
+    nlohmann::json e = fields;
+    e["event"] = "unit_fault";
+    host_.emit(std::move(e));
+  }
 }
 
 bool RunMachine::sweep_finished_or_failed() {
@@ -441,30 +506,55 @@ Phase RunMachine::step_settle() {
 }
 
 void RunMachine::close_step() {
-  report_.counters = recording_->finish();
+  const nlohmann::json counters = recording_->finish();
+  mark_lost_units();
   publish_live();
   auto& session = recording_->session();
-  report_.imu_samples = session.imu_samples();
-  report_.adc_samples = session.adc_samples();
-  recorder_->event("step_end", {{"step", step_index_},
-                                {"imu_samples", report_.imu_samples},
-                                {"adc_samples", report_.adc_samples},
-                                {"counters", report_.counters}});
+  nlohmann::json imu_samples = nlohmann::json::object();
+  for (std::size_t k = 0; k < units_.size(); ++k) {
+    StepReport& r = units_[k].current;
+    r.swept = r.swept && swept_;
+    r.counters = units_.size() == 1 ? counters : unit_counters(counters, units_[k].stream);
+    r.imu_samples = session.imu_samples(k);
+    r.adc_samples = session.adc_samples();
+    imu_samples[units_[k].stream] = r.imu_samples;
+  }
+  recorder_->event(
+      "step_end",
+      {{"step", step_index_},
+       {"imu_samples", units_.size() == 1 ? nlohmann::json(session.imu_samples()) : imu_samples},
+       {"adc_samples", session.adc_samples()},
+       {"counters", counters}});
   recording_->flush();
   if (!recording_->disk_problem().empty()) end_as(RunState::fault, recording_->disk_problem());
   recording_.reset();
-  reports_.push_back(std::move(report_));
+  for (UnitRun& u : units_) u.steps.push_back(std::move(u.current));
+  ++steps_recorded_;
 }
 
 // ---- analyse: one recorded step per wake-up (an aborted run keeps its data, no verdict) ----
 
 Phase RunMachine::step_analyse() {
-  if (analysed_ == reports_.size()) return Phase::report;
-  try {
-    analyse_step(setup_.test, setup_.bench.validity, reports_[analysed_]);
-  } catch (const std::exception& e) {
-    end_as(RunState::fault, std::string("analysis: ") + e.what());
-    return Phase::report;
+  if (analysed_ == steps_recorded_) return Phase::report;
+  std::vector<std::string> errors(units_.size());
+  // The units of one step in parallel: each reads its own stream and the shared reference.
+  for_each_in_parallel(units_.size(), 0, [&](std::size_t k) {
+    UnitRun& u = units_[k];
+    if (!u.fault.empty()) return;
+    try {
+      analyse_step(u.test, setup_.bench.validity, u.steps[analysed_]);
+    } catch (const std::exception& e) {
+      errors[k] = std::string("analysis: ") + e.what();
+    }
+  });
+  for (std::size_t k = 0; k < units_.size(); ++k) {
+    if (errors[k].empty()) continue;
+    if (units_.size() == 1) {
+      end_as(RunState::fault, errors[k]);
+      return Phase::report;
+    }
+    units_[k].fault = errors[k];  // that unit's alone
+    spdlog::error("run {}: unit {}: {}", setup_.run_id, units_[k].spec.serial_number, errors[k]);
   }
   ++analysed_;
   return Phase::analyse;
@@ -507,8 +597,8 @@ void RunMachine::write_report() {
   reserve_.release();
   const std::string& run_dir = setup_.run_dir;
   try {
-    report_json_ = report_json(facts, setup_.test, reports_);
-    if (fs::exists(run_dir)) write_report_files(run_dir, report_json_, reports_);
+    reports_json_ = run_reports(facts, setup_.test, units_);
+    if (fs::exists(run_dir)) write_run_reports(reports_json_, units_, run_dir);
   } catch (const std::exception& ex) {
     spdlog::error("run {}: cannot write the report: {}", setup_.run_id, ex.what());
     const auto* disk = dynamic_cast<const DiskWriteError*>(&ex);
@@ -516,15 +606,15 @@ void RunMachine::write_report() {
         disk && disk->disk_full() ? no_space_reason(setup_.bench.data_dir) : ex.what();
     if (e.state == RunState::done || e.reason.empty())
       end_ = RunEnd{RunState::fault, std::string("report: ") + why};
-    report_json_["state"] = to_string(end_->state);
-    report_json_["reason"] = end_->reason;
-    report_json_["verdict"] = "error";
+    auto& report = reports_json_.run;
+    report["state"] = to_string(end_->state);
+    report["reason"] = end_->reason;
+    report["verdict"] = "error";
     // At least the verdict-free facts under the run's name: without a report.json the next
     // daemon would call this run interrupted.
     try {
       if (fs::exists(run_dir))
-        write_file_atomically((fs::path(run_dir) / "report.json").string(),
-                              report_json_.dump() + "\n");
+        write_file_atomically((fs::path(run_dir) / "report.json").string(), report.dump() + "\n");
     } catch (const std::exception& e2) {
       spdlog::error("run {}: cannot write even the short report: {}", setup_.run_id, e2.what());
     }
@@ -547,7 +637,7 @@ void RunMachine::write_pending_events() {
   try {
     write_file_atomically((dir / "events.jsonl").string(), text);
     write_file_atomically((dir / "test.json").string(), setup_.test.source.dump() + "\n");
-    if (!report_json_.is_null()) write_report_files(dir.string(), report_json_, reports_);
+    if (!reports_json_.run.is_null()) write_run_reports(reports_json_, units_, dir.string());
   } catch (const std::exception& e) {
     spdlog::error("run {}: {}", setup_.run_id, e.what());
   }

@@ -29,6 +29,11 @@
 // time, the data disk. Every path out of stream_start and sweep goes through settle, which
 // stops the table whatever happened; arm moves nothing.
 //
+// Several units (test config `units`, daemon/run/unit_runs.h): every phase serves them all on
+// the one table; each unit has its own stream, rest judgement, analysis and report, and a unit
+// whose stream is lost ends alone as a fault (event "unit_fault") while the sweep goes on for
+// the others. Only the loss of every unit's stream is the run's fault.
+//
 // Public state changes (RunState) are logged, appended to the step's events.jsonl
 // ({"event":"state","from","to","step","reason"}) and sent to the host.
 #pragma once
@@ -48,6 +53,7 @@
 #include "daemon/run/run_state.h"
 #include "daemon/run/step_recording.h"
 #include "daemon/run/table_io_log.h"
+#include "daemon/run/unit_runs.h"
 #include "daemon/session/bench_session.h"
 
 namespace sweepbench::daemon {
@@ -74,15 +80,15 @@ struct Transition {
   Phase to;
 };
 inline constexpr Transition kTransitions[] = {
-    {Phase::confirm, Phase::arm},        {Phase::confirm, Phase::report},
-    {Phase::arm, Phase::stream_start},   {Phase::arm, Phase::report},
-    {Phase::stream_start, Phase::rest},  {Phase::stream_start, Phase::sweep},
+    {Phase::confirm, Phase::arm},         {Phase::confirm, Phase::report},
+    {Phase::arm, Phase::stream_start},    {Phase::arm, Phase::report},
+    {Phase::stream_start, Phase::rest},   {Phase::stream_start, Phase::sweep},
     {Phase::stream_start, Phase::settle}, {Phase::rest, Phase::sweep},
-    {Phase::rest, Phase::settle},
-    {Phase::sweep, Phase::settle},       {Phase::settle, Phase::confirm},
-    {Phase::settle, Phase::analyse},     {Phase::settle, Phase::report},
-    {Phase::analyse, Phase::report},     {Phase::report, Phase::done},
-    {Phase::report, Phase::aborted},     {Phase::report, Phase::fault},
+    {Phase::rest, Phase::settle},         {Phase::sweep, Phase::settle},
+    {Phase::settle, Phase::confirm},      {Phase::settle, Phase::analyse},
+    {Phase::settle, Phase::report},       {Phase::analyse, Phase::report},
+    {Phase::report, Phase::done},         {Phase::report, Phase::aborted},
+    {Phase::report, Phase::fault},
 };
 constexpr bool allowed(Phase from, Phase to) {
   for (const auto& t : kTransitions)
@@ -115,8 +121,8 @@ struct RunSetup {
   TestConfig test;
   std::string run_id;
   std::string run_dir;
-  std::string reserve_path;  // the run's SpaceReserve (daemon/record/disk.h)
-  std::string started_utc;   // "2026-12-17T06:40:22Z"
+  std::string reserve_path;   // the run's SpaceReserve (daemon/record/disk.h)
+  std::string started_utc;    // "2026-12-17T06:40:22Z"
   Traceability traceability;  // report.json "traceability" (daemon/report/traceability.h)
 };
 
@@ -170,6 +176,10 @@ class RunMachine {
   bool sweep_finished_or_failed();
   void open_recorder();
   void close_step();
+  // Units whose stream the recording lost since the last call end alone (several units).
+  void mark_lost_units();
+  // The rest window's judgement of every unit; false when no unit is left to sweep.
+  bool judge_rest();
   void publish_progress(const drivers::TableSnapshot& snap);
   void publish_live();
   std::string step_dir() const;
@@ -184,22 +194,25 @@ class RunMachine {
   Phase phase_ = Phase::confirm;
   RunState public_ = RunState::arming;
   std::size_t step_index_ = 0;
-  std::optional<RunEnd> end_;  // set when the step (and so the run) ends early
-  std::vector<StepReport> reports_;
-  std::size_t analysed_ = 0;
+  std::optional<RunEnd> end_;    // set when the step (and so the run) ends early
+  std::size_t analysed_ = 0;  // steps analysed (of every unit)
+  std::size_t steps_recorded_ = 0;
   TableIoLog table_io_;
   SpaceReserve reserve_;
+  std::vector<UnitRun> units_;   // each unit's steps; one for a test of one unit
+  const BenchConfig run_bench_;  // bench_for_units
+  UnitsDeviceFactory run_factory_;
   std::unique_ptr<Recorder> recorder_;          // the current (or last) step's
   std::vector<nlohmann::json> pending_events_;  // state events before the step's recorder exists
   std::unique_ptr<StepRecording> recording_;    // arm .. settle
-  StepReport report_;                           // the step being recorded
+  bool swept_ = true;                           // the step being recorded sweeps
   bool confirm_announced_ = false;
   bool activated_ = false;
   bool stop_sent_ = false;
   bool seen_running_ = false;
   std::chrono::steady_clock::time_point phase_start_;
   std::chrono::steady_clock::time_point next_progress_;
-  nlohmann::json report_json_;
+  RunReports reports_json_;
 };
 
 }  // namespace sweepbench::daemon

@@ -27,7 +27,7 @@ void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepRe
     r.verdicts = rest_verdicts(test, r);
     return;
   }
-  RunStreams streams = load_run_streams(r.dir);
+  RunStreams streams = load_run_streams(r.dir, -1, r.stream);
   for (double& v : streams.response.values) v *= r.step.sign;
   std::vector<double> at_hz;
   for (const auto& g : test.limits.gains) at_hz.push_back(g.f_hz);
@@ -42,7 +42,7 @@ void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepRe
   for (int other = 0; other < 3; ++other) {
     if (other == r.step.axis) continue;
     try {
-      const RunStreams cross = load_run_streams(r.dir, other);
+      const RunStreams cross = load_run_streams(r.dir, other, r.stream);
       r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
                                             bode_options(test.analysis), axis_name(other),
                                             r.result.summary, at_hz));

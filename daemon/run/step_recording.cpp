@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "daemon/record/disk.h"
@@ -46,14 +47,20 @@ void StepRecording::attach(Recorder& recorder, const dsp::BodeOptions& live_opti
                            const AxisStep& step) {
   recorder_ = &recorder;
   drivers::TableDevice* table_ptr = session_.table();
-  session_.imu().set_on_stream_lost([this, table_ptr](drivers::IoStatus status,
-                                                      const std::string& message) {
-    (void)table_ptr->stop();  // the table stops when the IMU stream is lost: here, not a poll later
-    recorder_->event(
-        "stream_lost",
-        {{"device", "imu"}, {"status", drivers::to_string(status)}, {"message", message}});
-    raise_fault("IMU stream lost: " + message);
-  });
+  lost_.assign(session_.imu_count(), "");
+  for (std::size_t k = 0; k < session_.imu_count(); ++k)
+    session_.imu(k).set_on_stream_lost(
+        [this, table_ptr, k](drivers::IoStatus status, const std::string& message) {
+          recorder_->event("stream_lost", {{"device", bench_.imus[k].stream_name()},
+                                           {"status", drivers::to_string(status)},
+                                           {"message", message}});
+          if (!stream_lost(k, message)) return;
+          // The table stops when the last IMU stream is lost: here, not a poll later.
+          (void)table_ptr->stop();
+          raise_fault(lost_.size() == 1 ? "IMU stream lost: " + message
+                                        : "every unit's IMU stream lost (the last: " +
+                                              bench_.imus[k].stream_name() + ": " + message + ")");
+        });
   table_ptr->set_abort_callback([this](const std::string& why) {
     recorder_->event("table_abort", {{"reason", why}});
     raise_fault("table: " + why);
@@ -61,13 +68,24 @@ void StepRecording::attach(Recorder& recorder, const dsp::BodeOptions& live_opti
   // Strobe times are the sample instants: only the IMU's declared strobe offset applies.
   const bool strobed = session_.strobed();
   live_.emplace(live_options, step.axis, step.sign,
-                strobed ? bench_.gpio->strobe_offset_s : bench_.imu().latency_s,
+                strobed ? bench_.gpio->strobe_offset_s : bench_.imus.at(0).latency_s,
                 bench_.adc->latency_s);
 }
 
 void StepRecording::raise_fault(const std::string& why) {
   std::lock_guard lock(fault_mutex_);
   if (fault_.empty()) fault_ = why;
+}
+
+bool StepRecording::stream_lost(std::size_t imu, const std::string& why) {
+  std::lock_guard lock(fault_mutex_);
+  if (lost_[imu].empty()) lost_[imu] = why.empty() ? "stream lost" : why;
+  return std::none_of(lost_.begin(), lost_.end(), [](const std::string& w) { return w.empty(); });
+}
+
+std::vector<std::string> StepRecording::lost_streams() const {
+  std::lock_guard lock(fault_mutex_);
+  return lost_;
 }
 
 std::string StepRecording::fault() const {
@@ -87,10 +105,10 @@ void StepRecording::on_disk(F&& write) {
 }
 
 SampleSink StepRecording::sink() {
-  return {[this](std::size_t /*imu*/, const drivers::RateSample* s, std::size_t n) {
-            on_disk([&] { recorder_->stream("imu").append(s, n); });
-            live_->add(s, n);
-            if (resting_) rest_samples_.insert(rest_samples_.end(), s, s + n);
+  return {[this](std::size_t imu, const drivers::RateSample* s, std::size_t n) {
+            on_disk([&] { recorder_->stream(bench_.imus[imu].stream_name()).append(s, n); });
+            if (imu == 0) live_->add(s, n);  // the live curve is the first unit's
+            if (resting_) rest_samples_[imu].insert(rest_samples_[imu].end(), s, s + n);
           },
           [this](const drivers::AngleSample* s, std::size_t n) {
             on_disk([&] { recorder_->stream("adc").append(s, n); });
@@ -128,34 +146,35 @@ nlohmann::json StepRecording::finish() {
 }
 
 void StepRecording::start_rest() {
-  rest_samples_.clear();
+  rest_samples_.assign(session_.imu_count(), {});
   resting_ = true;
 }
 
-RestCapture StepRecording::take_rest() {
+RestCapture StepRecording::take_rest(std::size_t imu) {
   resting_ = false;
   RestCapture out;
-  if (rest_samples_.empty()) return out;
-  const std::uint32_t c0 = rest_samples_.front().counter;
-  std::uint32_t span = rest_samples_.back().counter - c0;
+  if (imu >= rest_samples_.size()) return out;
+  std::vector<drivers::RateSample> samples = std::move(rest_samples_[imu]);
+  rest_samples_[imu].clear();
+  if (samples.empty()) return out;
+  const std::uint32_t c0 = samples.front().counter;
+  std::uint32_t span = samples.back().counter - c0;
   // Counters increase within a stream; one that did not (a device reset mid-rest) or a gap
   // far beyond the samples there are: lay the samples out in their order instead.
-  const bool by_counter =
-      rest_samples_.back().counter >= c0 && span <= 4 * rest_samples_.size() + 1000;
-  if (!by_counter) span = static_cast<std::uint32_t>(rest_samples_.size() - 1);
+  const bool by_counter = samples.back().counter >= c0 && span <= 4 * samples.size() + 1000;
+  if (!by_counter) span = static_cast<std::uint32_t>(samples.size() - 1);
   for (auto& v : out.values) v.assign(static_cast<std::size_t>(span) + 1, std::nan(""));
-  for (std::size_t k = 0; k < rest_samples_.size(); ++k) {
-    const auto& s = rest_samples_[k];
+  for (std::size_t k = 0; k < samples.size(); ++k) {
+    const auto& s = samples[k];
     const std::uint32_t i = by_counter ? s.counter - c0 : static_cast<std::uint32_t>(k);
     if (i > span) continue;
     for (int a = 0; a < 3; ++a) out.values[a][i] = s.rate_dps[a];
   }
-  const double t_s = 1e-9 * static_cast<double>(rest_samples_.back().t_host_after_ns -
-                                                rest_samples_.front().t_host_after_ns);
-  out.rate_hz = imu_rate_hz_ > 0.0 ? imu_rate_hz_
-                : t_s > 0.0        ? static_cast<double>(span) / t_s
-                                   : 0.0;
-  rest_samples_.clear();
+  const double t_s =
+      1e-9 * static_cast<double>(samples.back().t_host_after_ns - samples.front().t_host_after_ns);
+  const double nominal_hz =
+      imu == 0 ? imu_rate_hz_ : bench_.imus.at(imu).nominal_rate_hz.value_or(0.0);
+  out.rate_hz = nominal_hz > 0.0 ? nominal_hz : t_s > 0.0 ? static_cast<double>(span) / t_s : 0.0;
   return out;
 }
 

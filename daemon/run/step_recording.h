@@ -5,7 +5,9 @@
 //
 // Faults from driver threads (the IMU stream lost, the table driver's abort) are latched: the
 // first one's reason is kept and read by the machine at its next wake-up; a lost IMU stream
-// stops the table right there, not a poll later. The disk: a write it refuses, or less than
+// stops the table right there, not a poll later. With several units (one IMU per fixture
+// position) a lost stream is that unit's alone (lost_streams()): the fault, and the table's
+// stop, come only when every unit's stream is lost. The disk: a write it refuses, or less than
 // storage.reserve_mb left free after a flush, latches disk_problem(); the rings are still
 // drained (the drivers lose nothing they would count as overruns) but nothing more is recorded.
 #pragma once
@@ -14,6 +16,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "daemon/config/bench_config.h"
 #include "daemon/config/test_config.h"
@@ -50,6 +53,8 @@ class StepRecording {
   const std::string& disk_problem() const { return disk_problem_; }
   // The first fault a driver thread raised ("" if none).
   std::string fault() const;
+  // Per IMU (bench.imus order): why its stream was lost, "" while it streams.
+  std::vector<std::string> lost_streams() const;
   // Commands the table's stop and records {"event":"table_stopped", reason, ok, message}.
   void stop_table(const std::string& reason);
   // Tears the session down (the last samples recorded), finishes the live worker; returns the
@@ -57,13 +62,16 @@ class StepRecording {
   nlohmann::json finish();
   // Flushes the recorder (a disk error latches disk_problem()).
   void flush();
-  // The unit at rest: from start_rest() on, drain() also keeps the IMU's samples (all three
-  // axes) until take_rest() hands them over on their counter grid (daemon/report/validity.h).
+  // The units at rest: from start_rest() on, drain() also keeps every IMU's samples (all three
+  // axes) until take_rest(imu) hands IMU imu's over on their counter grid
+  // (daemon/report/validity.h); the first take_rest() ends the keeping.
   void start_rest();
-  RestCapture take_rest();
+  RestCapture take_rest(std::size_t imu = 0);
 
  private:
   void raise_fault(const std::string& why);
+  // Latches IMU imu's loss; true when every IMU's stream is now lost.
+  bool stream_lost(std::size_t imu, const std::string& why);
   template <typename F>
   void on_disk(F&& write);
   SampleSink sink();
@@ -75,11 +83,12 @@ class StepRecording {
   std::optional<LiveWorker> live_;
   mutable std::mutex fault_mutex_;
   std::string fault_;
+  std::vector<std::string> lost_;  // per IMU, under fault_mutex_
   std::string disk_problem_;
   bool finished_ = false;
   double imu_rate_hz_ = 0.0;  // nominal, 0 when unknown
   bool resting_ = false;
-  std::vector<drivers::RateSample> rest_samples_;
+  std::vector<std::vector<drivers::RateSample>> rest_samples_;  // per IMU
 };
 
 // A table in fault comm_loss stopped itself because its host went silent (a daemon that died,

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <stdexcept>
 #include <string>
 
@@ -112,8 +113,7 @@ TEST(TestConfig, EachMistakeNamesItsPath) {
       {"/sweep/sweep_after_rest_failure", 1, "sweep.sweep_after_rest_failure"},
       {"/limits/max_bias_dps", -0.1, "limits.max_bias_dps"},
       {"/limits/max_noise_density_dps_per_rthz", 0, "limits.max_noise_density_dps_per_rthz"},
-      {"/limits/min_noise_density_dps_per_rthz", "1e-4",
-       "limits.min_noise_density_dps_per_rthz"},
+      {"/limits/min_noise_density_dps_per_rthz", "1e-4", "limits.min_noise_density_dps_per_rthz"},
   };
   for (const auto& c : cases) {
     Json j = valid();
@@ -350,29 +350,39 @@ TEST(TestConfig, EachAcceptanceMistakeNamesItsPath) {
       {"/limits/guard_sigma", -1, "limits.guard_sigma: must be >= 0"},
       {"/limits/guard_sigma", "2", "limits.guard_sigma"},
       {"/limits/max_bandwidth_hz", 0, "limits.max_bandwidth_hz: must be > 0"},
-      {"/limits/max_bandwidth_hz", 9, "limits.max_bandwidth_hz: 9 Hz is below limits.min_bandwidth_hz 10 Hz"},
-      {"/limits/max_bandwidth_hz", 3, "limits.max_bandwidth_hz: 3 Hz is not above analysis.f_min_hz"},
+      {"/limits/max_bandwidth_hz", 9,
+       "limits.max_bandwidth_hz: 9 Hz is below limits.min_bandwidth_hz 10 Hz"},
+      {"/limits/max_bandwidth_hz", 3,
+       "limits.max_bandwidth_hz: 3 Hz is not above analysis.f_min_hz"},
       {"/limits/max_peaking_db", "1", "limits.max_peaking_db"},
       {"/limits/max_peaking_dB", 1, "limits.max_peaking_dB: unknown key"},
       {"/limits/magnitude_mask", Json::object(), "limits.magnitude_mask"},
       {"/limits/magnitude_mask", Json::array(), "limits.magnitude_mask: at least two breakpoints"},
-      {"/limits/magnitude_mask/0/f_hz", 2, "limits.magnitude_mask[0].f_hz: 2 Hz is outside the analysis range 3-35 Hz"},
-      {"/limits/magnitude_mask/2/f_hz", 36, "limits.magnitude_mask[2].f_hz: 36 Hz is outside the analysis range"},
-      {"/limits/magnitude_mask/1/f_hz", 3, "limits.magnitude_mask[1].f_hz: 3 Hz is not above the previous"},
+      {"/limits/magnitude_mask/0/f_hz", 2,
+       "limits.magnitude_mask[0].f_hz: 2 Hz is outside the analysis range 3-35 Hz"},
+      {"/limits/magnitude_mask/2/f_hz", 36,
+       "limits.magnitude_mask[2].f_hz: 36 Hz is outside the analysis range"},
+      {"/limits/magnitude_mask/1/f_hz", 3,
+       "limits.magnitude_mask[1].f_hz: 3 Hz is not above the previous"},
       {"/limits/magnitude_mask/1/f_hz", 0, "limits.magnitude_mask[1].f_hz: must be > 0"},
       {"/limits/magnitude_mask/1/f_hz", "10", "limits.magnitude_mask[1].f_hz"},
       {"/limits/magnitude_mask/1/max_db", "x", "limits.magnitude_mask[1].max_db"},
       {"/limits/magnitude_mask/1/min_deg", -1, "limits.magnitude_mask[1].min_deg: unknown key"},
-      {"/limits/magnitude_mask/0/min_db", 0.6, "limits.magnitude_mask[0].min_db: 0.6 is above max_db 0.5"},
-      {"/limits/magnitude_mask/1", Json::parse(R"({"f_hz": 10})"), "limits.magnitude_mask[1]: give min_db, max_db or both"},
+      {"/limits/magnitude_mask/0/min_db", 0.6,
+       "limits.magnitude_mask[0].min_db: 0.6 is above max_db 0.5"},
+      {"/limits/magnitude_mask/1", Json::parse(R"({"f_hz": 10})"),
+       "limits.magnitude_mask[1]: give min_db, max_db or both"},
       {"/limits/magnitude_mask/1", 7, "limits.magnitude_mask[1]"},
       // Interpolated min at 10 Hz is -1.725 dB (-0.5 -> -3 in log f): a max of -2 there crosses it.
-      {"/limits/magnitude_mask/1/max_db", -2, "limits.magnitude_mask[1]: min_db -1.72518 is above max_db -2 at 10 Hz"},
+      {"/limits/magnitude_mask/1/max_db", -2,
+       "limits.magnitude_mask[1]: min_db -1.72518 is above max_db -2 at 10 Hz"},
       {"/limits/phase_mask/0/max_deg", -6, "limits.phase_mask[0].min_deg: -5 is above max_deg -6"},
       {"/limits/phase_mask/1/min_deg", "-40", "limits.phase_mask[1].min_deg"},
       {"/limits/phase_mask/1/max_db", 0, "limits.phase_mask[1].max_db: unknown key"},
-      {"/limits/phase_mask/2/f_hz", 40, "limits.phase_mask[2].f_hz: 40 Hz is outside the analysis range"},
-      {"/limits/phase_mask/1/f_hz", 40, "limits.phase_mask[1].f_hz: 40 Hz is outside the analysis range"},
+      {"/limits/phase_mask/2/f_hz", 40,
+       "limits.phase_mask[2].f_hz: 40 Hz is outside the analysis range"},
+      {"/limits/phase_mask/1/f_hz", 40,
+       "limits.phase_mask[1].f_hz: 40 Hz is outside the analysis range"},
       {"/limits/phase_mask/1/f_hz", 3, "limits.phase_mask[1].f_hz: 3 Hz is not above the previous"},
   };
   for (const auto& c : cases) {
@@ -415,6 +425,97 @@ TEST(TestConfig, NumberBeyondDoubleRangeInAFileIsAClearError) {
     EXPECT_THAT(e.what(), HasSubstr("1e309"));
   }
   std::filesystem::remove(file);
+}
+
+}  // namespace
+
+namespace {
+
+Json with_units() {
+  Json j = valid();
+  j.erase("unit");
+  j["units"] = Json::parse(R"([
+    {"position": "P1", "serial_number": "SN-1", "part_number": "PN"},
+    {"position": "P2", "serial_number": "SN-2", "part_number": "PN-B", "firmware": "1.2"}])");
+  return j;
+}
+
+TEST(TestConfig, SeveralUnitsEachHaveTheirPositionAndTheirOwnTest) {
+  const auto t = parse_test_config(with_units(), "t.json");
+  ASSERT_EQ(t.units.size(), 2u);
+  EXPECT_EQ(t.units[1].position, "P2");
+  EXPECT_EQ(t.units[1].firmware, "1.2");
+  EXPECT_EQ(t.serial_number, "SN-1") << "the run is named after its first unit";
+  const auto second = t.for_unit(1);
+  EXPECT_TRUE(second.units.empty());
+  EXPECT_EQ(second.serial_number, "SN-2");
+  EXPECT_EQ(second.part_number, "PN-B");
+  EXPECT_EQ(second.firmware, "1.2");
+  EXPECT_EQ(second.steps.size(), t.steps.size());
+  // One unit: tested_units() is it, at no position.
+  const auto one = parse_test_config(valid(), "t.json");
+  ASSERT_EQ(one.tested_units().size(), 1u);
+  EXPECT_EQ(one.tested_units()[0].position, "");
+  EXPECT_EQ(one.tested_units()[0].serial_number, "SN-1");
+}
+
+TEST(TestConfig, BadUnitsNameTheirEntry) {
+  struct Case {
+    std::function<void(Json&)> change;
+    const char* expected;
+  };
+  const Case cases[] = {
+      {[](Json& j) {
+         j["unit"] = {{"serial_number", "X"}, {"part_number", "P"}};
+       },
+       "give either unit (one unit) or units"},
+      {[](Json& j) { j["units"] = Json::array(); }, "units: must hold 1-8 units (got 0)"},
+      {[](Json& j) {
+         for (int k = 0; k < 8; ++k) j["units"].push_back(j["units"][0]);
+       },
+       "units: must hold 1-8 units (got 10)"},
+      {[](Json& j) { j["units"][1]["position"] = "P1"; }, "units[1].position: 'P1' is given twice"},
+      {[](Json& j) { j["units"][1]["serial_number"] = "SN-1"; },
+       "units[1].serial_number: 'SN-1' is given twice"},
+      {[](Json& j) { j["units"][0].erase("position"); }, "units[0].position"},
+      {[](Json& j) { j["units"][0]["position"] = "P 1"; }, "units[0].position: only letters"},
+      {[](Json& j) { j["units"][0]["position"] = std::string(17, 'P'); }, "units[0].position"},
+      {[](Json& j) { j["units"][1]["serial_number"] = "../x"; }, "units[1].serial_number"},
+      {[](Json& j) { j["units"][1]["serial_number"] = ".."; }, "units[1].serial_number"},
+      {[](Json& j) { j["units"][1].erase("part_number"); }, "units[1].part_number"},
+      {[](Json& j) { j["units"][0]["slot"] = 1; }, "units[0].slot: unknown key"},
+      {[](Json& j) { j["units"][0] = 3; }, "units[0]"},
+      {[](Json& j) { j["units"] = "P1"; }, "units"},
+  };
+  for (const auto& c : cases) {
+    Json j = with_units();
+    c.change(j);
+    EXPECT_THAT(error_of(j), HasSubstr(c.expected)) << c.expected;
+  }
+  Json j = with_units();
+  j.erase("units");
+  EXPECT_THAT(error_of(j), HasSubstr("unit: missing"));
+}
+
+TEST(TestConfig, BenchCheckMatchesUnitsToTheBenchsPositions) {
+  BenchCapabilities positioned;
+  positioned.positions = {"P1", "P2", "P3"};
+  const auto units = parse_test_config(with_units(), "t.json");
+  EXPECT_TRUE(check_against_bench(units, positioned).empty());
+  BenchCapabilities other = positioned;
+  other.positions = {"P1", "P3"};
+  auto p = check_against_bench(units, other);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("units[1].position: 'P2' is not one of the bench's fixture "
+                              "positions (P1, P3)"));
+  p = check_against_bench(units, BenchCapabilities{});
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("units: the bench has one IMU"));
+  p = check_against_bench(parse_test_config(valid(), "t.json"), positioned);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_THAT(p[0], HasSubstr("unit: the bench has fixture positions"));
+  EXPECT_NO_THROW(sweepbench::daemon::load_test_config(std::string(SWEEPBENCH_SOURCE_DIR) +
+                                                       "/config/tests/sim-four-units.json"));
 }
 
 }  // namespace

@@ -15,8 +15,8 @@
 #include <string>
 #include <string_view>
 
-#include "daemon/service/control_request.h"
 #include "daemon/config/test_config.h"
+#include "daemon/service/control_request.h"
 
 namespace {
 
@@ -64,7 +64,21 @@ void check_test_config(const ControlRequest& r) {
     FUZZ_CHECK(s.preroll_s >= 0 && s.preroll_s <= kMaxRollS);
     FUZZ_CHECK(s.postroll_s >= 0 && s.postroll_s <= kMaxRollS);
     FUZZ_CHECK(t.analysis.points >= 2 && t.analysis.points <= kMaxAnalysisPoints);
+    FUZZ_CHECK(t.units.size() <= kMaxTestUnits);
+    for (std::size_t i = 0; i < t.units.size(); ++i) {
+      const UnitSpec& u = t.units[i];
+      FUZZ_CHECK(!u.position.empty() && !u.serial_number.empty());
+      FUZZ_CHECK(u.serial_number != "." && u.serial_number != "..");
+      FUZZ_CHECK(u.serial_number.find('/') == std::string::npos);  // a directory name
+      for (std::size_t k = 0; k < i; ++k)
+        FUZZ_CHECK(t.units[k].position != u.position &&
+                   t.units[k].serial_number != u.serial_number);
+      FUZZ_CHECK(t.for_unit(i).serial_number == u.serial_number);
+    }
     (void)check_against_bench(t, BenchCapabilities{});
+    BenchCapabilities positioned;
+    positioned.positions = {"P1", "P2"};
+    (void)check_against_bench(t, positioned);
     check_wire({{"ok", true}, {"run_id", t.serial_number}, {"run_dir", r.source}});
   } catch (const std::invalid_argument& e) {
     // The socket answers this as error_reply("run: " + what).

@@ -67,7 +67,7 @@ class RunMachineTest : public ::testing::Test {
     auto factory = std::make_unique<TwinFactory>();
     twins_ = factory.get();
     controller_ = std::make_unique<d::RunController>(
-        sweepbench::testing::twin_bench(dir_.string()),
+        bench(),
         [this](const Json& e) {
           std::lock_guard lock(mutex_);
           events_.push_back(e);
@@ -80,6 +80,7 @@ class RunMachineTest : public ::testing::Test {
     controller_.reset();
     fs::remove_all(dir_);
   }
+  virtual d::BenchConfig bench() const { return sweepbench::testing::twin_bench(dir_.string()); }
 
   // Polls the status until `state` (or the run ended); false after 20 s.
   bool wait_state(const std::string& state) {
@@ -296,6 +297,79 @@ TEST_F(RunMachineTest, TwoStepsWithConfirmRecordBothSteps) {
 
 // The transition table itself: every phase but the terminal ones leads somewhere, every path
 // out of the live phases goes through settle, and nothing leaves a terminal phase.
+// A fixture of three positions with units at P1 and P3 (P2 empty).
+class RunMachineUnitsTest : public RunMachineTest {
+ protected:
+  d::BenchConfig bench() const override {
+    auto b = sweepbench::testing::twin_bench(dir_.string());
+    b.imus.assign(3, b.imu());
+    for (std::size_t i = 0; i < 3; ++i) b.imus[i].position = "P" + std::to_string(i + 1);
+    return b;
+  }
+  static Json units_test() {
+    Json t = short_test();
+    t.erase("unit");
+    t["units"] = {{{"position", "P1"}, {"serial_number", "TWIN-A"}, {"part_number", "IMU-TWIN"}},
+                  {{"position", "P3"}, {"serial_number", "TWIN-C"}, {"part_number", "IMU-TWIN"}}};
+    return t;
+  }
+};
+
+TEST_F(RunMachineUnitsTest, OneUnitsLostStreamIsItsFaultAloneTheSweepGoesOn) {
+  EXPECT_THROW(controller_->start(short_test(), "twin"), std::invalid_argument)
+      << "a bench with positions needs units[]";
+  controller_->start(units_test(), "twin");
+  ASSERT_TRUE(wait_state("sweeping"));
+  ASSERT_NE(twins_->imu(2), nullptr);
+  const auto stops = run_stops();
+  twins_->imu(2)->lose_stream();
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(run_stops(), stops) << "one unit's loss does not stop the table";
+  EXPECT_EQ(controller_->status()["state"], "sweeping");
+  const Json last = finish("done");
+  const fs::path run = last["run_dir"].get<std::string>();
+  const Json report = Json::parse(std::ifstream(run / "report.json"));
+  ASSERT_EQ(report["units"].size(), 2u);
+  EXPECT_EQ(report["units"][0]["verdict"], "pass") << report["units"][0].dump();
+  EXPECT_EQ(report["units"][1]["state"], "fault");
+  EXPECT_EQ(report["units"][1]["verdict"], "error");
+  EXPECT_EQ(report["units"][1]["reason"], "IMU stream lost: imu-twin: no frame for 200 ms");
+  EXPECT_EQ(report["verdict"], "error");
+  EXPECT_TRUE(has_event(run, "unit_fault"));
+  EXPECT_TRUE(fs::exists(run / "streams" / "imu-P1.sbs"));
+  EXPECT_TRUE(fs::exists(run / "streams" / "imu-P3.sbs"));
+  EXPECT_FALSE(fs::exists(run / "streams" / "imu-P2.sbs")) << "the empty position is not recorded";
+  const Json a = Json::parse(std::ifstream(run / "units" / "TWIN-A" / "report.json"));
+  EXPECT_EQ(a["verdict"], "pass");
+  EXPECT_EQ(a["steps"][0]["stream"], "imu-P1");
+  const Json c = Json::parse(std::ifstream(run / "units" / "TWIN-C" / "report.json"));
+  EXPECT_EQ(c["state"], "fault");
+  EXPECT_FALSE(c["steps"][0]["analysed"].get<bool>()) << "a lost unit is not judged";
+  // The run's end names every unit's verdict.
+  Json finished;
+  {
+    std::lock_guard lock(mutex_);
+    for (const auto& e : events_)
+      if (e.value("event", "") == "finished") finished = e;
+  }
+  ASSERT_EQ(finished["summary"]["units"].size(), 2u) << finished.dump();
+  EXPECT_EQ(finished["summary"]["units"][1]["serial_number"], "TWIN-C");
+  EXPECT_EQ(finished["summary"]["units"][1]["verdict"], "error");
+}
+
+TEST_F(RunMachineUnitsTest, EveryUnitsLostStreamStopsTheTableAndIsTheRunsFault) {
+  controller_->start(units_test(), "twin");
+  ASSERT_TRUE(wait_state("sweeping"));
+  const auto stops = run_stops();
+  twins_->imu(0)->lose_stream();
+  twins_->imu(2)->lose_stream();
+  EXPECT_GT(run_stops(), stops) << "the last loss stops the table on the driver's thread";
+  const Json last = finish("fault");
+  EXPECT_NE(last["reason"].get<std::string>().find("every unit's IMU stream lost"),
+            std::string::npos)
+      << last["reason"];
+}
+
 TEST(RunTransitions, TableShape) {
   using d::Phase;
   static_assert(d::allowed(Phase::sweep, Phase::settle));

@@ -37,7 +37,7 @@ namespace fs = std::filesystem;
 
 // One raw line to the control socket, one reply line back (or "" after timeout_ms).
 inline std::string raw_request(const std::string& socket_path, const std::string& bytes,
-                        int timeout_ms = 5000) {
+                               int timeout_ms = 5000) {
   const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
   sockaddr_un a{};
   a.sun_family = AF_UNIX;
@@ -72,7 +72,9 @@ using sweepbench::sim::testing::ScratchDir;
 
 inline const std::string kBin = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/";
 
-inline Json scenario() { return ::sweepbench::testing::short_scenario("daemon-e2e"); }
+inline Json scenario() {
+  return ::sweepbench::testing::short_scenario("daemon-e2e");
+}
 
 inline Json shipped_test() {
   return Json::parse(
@@ -165,9 +167,14 @@ class DaemonTest : public ::testing::Test {
     Json b = Json::parse(std::ifstream(src + "/config/benches/" + bench_file()));
     b["data_dir"] = (dir_.path() / "data").string();
     b["from_endpoints"] = (dir_.path() / "endpoints.json").string();
-    b["imu"]["layout"] =
-        src + "/config/imus/" +
-        (b["imu"]["transport"] == "can" ? "default-can.json" : "default-serial.json");
+    const auto layout = [&](Json& imu) {
+      imu["layout"] = src + "/config/imus/" +
+                      (imu["transport"] == "can" ? "default-can.json" : "default-serial.json");
+    };
+    if (b.contains("imus"))
+      for (Json& imu : b["imus"]) layout(imu);
+    else
+      layout(b["imu"]);
     b["table"]["register_map"] = src + "/config/tables/generic.json";
     adjust_bench(b);
     dir_.write("bench.json", b.dump());
