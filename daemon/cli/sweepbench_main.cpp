@@ -445,6 +445,7 @@ void add_results_filter(CLI::App* sub, daemon::results::HistoryFilter& f) {
   sub->add_option("--station", f.station_id, "a station id");
   sub->add_option("--test", f.test_name, "a test config's name");
   sub->add_option("--axis", f.axis, "x, y or z: only that axis' steps");
+  sub->add_option("--position", f.position, "a fixture position: that unit of several-unit runs");
 }
 
 CLI::App* add_history(CLI::App& app, daemon::results::HistoryOptions& o) {

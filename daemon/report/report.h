@@ -75,7 +75,10 @@ std::string report_json_text(const nlohmann::json& report);
 // <run_dir>/report.json for a run that ended without its analysis (interrupted, or an escape
 // the last-resort handler caught): {"run_id", "state", "verdict": "error", "reason",
 // "software_version", "traceability", "steps": []}, the traceability block as the run recorded
-// it in its (first step's) config.json (null when no step got that far). Throws DiskWriteError
+// it in its (first step's) config.json (null when no step got that far). With a test.json
+// `units[]` (several units, docs/daemon.md "Several units per sweep"): first each unit's short
+// units/<serial>/report.json (its own UUID; one already there is kept), then report.json with
+// `units[]` (docs/results.md "Several units in one sweep"). Throws DiskWriteError
 // (daemon/record/disk.h).
 void write_short_report(const std::string& run_dir, const std::string& run_id,
                         const std::string& state, const std::string& reason);

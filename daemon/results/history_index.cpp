@@ -19,7 +19,7 @@ CREATE TABLE IF NOT EXISTS runs(
   fixture_id TEXT, serial_number TEXT NOT NULL, part_number TEXT, test_name TEXT,
   bench_config_hash TEXT, test_config_hash TEXT, started_utc TEXT, ended_utc TEXT, wall_s REAL,
   state TEXT, verdict TEXT, reason TEXT, software_version TEXT, build_id TEXT,
-  limits_json TEXT NOT NULL);
+  limits_json TEXT NOT NULL, position TEXT);
 CREATE INDEX IF NOT EXISTS runs_by_serial ON runs(serial_number, started_utc);
 CREATE INDEX IF NOT EXISTS runs_by_part ON runs(part_number, started_utc);
 CREATE TABLE IF NOT EXISTS steps(
@@ -42,6 +42,10 @@ CREATE TABLE IF NOT EXISTS sink_status(
 INSERT OR IGNORE INTO sink_status(id) VALUES (1);
 )sql";
 
+// Migration k takes the schema from version k - 1 to k (version 1 is kSchema without position;
+// a new position column goes last, as in kSchema, so both files have the same column order).
+constexpr const char* kMigrateTo2 = "ALTER TABLE runs ADD COLUMN position TEXT";
+
 std::string now_utc() {
   return utc_text(static_cast<double>(std::time(nullptr)));
 }
@@ -60,8 +64,9 @@ struct Where {
   }
 };
 
-Where run_where(const HistoryFilter& f) {
+Where run_where(const HistoryFilter& f, const std::string& position_column) {
   Where w;
+  w.add(position_column, f.position);
   w.add("r.serial_number", f.serial_number);
   w.add("r.part_number", f.part_number);
   w.add("r.verdict", f.verdict);
@@ -75,7 +80,7 @@ constexpr const char* kRunColumns =
     "r.run_id, r.run_uuid, r.run_dir, r.bench, r.station_id, r.fixture_id, r.serial_number, "
     "r.part_number, r.test_name, r.bench_config_hash, r.test_config_hash, r.started_utc, "
     "r.ended_utc, r.wall_s, r.state, r.verdict, r.reason, r.software_version, r.build_id, "
-    "r.limits_json";
+    "r.limits_json, ";
 
 RunRecord run_from_row(const SqliteStatement& s, const std::string& file) {
   RunRecord r;
@@ -90,6 +95,7 @@ RunRecord run_from_row(const SqliteStatement& s, const std::string& file) {
   r.reason = s.text(16);
   r.software_version = s.text(17);
   r.build_id = s.text(18);
+  r.position = s.text(20);
   try {
     r.limits = Json::parse(s.text(19));
   } catch (const Json::exception& e) {
@@ -127,29 +133,47 @@ HistoryIndex::HistoryIndex(const std::string& file, SqliteDb::Mode mode) {
                              "directories)");
   db_ = std::make_unique<SqliteDb>(file, mode);
   const std::int64_t version = db_->user_version();
+  version_ = static_cast<int>(version);
   if (version > kIndexSchemaVersion)
     throw std::runtime_error(file + ": results index schema version " + std::to_string(version) +
                              " is newer than this software's " +
                              std::to_string(kIndexSchemaVersion) + " (upgrade sweepbench)");
   if (mode == SqliteDb::Mode::read_write)
     create_schema();
-  else if (version < kIndexSchemaVersion)
+  else if (version < kIndexOldestReadableVersion)
     throw std::runtime_error(file + ": results index schema version " + std::to_string(version) +
-                             ", expected " + std::to_string(kIndexSchemaVersion));
+                             ", expected " + std::to_string(kIndexOldestReadableVersion) + " to " +
+                             std::to_string(kIndexSchemaVersion));
 }
 
 void HistoryIndex::create_schema() {
   if (db_->user_version() == kIndexSchemaVersion) return;
   SqliteTransaction tx(*db_);
-  db_->exec(kSchema, "create the schema");
-  db_->exec("PRAGMA user_version=" + std::to_string(kIndexSchemaVersion), "set the schema version");
+  // Again under the write lock: another writer (the sender's connection) may have done it.
+  const std::int64_t version = db_->user_version();
+  if (version == 0) db_->exec(kSchema, "create the schema");
+  if (version == 1) db_->exec(kMigrateTo2, "migrate the schema from version 1 to 2");
+  if (version < kIndexSchemaVersion)
+    db_->exec("PRAGMA user_version=" + std::to_string(kIndexSchemaVersion),
+              "set the schema version");
   tx.commit();
+  version_ = kIndexSchemaVersion;
+}
+
+// The runs columns a select reads (kRunColumns, then the position or NULL in a version 1 file).
+std::string HistoryIndex::run_columns() const {
+  return std::string(kRunColumns) + (version_ >= 2 ? "r.position" : "NULL");
 }
 
 void HistoryIndex::insert_run(const RunRecord& r) {
   SqliteStatement del(*db_, "DELETE FROM runs WHERE run_id = ?", "replace run " + r.run_id);
   del.bind(1, r.run_id).step();
-  SqliteStatement ins(*db_, "INSERT INTO runs VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+  SqliteStatement ins(*db_,
+                      "INSERT INTO runs(run_id, run_uuid, run_dir, bench, station_id, fixture_id, "
+                      "serial_number, part_number, test_name, bench_config_hash, test_config_hash, "
+                      "started_utc, ended_utc, wall_s, state, verdict, reason, software_version, "
+                      "build_id, limits_json, position) "
+                      "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                       "insert run " + r.run_id);
   const std::string texts[] = {r.run_id,     r.run_uuid,          r.run_dir,          r.bench,
                                r.station_id, r.fixture_id,        r.serial_number,    r.part_number,
@@ -164,6 +188,10 @@ void HistoryIndex::insert_run(const RunRecord& r) {
   }
   ins.bind(14, r.wall_s).bind(15, r.state).bind(16, r.verdict).bind(17, r.reason);
   ins.bind(18, r.software_version).bind(19, r.build_id).bind(20, r.limits.dump());
+  if (r.position.empty())
+    ins.bind_null(21);
+  else
+    ins.bind(21, r.position);
   ins.step();
   SqliteStatement step(*db_, "INSERT INTO steps VALUES (?,?,?,?,?,?,?,?,?,?)",
                        "insert the steps of run " + r.run_id);
@@ -197,33 +225,45 @@ void HistoryIndex::queue(const RunRecord& r, bool replace) {
 }
 
 void HistoryIndex::record(const RunRecord& run, bool queue_it) {
+  record(std::vector<RunRecord>{run}, queue_it);
+}
+
+void HistoryIndex::record(const std::vector<RunRecord>& runs, bool queue_it) {
   SqliteTransaction tx(*db_);
-  insert_run(run);
-  if (queue_it) queue(run, false);
+  for (const auto& run : runs) {
+    insert_run(run);
+    if (queue_it) queue(run, false);
+  }
   tx.commit();
 }
 
-RebuildResult HistoryIndex::catch_up(const std::string& runs_dir, bool queue_it) {
+RebuildResult HistoryIndex::catch_up(const std::string& runs_dir, bool queue_it,
+                                     const std::string& except) {
   RebuildResult out;
   std::error_code ec;
   if (!fs::is_directory(runs_dir, ec)) return out;
-  std::vector<std::string> known;
+  std::vector<std::string> known;  // run directory names: a unit's "<run_id>/<serial>" is its run's
   {
     SqliteStatement s(*db_, "SELECT run_id FROM runs", "list the indexed runs");
-    while (s.step()) known.push_back(s.text(0));
+    while (s.step()) {
+      const std::string id = s.text(0);
+      known.push_back(id.substr(0, id.find('/')));
+    }
   }
   std::sort(known.begin(), known.end());
   for (const auto& e : fs::directory_iterator(runs_dir, ec)) {
     const std::string id = e.path().filename().string();
-    if (!e.is_directory() || id.starts_with(".")) continue;
+    if (!e.is_directory() || id.starts_with(".") || id == except) continue;
     if (std::binary_search(known.begin(), known.end(), id)) continue;
     if (!fs::exists(e.path() / "report.json")) {
       ++out.skipped_unfinished;
       continue;
     }
     try {
-      record(read_run_record(e.path().string()), queue_it);
-      ++out.indexed;
+      const RunDirResults read = read_run_results(e.path().string());
+      if (!read.records.empty()) record(read.records, queue_it);
+      out.indexed += static_cast<int>(read.records.size());
+      out.errors.insert(out.errors.end(), read.errors.begin(), read.errors.end());
     } catch (const std::exception& ex) {
       out.errors.push_back(ex.what());
     }
@@ -248,10 +288,13 @@ RebuildResult HistoryIndex::rebuild(const std::string& runs_dir, bool requeue) {
       continue;
     }
     try {
-      const RunRecord r = read_run_record(d.string());
-      insert_run(r);
-      if (requeue) queue(r, false);
-      ++out.indexed;
+      const RunDirResults read = read_run_results(d.string());
+      for (const auto& r : read.records) {
+        insert_run(r);
+        if (requeue) queue(r, false);
+      }
+      out.indexed += static_cast<int>(read.records.size());
+      out.errors.insert(out.errors.end(), read.errors.begin(), read.errors.end());
     } catch (const std::exception& ex) {
       out.errors.push_back(ex.what());
     }
@@ -261,7 +304,7 @@ RebuildResult HistoryIndex::rebuild(const std::string& runs_dir, bool requeue) {
 }
 
 std::vector<RunRecord> HistoryIndex::runs(const HistoryFilter& filter) {
-  Where w = run_where(filter);
+  Where w = run_where(filter, version_ >= 2 ? "r.position" : "NULL");
   std::string where = " FROM runs r WHERE 1=1" + w.sql;
   if (!filter.axis.empty()) {
     where += " AND EXISTS (SELECT 1 FROM steps s WHERE s.run_id = r.run_id AND s.axis = ?)";
@@ -269,8 +312,7 @@ std::vector<RunRecord> HistoryIndex::runs(const HistoryFilter& filter) {
   }
   // The steps and limits of the selected runs only.
   const std::string selected = " WHERE run_id IN (SELECT r.run_id" + where + ")";
-  const std::string sql =
-      std::string("SELECT ") + kRunColumns + where + " ORDER BY r.started_utc, r.run_id";
+  const std::string sql = "SELECT " + run_columns() + where + " ORDER BY r.started_utc, r.run_id";
   SqliteStatement s(*db_, sql, "select runs");
   w.bind(s);
   std::vector<RunRecord> out;

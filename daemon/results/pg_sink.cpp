@@ -40,6 +40,10 @@ CREATE TABLE sweepbench.limits(
   margin double precision, sigma double precision, PRIMARY KEY(run_uuid, step, ordinal),
   FOREIGN KEY(run_uuid, step) REFERENCES sweepbench.steps ON DELETE CASCADE);
 )sql",
+    // 2: a unit's fixture position (several units tested in one sweep); NULL for one-unit runs.
+    R"sql(
+ALTER TABLE sweepbench.runs ADD COLUMN position text;
+)sql",
 };
 constexpr int kMigrationCount = static_cast<int>(std::size(kMigrations));
 static_assert(kMigrationCount == kFleetSchemaVersion);
@@ -239,15 +243,28 @@ bool deliver(PgConnection& db, const RunRecord& run) {
         "INSERT INTO sweepbench.runs(run_uuid, run_id, bench, station_id, fixture_id, "
         "serial_number, part_number, test_name, bench_config_hash, test_config_hash, "
         "started_utc, ended_utc, wall_s, state, verdict, reason, software_version, build_id, "
-        "limits) VALUES ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12,$13,$14,$15,$16,$17,$18,$19) "
-        "ON CONFLICT (run_uuid) DO NOTHING",
-        {run.run_uuid, run.run_id, text_or_null(run.bench), text_or_null(run.station_id),
-         text_or_null(run.fixture_id), run.serial_number, text_or_null(run.part_number),
-         text_or_null(run.test_name), text_or_null(run.bench_config_hash),
-         text_or_null(run.test_config_hash), text_or_null(run.started_utc),
-         text_or_null(run.ended_utc), number(run.wall_s), text_or_null(run.state),
-         text_or_null(run.verdict), run.reason, text_or_null(run.software_version),
-         text_or_null(run.build_id), run.limits.dump()},
+        "limits, position) VALUES ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12,$13,$14,$15,$16,$17,"
+        "$18,$19,$20) ON CONFLICT (run_uuid) DO NOTHING",
+        {run.run_uuid,
+         run.run_id,
+         text_or_null(run.bench),
+         text_or_null(run.station_id),
+         text_or_null(run.fixture_id),
+         run.serial_number,
+         text_or_null(run.part_number),
+         text_or_null(run.test_name),
+         text_or_null(run.bench_config_hash),
+         text_or_null(run.test_config_hash),
+         text_or_null(run.started_utc),
+         text_or_null(run.ended_utc),
+         number(run.wall_s),
+         text_or_null(run.state),
+         text_or_null(run.verdict),
+         run.reason,
+         text_or_null(run.software_version),
+         text_or_null(run.build_id),
+         run.limits.dump(),
+         text_or_null(run.position)},
         "insert run " + run.run_id);
     const bool inserted = ins.affected == "1";
     if (inserted) insert_steps(db, run);
@@ -276,6 +293,7 @@ std::vector<StatsRun> fleet_stats_runs(PgConnection& db, const HistoryFilter& f,
   };
   add("r.serial_number", f.serial_number);
   add("r.part_number", f.part_number);
+  add("r.position", f.position);
   add("r.verdict", f.verdict);
   add("r.station_id", f.station_id);
   add("r.test_name", f.test_name);

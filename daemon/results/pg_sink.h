@@ -3,12 +3,12 @@
 // delivery of the same run changes nothing, and the statistics queries over every bench's
 // results (`sweepbench stats --postgres`).
 //
-// Schema version 1 (docs/results.md "The fleet database"):
+// Schema version 2 (docs/results.md "The fleet database"; 2 added runs.position):
 //   sweepbench.schema_version(version PK, applied_utc)
 //   sweepbench.runs(run_uuid uuid PK, run_id, bench, station_id, fixture_id, serial_number,
 //                   part_number, test_name, bench_config_hash, test_config_hash,
 //                   started_utc timestamptz, ended_utc, wall_s, state, verdict, reason,
-//                   software_version, build_id, limits jsonb, received_utc)
+//                   software_version, build_id, limits jsonb, received_utc, position)
 //   sweepbench.steps(run_uuid, step, axis, sign, verdict, analysed, bandwidth_hz,
 //                    phase_at_bandwidth_deg, low_frequency_gain_db, min_margin,
 //                    f_hz float8[], mag_db float8[], phase_deg float8[], mag_sigma_db float8[],
@@ -38,7 +38,7 @@ struct pg_result;
 
 namespace sweepbench::daemon::results {
 
-inline constexpr int kFleetSchemaVersion = 1;
+inline constexpr int kFleetSchemaVersion = 2;
 
 // A PostgreSQL error. connection_lost: the connection is gone (server down, network, auth),
 // so every delivery waits; otherwise the statement failed on a live connection.
@@ -84,7 +84,7 @@ class PgConnection {
 int fleet_schema_version(PgConnection& db);
 // Applies the migrations above the database's version, in one transaction under an advisory
 // lock (several benches may migrate at once). Returns {from, to}. Throws PgError; a database
-// newer than this software is an error ("schema version 3 is newer than this software's 1").
+// newer than this software is an error ("schema version 3 is newer than this software's 2").
 std::pair<int, int> migrate(PgConnection& db);
 // Throws PgError (not connection_lost, so nothing is lost and `outbox` shows it) unless the
 // database's schema is this software's: none ("run `sweepbench db migrate`") or newer.

@@ -79,6 +79,7 @@ Json run_json(const RunRecord& r) {
       {"run_dir", r.run_dir},
       {"serial_number", r.serial_number},
       {"part_number", text(r.part_number)},
+      {"position", text(r.position)},
       {"station_id", text(r.station_id)},
       {"fixture_id", text(r.fixture_id)},
       {"bench", text(r.bench)},
@@ -100,12 +101,13 @@ std::string cell(const std::optional<double>& x, const char* f = "%.3f") {
 }
 
 void print_history(const std::vector<RunRecord>& runs) {
-  std::printf("%-30s %-20s %-14s %-14s %-10s %-8s %-8s %12s %12s\n", "run_id", "started_utc",
-              "serial", "part", "station", "state", "verdict", "bw_hz", "phase_bw_deg");
+  std::printf("%-30s %-20s %-14s %-14s %-8s %-10s %-8s %-8s %12s %12s\n", "run_id", "started_utc",
+              "serial", "part", "position", "station", "state", "verdict", "bw_hz", "phase_bw_deg");
   for (const auto& r : runs) {
     const StepRecord* s = r.steps.empty() ? nullptr : &r.steps[0];
-    std::printf("%-30s %-20s %-14s %-14s %-10s %-8s %-8s %12s %12s\n", r.run_id.c_str(),
+    std::printf("%-30s %-20s %-14s %-14s %-8s %-10s %-8s %-8s %12s %12s\n", r.run_id.c_str(),
                 r.started_utc.c_str(), r.serial_number.c_str(), r.part_number.c_str(),
+                r.position.empty() ? "-" : r.position.c_str(),
                 r.station_id.empty() ? "-" : r.station_id.c_str(), r.state.c_str(),
                 r.verdict.c_str(), cell(s ? s->bandwidth_hz : std::nullopt).c_str(),
                 cell(s ? s->phase_at_bandwidth_deg : std::nullopt).c_str());

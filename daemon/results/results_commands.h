@@ -1,6 +1,6 @@
 // The CLI's results commands (daemon/cli/sweepbench_main.cpp defines their options):
-//   sweepbench history [--serial S] [--part P] [--since DATE] [--verdict V] [--station ST]
-//                      [--test NAME] [--axis A] [--json] [--rebuild [--requeue]]
+//   sweepbench history [--serial S] [--part P] [--position POS] [--since DATE] [--verdict V]
+//                      [--station ST] [--test NAME] [--axis A] [--json] [--rebuild [--requeue]]
 //   sweepbench stats --part P [--metric M] [--since DATE] ... [--json] [--html OUT]
 //                    [--postgres CONNINFO [--by-station]]
 //   sweepbench outbox [--json]

@@ -16,9 +16,11 @@ std::unique_ptr<HistoryIndex> open_index(const std::string& index_file) {
   return std::make_unique<HistoryIndex>(index_file, SqliteDb::Mode::read_write);
 }
 
-// The run directories under runs_dir the index lacks, recorded (and queued with `queue`).
-int add_runs_left(HistoryIndex& index, const std::string& runs_dir, bool queue) {
-  const RebuildResult caught = index.catch_up(runs_dir, queue);
+// The run directories under runs_dir the index lacks, recorded (and queued with `queue`);
+// `except`: the run directory name just recorded.
+int add_runs_left(HistoryIndex& index, const std::string& runs_dir, bool queue,
+                  const std::string& except = "") {
+  const RebuildResult caught = index.catch_up(runs_dir, queue, except);
   if (caught.indexed > 0) spdlog::info("results index: {} earlier run(s) added", caught.indexed);
   for (const auto& e : caught.errors) spdlog::warn("results index: {}", e);
   return caught.indexed;
@@ -42,8 +44,15 @@ void ResultsService::run_ended(const std::string& run_dir, const std::string& ru
   std::lock_guard lock(mutex_);
   try {
     if (!index_) index_ = open_index(index_file_);
-    index_->record(read_run_record(run_dir), sender_ != nullptr);
-    add_runs_left(*index_, runs_dir, sender_ != nullptr);
+    // One record, or one per unit of a several-unit run (all in one transaction); a unit whose
+    // report cannot be read is logged by its file and the others are recorded.
+    const RunDirResults read = read_run_results(run_dir);
+    if (!read.records.empty()) index_->record(read.records, sender_ != nullptr);
+    for (const auto& e : read.errors)
+      spdlog::error("results index: run {}: {} (`sweepbench history --rebuild` recovers it)",
+                    run_dir, e);
+    add_runs_left(*index_, runs_dir, sender_ != nullptr,
+                  std::filesystem::path(run_dir).filename().string());
   } catch (const std::exception& e) {
     index_.reset();
     spdlog::error("results index: run {}: {} (`sweepbench history --rebuild` recovers it)", run_dir,

@@ -25,9 +25,12 @@ class ResultsService {
   ResultsService& operator=(const ResultsService&) = delete;
 
   // The run's rows (from <run_dir>/report.json) and, with a fleet database, its outbox entry,
-  // in one SQLite transaction; then any run directory under runs_dir the index does not hold
-  // yet (a daemon that died before indexing), each the same way. Takes milliseconds and never
-  // waits for the fleet database. Never throws: a failure is logged and `sweepbench history
+  // in one SQLite transaction; a several-unit run (report.json "units") is a record per unit,
+  // from units/<serial>/report.json, each queued under its own run UUID, all in that one
+  // transaction, a unit report that cannot be read logged naming its file; then any run directory
+  // under runs_dir the index does not hold yet (a daemon that died before indexing), each the same
+  // way. Takes milliseconds and never waits for the fleet database. Never throws: a failure is
+  // logged and `sweepbench history
   // --rebuild` recovers it from the run directories.
   void run_ended(const std::string& run_dir, const std::string& runs_dir);
 
@@ -35,7 +38,7 @@ class ResultsService {
   // bench's ResultsService exists (so its sender finds them queued and delivers them at once):
   // every run directory under runs_dir with a report.json the index does not hold, indexed and
   // queued as run_ended does (the same code), each run in one transaction. Returns how many
-  // were added; never throws (logged, as run_ended).
+  // records were added (a several-unit run: one per unit); never throws (logged, as run_ended).
   static int index_runs_left(const BenchConfig& bench, const std::string& runs_dir);
 
   bool has_sink() const { return sender_ != nullptr; }

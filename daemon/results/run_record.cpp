@@ -2,6 +2,7 @@
 
 #include <time.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -87,6 +88,8 @@ class Fields {
     return out;
   }
 
+  const std::string& source() const { return source_; }
+
  private:
   std::string source_;
 };
@@ -166,23 +169,26 @@ StepRecord step_from_report(const Fields& f, const Json& v, const std::string& p
   return s;
 }
 
+// The test's name and limits from a test.json, where the report has none (a short report).
+void fill_from_test_json(RunRecord& r, const fs::path& file, bool with_unit) {
+  if (!fs::exists(file)) return;
+  const Json t = load(file);
+  const Fields f(file.string());
+  if (!t.is_object()) return;
+  if (r.test_name.empty()) r.test_name = f.text(t, "name", "");
+  if (const Json* u = Fields::get(t, "unit"); with_unit && u && u->is_object()) {
+    if (r.serial_number.empty()) r.serial_number = f.text(*u, "serial_number", "unit");
+    if (r.part_number.empty()) r.part_number = f.text(*u, "part_number", "unit");
+  }
+  if (const Json* l = Fields::get(t, "limits"); l && l->is_object() && r.limits.empty())
+    r.limits = *l;
+}
+
 // A short report (interrupted, or a fault before any analysis) has no unit or traceability:
 // the unit and test from test.json, the UUID from the first config.json that has one.
 void fill_from_run_files(RunRecord& r) {
   const fs::path dir(r.run_dir);
-  if (fs::exists(dir / "test.json")) {
-    const Json t = load(dir / "test.json");
-    const Fields f((dir / "test.json").string());
-    if (t.is_object()) {
-      if (r.test_name.empty()) r.test_name = f.text(t, "name", "");
-      if (const Json* u = Fields::get(t, "unit"); u && u->is_object()) {
-        if (r.serial_number.empty()) r.serial_number = f.text(*u, "serial_number", "unit");
-        if (r.part_number.empty()) r.part_number = f.text(*u, "part_number", "unit");
-      }
-      if (const Json* l = Fields::get(t, "limits"); l && l->is_object() && r.limits.empty())
-        r.limits = *l;
-    }
-  }
+  fill_from_test_json(r, dir / "test.json", true);
   if (!r.run_uuid.empty()) return;
   std::vector<fs::path> configs{dir / "config.json"};
   std::error_code ec;
@@ -195,6 +201,35 @@ void fill_from_run_files(RunRecord& r) {
     if (j.is_object()) r.run_uuid = Fields(c.string()).text(j, "run_uuid", "");
     if (!r.run_uuid.empty()) return;
   }
+}
+
+// One unit of a several-unit run: its own report (units[i] of the run's report.json at `path`).
+// The run's config.json is not asked for a UUID (the run's is not the unit's: the fleet database
+// keys each unit's result by its own); the run's test.json gives a short unit report its test.
+RunRecord read_unit_record(const Fields& f, const Json& entry, const std::string& path,
+                           const fs::path& run_dir, const std::string& run_id) {
+  f.object(entry, path);
+  const std::string serial = f.text(entry, "serial_number", path, true);
+  const std::string position = f.text(entry, "position", path);
+  std::string report = f.text(entry, "report", path);
+  if (report.empty()) report = "units/" + serial + "/report.json";
+  const fs::path rel(report);
+  if (rel.is_absolute() || std::find(rel.begin(), rel.end(), fs::path("..")) != rel.end())
+    f.fail(Fields::at(path, "report"), "'" + report + "' is not a path inside the run directory");
+  const fs::path file = run_dir / rel;
+  if (!fs::exists(file))
+    throw std::runtime_error(file.string() + ": no such file (the report of unit " + serial + ", " +
+                             f.source() + " " + path + ")");
+  RunRecord r = run_record_from_report(load(file), "", file.string());
+  r.run_dir = file.parent_path().string();
+  if (r.run_id != run_id + "/" + serial)
+    Fields(file.string())
+        .fail("run_id", "'" + r.run_id + "' is not '" + run_id + "/" + serial + "' (" + f.source() +
+                            " " + path + ")");
+  if (r.serial_number.empty()) r.serial_number = serial;
+  if (r.position.empty()) r.position = position;
+  fill_from_test_json(r, run_dir / "test.json", false);
+  return r;
 }
 
 void read_traceability(const Fields& f, const Json& t, RunRecord& r) {
@@ -286,6 +321,7 @@ RunRecord run_record_from_report(const Json& report, const std::string& run_dir,
     f.object(*u, "unit");
     r.serial_number = f.text(*u, "serial_number", "unit");
     r.part_number = f.text(*u, "part_number", "unit");
+    r.position = f.text(*u, "position", "unit");
   }
   if (const Json* t = Fields::get(report, "test")) {
     f.object(*t, "test");
@@ -308,6 +344,31 @@ RunRecord read_run_record(const std::string& run_dir) {
   const fs::path file = fs::path(run_dir) / "report.json";
   if (!fs::exists(file)) throw std::runtime_error(file.string() + ": no such file");
   return run_record_from_report(load(file), run_dir, file.string());
+}
+
+RunDirResults read_run_results(const std::string& run_dir) {
+  const fs::path file = fs::path(run_dir) / "report.json";
+  if (!fs::exists(file)) throw std::runtime_error(file.string() + ": no such file");
+  const Json report = load(file);
+  RunDirResults out;
+  const Json* units = report.is_object() ? Fields::get(report, "units") : nullptr;
+  if (!units) {
+    out.records.push_back(run_record_from_report(report, run_dir, file.string()));
+    return out;
+  }
+  const Fields f(file.string());
+  const std::string run_id = f.text(report, "run_id", "", true);
+  if (!units->is_array()) f.fail("units", "not an array");
+  if (units->empty()) f.fail("units", "empty (a several-unit run has at least one unit)");
+  for (std::size_t i = 0; i < units->size(); ++i) {
+    try {
+      out.records.push_back(
+          read_unit_record(f, (*units)[i], "units[" + std::to_string(i) + "]", run_dir, run_id));
+    } catch (const std::exception& e) {
+      out.errors.push_back(e.what());
+    }
+  }
+  return out;
 }
 
 Json to_json(const RunRecord& r) {
@@ -351,6 +412,7 @@ Json to_json(const RunRecord& r) {
           {"fixture_id", r.fixture_id},
           {"serial_number", r.serial_number},
           {"part_number", r.part_number},
+          {"position", r.position},
           {"test_name", r.test_name},
           {"bench_config_hash", r.bench_config_hash},
           {"test_config_hash", r.test_config_hash},
@@ -378,6 +440,7 @@ RunRecord run_record_from_json(const Json& j, const std::string& source) {
                           {"fixture_id", &r.fixture_id},
                           {"serial_number", &r.serial_number},
                           {"part_number", &r.part_number},
+                          {"position", &r.position},
                           {"test_name", &r.test_name},
                           {"bench_config_hash", &r.bench_config_hash},
                           {"test_config_hash", &r.test_config_hash},

@@ -6,6 +6,10 @@
 // and the JSON path ("<run>/report.json: steps[0].bandwidth_hz: not a number or null"); fields
 // it does not use are ignored (report.json grows). The same record travels through the outbox
 // as JSON (to_json / run_record_from_json, strict the same way) to the fleet database.
+//
+// A run that tested several units in one sweep (its report.json has "units") is one record per
+// unit, read from that unit's own complete report (units/<serial>/report.json, run id
+// "<run_id>/<serial>"); its report.json itself is not a record (read_run_results).
 #pragma once
 
 #include <cstdint>
@@ -46,6 +50,7 @@ struct RunRecord {
   std::string run_dir;
   std::string bench, station_id, fixture_id;  // "" when not given
   std::string serial_number, part_number, test_name;
+  std::string position;  // the unit's fixture position (unit.position); "" for a one-unit run
   std::string bench_config_hash, test_config_hash;
   std::string started_utc;  // "YYYY-MM-DDTHH:MM:SSZ"
   std::string ended_utc;    // started + wall_s ("" when unknown)
@@ -59,6 +64,19 @@ struct RunRecord {
 // Reads <run_dir>/report.json (and for a short report test.json, config.json). Throws
 // std::runtime_error naming the file and JSON path; a missing report.json too.
 RunRecord read_run_record(const std::string& run_dir);
+// The records of one run directory: one for a one-unit run (read_run_record); for a several-unit
+// run one per entry of its report.json's units[], read from the entry's "report" (default
+// "units/<serial>/report.json"), run_dir the unit's directory, run_id checked to be
+// "<run_id>/<serial>", position from the unit report's unit.position (else the entry's). A unit
+// report that is missing or unreadable is an error in `errors` naming its file (and JSON path);
+// the other units are still read (an entry of units[] without a serial number is such an error
+// too). Throws as read_run_record when report.json itself cannot be read, or its units is not a
+// non-empty array.
+struct RunDirResults {
+  std::vector<RunRecord> records;
+  std::vector<std::string> errors;
+};
+RunDirResults read_run_results(const std::string& run_dir);
 // From a report already in memory; `source` names it in messages.
 RunRecord run_record_from_report(const nlohmann::json& report, const std::string& run_dir,
                                  const std::string& source);

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace sweepbench::testing {
 
@@ -109,6 +110,58 @@ inline std::filesystem::path write_known_run(const std::filesystem::path& runs_d
   const auto dir = runs_dir / r.run_id;
   std::filesystem::create_directories(dir);
   std::ofstream(dir / "report.json") << known_report(r).dump(1) << "\n";
+  return dir;
+}
+
+// A unit of a several-unit run (one sweep, several IMUs on the table).
+struct KnownUnit {
+  std::string position, serial, part, verdict;
+  std::optional<double> bandwidth_hz;
+};
+
+// The daemon's several-unit run directory (docs/results.md "Several units in one sweep"): the
+// run's report.json with "units" and no "unit", and units/<serial>/report.json, a complete
+// one-unit report with run_id "<run_id>/<serial>", unit.position, its own run UUID and "sweep".
+// The unit UUIDs are uuid_for("<run_id>/<serial>"), the run's uuid_for(run_id).
+inline std::filesystem::path write_units_run(const std::filesystem::path& runs_dir,
+                                             const std::string& run_id,
+                                             const std::vector<KnownUnit>& units) {
+  using Json = nlohmann::json;
+  const auto dir = runs_dir / run_id;
+  const auto rank = [](const std::string& v) {
+    const char* order[] = {"pass", "retest", "fail", "invalid", "error"};
+    for (int i = 0; i < 5; ++i)
+      if (v == order[i]) return i;
+    return 4;
+  };
+  Json list = Json::array();
+  std::string worst = "pass";
+  for (const auto& u : units) {
+    KnownRun k(run_id + "/" + u.serial, u.serial, u.part, u.verdict, u.bandwidth_hz);
+    Json report = known_report(k);
+    report["unit"]["position"] = u.position;
+    report["sweep"] = {{"run_id", run_id},
+                       {"run_uuid", uuid_for(run_id)},
+                       {"position", u.position},
+                       {"units", units.size()}};
+    const std::string rel = "units/" + u.serial + "/report.json";
+    std::filesystem::create_directories(dir / "units" / u.serial);
+    std::ofstream(dir / rel) << report.dump(1) << "\n";
+    list.push_back({{"position", u.position},
+                    {"serial_number", u.serial},
+                    {"part_number", u.part},
+                    {"state", "done"},
+                    {"reason", ""},
+                    {"verdict", u.verdict},
+                    {"report", rel}});
+    if (rank(u.verdict) > rank(worst)) worst = u.verdict;
+  }
+  Json run = known_report(KnownRun(run_id, "", "", worst, std::nullopt, false));
+  run.erase("unit");
+  run["state"] = "done";
+  run["reason"] = "";
+  run["units"] = list;
+  std::ofstream(dir / "report.json") << run.dump(1) << "\n";
   return dir;
 }
 

@@ -129,6 +129,54 @@ TEST_F(FleetTest, MigrationsAreVersionedAndIdempotent) {
   EXPECT_NE(out.find("nothing to do"), std::string::npos) << out;
 }
 
+// Migration 2 (runs.position) on a database at version 1 (made by undoing it): its runs are kept,
+// their position NULL; a several-unit run then arrives as one row per unit with its position.
+TEST_F(FleetTest, AVersion1DatabaseIsMigratedTo2AndUnitsArriveOneRowEach) {
+  migrate();
+  {
+    r::PgConnection db(server_->conninfo());
+    db.exec("ALTER TABLE sweepbench.runs DROP COLUMN position", "undo migration 2");
+    db.exec("DELETE FROM sweepbench.schema_version WHERE version = 2", "back to version 1");
+    db.exec(
+        "INSERT INTO sweepbench.runs(run_uuid, run_id, serial_number) VALUES "
+        "('a5f0c2de-2b1e-4c3d-8e9f-000000000001', '20261201T080000Z-OLD', 'OLD')",
+        "a version 1 run");
+    EXPECT_EQ(r::fleet_schema_version(db), 1);
+    EXPECT_THROW(r::check_fleet_schema(db), r::PgError) << "older than the software's";
+  }
+  const auto [mc, mout] = cli("db migrate --postgres '" + server_->conninfo() + "'");
+  EXPECT_EQ(mc, 0);
+  EXPECT_NE(mout.find("migrated from version 1 to 2"), std::string::npos) << mout;
+  const fs::path run = sweepbench::testing::write_units_run(
+      dir_ / "runs", "20261210T080000Z-M1",
+      {{"P1", "M1", "IMU-M", "pass", 60.0}, {"P2", "M2", "IMU-M", "fail", 44.0}});
+  {
+    r::ResultsService service(bench(dir_, conninfo_file(server_->conninfo()).string()));
+    service.run_ended(run.string(), (dir_ / "runs").string());
+    ASSERT_TRUE(eventually([&] { return outbox(dir_).empty(); }));
+  }
+  r::PgConnection db(server_->conninfo());
+  const auto rows = db.exec(
+      "SELECT run_id, serial_number, position, run_uuid::text, verdict FROM sweepbench.runs "
+      "ORDER BY run_id",
+      {}, "runs");
+  ASSERT_EQ(rows.rows.size(), 3u);
+  EXPECT_EQ(rows.rows[0][0], "20261201T080000Z-OLD");
+  EXPECT_FALSE(rows.rows[0][2]) << "position NULL";
+  EXPECT_EQ(rows.rows[1][0], "20261210T080000Z-M1/M1");
+  EXPECT_EQ(rows.rows[1][2], "P1");
+  EXPECT_EQ(rows.rows[1][3], sweepbench::testing::uuid_for("20261210T080000Z-M1/M1"));
+  EXPECT_EQ(rows.rows[2][1], "M2");
+  EXPECT_EQ(rows.rows[2][2], "P2");
+  EXPECT_EQ(rows.rows[2][4], "fail");
+  const auto [sc, sout] = cli("stats --part IMU-M --json --postgres '" + server_->conninfo() + "'");
+  ASSERT_EQ(sc, 0);
+  const Json st = Json::parse(sout);
+  EXPECT_EQ(st["runs"], 2);
+  EXPECT_EQ(st["units"], 2);
+  EXPECT_NEAR(st["yield"].get<double>(), 0.5, 1e-12);
+}
+
 TEST_F(FleetTest, ASecondDeliveryOfARunChangesNothing) {
   migrate();
   const auto run_dir = sweepbench::testing::write_known_run(dir_ / "runs", three_runs("D")[0]);
@@ -285,7 +333,8 @@ TEST_F(FleetTest, ASchemaTooNewIsShownInTheOutboxAndNothingIsLost) {
   const auto [rc, out] = cli("outbox --json --data-dir " + dir_.string());
   const Json o = Json::parse(out);
   EXPECT_NE(o["pending"][0]["last_error"].get<std::string>().find(
-                "schema version 99 is newer than this software's 1"),
+                "schema version 99 is newer than this software's " +
+                std::to_string(r::kFleetSchemaVersion)),
             std::string::npos)
       << o.dump();
   const auto [mc, mout] = cli("db migrate --postgres '" + server_->conninfo() + "'");
