@@ -36,6 +36,7 @@ enum class ThreadId : std::size_t {
   table_modbus,
   recorder,
   analysis,
+  unit_analysis,
   control,
   sd_notify,
   results_outbox,
@@ -90,6 +91,11 @@ inline constexpr std::array kThreadTable = {
     ThreadSpec{ThreadId::analysis, "analysis", SchedPolicy::other, 0, -1,
                "daemon/run/live_bode.cpp LiveWorker (one per run step)",
                "the live Bode analysis of a run, fed by the recorder through SPSC rings"},
+    ThreadSpec{ThreadId::unit_analysis, "unit-analysis", SchedPolicy::other, 0, -1,
+               "daemon/analysis/run_units.cpp for_each_in_parallel (the daemon's analysing "
+               "state, analyze --run)",
+               "analyses the units of a several-unit run in parallel, one unit at a time, "
+               "besides the thread that started it"},
     ThreadSpec{ThreadId::control, "control", SchedPolicy::other, 0, -1,
                "daemon/service/control_socket.cpp ControlSocket::start",
                "serves every control-socket client with poll(): requests, replies, events"},
@@ -146,7 +152,8 @@ constexpr const ThreadSpec& thread_spec(ThreadId id) {
   return kThreadTable[static_cast<std::size_t>(id)];
 }
 
-// Applies the spec to the calling thread: name, SCHED_FIFO priority, CPU affinity. Where the
+// Applies the spec to the calling thread: name, SCHED_FIFO priority (or normal scheduling for a
+// SCHED_OTHER spec, whatever the creator's), CPU affinity. Where the
 // process may not (no CAP_SYS_NICE or RLIMIT_RTPRIO, no such CPU) it keeps normal scheduling and
 // returns a warning naming what was not applied ("" when all was applied). Never fails the caller.
 inline std::string apply_thread_spec(ThreadId id) {
@@ -163,6 +170,12 @@ inline std::string apply_thread_spec(ThreadId id) {
       warning += std::string("thread ") + spec.name + ": SCHED_FIFO " +
                  std::to_string(spec.priority) + " not applied (" + std::strerror(rc) +
                  "), running with normal scheduling; ";
+  } else {
+    // A thread inherits its creator's policy: one started from a SCHED_FIFO thread (the
+    // recorder starts the live analysis and the unit analyses) goes back to normal scheduling.
+    // Lowering one's own policy is always permitted.
+    sched_param param{};
+    (void)pthread_setschedparam(pthread_self(), SCHED_OTHER, &param);
   }
   if (spec.cpu >= 0) {
     cpu_set_t set;

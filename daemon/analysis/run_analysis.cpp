@@ -99,31 +99,23 @@ double stream_s(std::int64_t ns, std::int64_t origin_ns, double latency_s) {
   return static_cast<double>(ns - origin_ns) * 1e-9 - latency_s;
 }
 
-struct RecordedStreams {
-  RateStream imu;
-  AngleStream adc;
-};
-
-// Both stream files, block CRCs checked: a damaged tail is a note (the intact part is used), a
+// A stream file, block CRCs checked: a damaged tail is a note (the intact part is used), a
 // stream without samples an error.
-RecordedStreams read_recorded(const std::string& imu_path, const std::string& adc_path,
-                              RunStreams& out) {
-  RecordedStreams rec;
+template <typename Stream>
+Stream read_checked(Stream (*read)(const std::string&), const std::string& path,
+                    std::vector<std::string>& notes) {
+  Stream st;
   try {
-    rec.imu = read_rate_stream(imu_path);
-    rec.adc = read_angle_stream(adc_path);
+    st = read(path);
   } catch (const std::runtime_error& e) {
     throw InputError(e.what());
   }
-  for (const StreamFileReport* r : {&rec.imu.report, &rec.adc.report})
-    if (!r->complete)
-      out.notes.push_back(r->path + ": damaged tail ignored after " + std::to_string(r->records) +
-                          " intact records (" + r->problem + ")");
-  out.response_file = rec.imu.report;
-  out.reference_file = rec.adc.report;
-  if (rec.imu.samples.empty()) throw InputError(imu_path + ": no samples");
-  if (rec.adc.samples.empty()) throw InputError(adc_path + ": no samples");
-  return rec;
+  const StreamFileReport& r = st.report;
+  if (!r.complete)
+    notes.push_back(r.path + ": damaged tail ignored after " + std::to_string(r.records) +
+                    " intact records (" + r.problem + ")");
+  if (st.samples.empty()) throw InputError(path + ": no samples");
+  return st;
 }
 
 // The response: the IMU's channel `axis` on its clock model. The time basis, best first: strobe
@@ -235,8 +227,38 @@ std::vector<std::string> run_imu_streams(const std::string& run_dir) {
 
 RunStreams load_run_streams(const std::string& run_dir, int response_axis,
                             const std::string& imu_stream) {
-  const nlohmann::json config = read_config(run_dir);
+  return load_run_response(run_dir, load_run_reference(run_dir), response_axis, imu_stream);
+}
+
+RunReference load_run_reference(const std::string& run_dir) {
+  RunReference ref;
+  ref.config = read_config(run_dir);
+  try {
+    const std::string adc_path = stream_file(ref.config, run_dir, "adc");
+    const auto& adc_desc = ref.config["streams"]["adc"];
+    const AngleStream adc = read_checked(&read_angle_stream, adc_path, ref.notes);
+    ref.file = adc.report;
+    ref.origin_ns = adc.samples.front().t_host_before_ns;
+    RunStreams gridded;
+    grid_reference(adc, adc_desc, adc_path, adc_desc.value("latency_s", 0.0), ref.origin_ns,
+                   gridded);
+    ref.reference = std::move(gridded.reference);
+    ref.time_source = gridded.time_source_reference;
+    ref.notes.insert(ref.notes.end(), gridded.notes.begin(), gridded.notes.end());
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(run_dir + "/config.json: " + e.what());
+  }
+  return ref;
+}
+
+RunStreams load_run_response(const std::string& run_dir, const RunReference& ref, int response_axis,
+                             const std::string& imu_stream) {
+  const nlohmann::json& config = ref.config;
   RunStreams out;
+  out.reference = ref.reference;
+  out.reference_file = ref.file;
+  out.time_source_reference = ref.time_source;
+  out.notes = ref.notes;
   try {
     if (!config.contains("streams") || !config["streams"].contains(imu_stream)) {
       std::string recorded;
@@ -245,24 +267,18 @@ RunStreams load_run_streams(const std::string& run_dir, int response_axis,
                        (recorded.empty() ? std::string("none") : "recorded: " + recorded) + ")");
     }
     const std::string imu_path = stream_file(config, run_dir, imu_stream);
-    const std::string adc_path = stream_file(config, run_dir, "adc");
     const auto& imu_desc = config["streams"][imu_stream];
-    const auto& adc_desc = config["streams"]["adc"];
     const std::string axis_name = imu_desc.value("sensitive_axis", std::string("x"));
     const int axis = response_axis >= 0 && response_axis <= 2 ? response_axis
                      : axis_name == "y"                       ? 1
                      : axis_name == "z"                       ? 2
                                                               : 0;
-    const double imu_latency_s = imu_desc.value("latency_s", 0.0);
     if (const auto it = imu_desc.find("sign"); it != imu_desc.end() && it->is_number_integer())
       out.response_sign = it->get<std::int64_t>() < 0 ? -1 : 1;
-    const double adc_latency_s = adc_desc.value("latency_s", 0.0);
-
-    const RecordedStreams rec = read_recorded(imu_path, adc_path, out);
-    const std::int64_t origin_ns = std::min(rec.imu.samples.front().t_host_before_ns,
-                                            rec.adc.samples.front().t_host_before_ns);
-    grid_response(rec.imu, imu_desc, imu_path, axis, imu_latency_s, origin_ns, out);
-    grid_reference(rec.adc, adc_desc, adc_path, adc_latency_s, origin_ns, out);
+    const RateStream imu = read_checked(&read_rate_stream, imu_path, out.notes);
+    out.response_file = imu.report;
+    grid_response(imu, imu_desc, imu_path, axis, imu_desc.value("latency_s", 0.0), ref.origin_ns,
+                  out);
   } catch (const nlohmann::json::exception& e) {
     throw InputError(run_dir + "/config.json: " + e.what());
   }

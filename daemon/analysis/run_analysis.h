@@ -14,6 +14,8 @@
 // Reference: the ADC angle (deg). Response: the IMU's sensitive axis (deg/s).
 #pragma once
 
+#include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -44,6 +46,24 @@ struct RunStreams {
 // fixture positions; a name the run did not record is an InputError listing those it did).
 RunStreams load_run_streams(const std::string& run_dir, int response_axis = -1,
                             const std::string& imu_stream = "imu");
+
+// The run's reference (its ADC stream) read and laid on its grid once, for every IMU stream and
+// axis of the run: load_run_streams is load_run_response(load_run_reference()). Every time is
+// counted from origin_ns, the ADC's first sample (host time). Throws InputError as
+// load_run_streams for config.json and the ADC stream.
+struct RunReference {
+  nlohmann::json config;  // the run's config.json
+  GriddedStream reference;
+  StreamFileReport file;
+  std::string time_source;         // "iio_timestamp" or "host_arrival"
+  std::vector<std::string> notes;  // the ADC stream's (a damaged tail)
+  std::int64_t origin_ns = 0;
+};
+RunReference load_run_reference(const std::string& run_dir);
+// One IMU stream of the run (and channel: response_axis as load_run_streams) against the
+// reference already loaded from the same run directory.
+RunStreams load_run_response(const std::string& run_dir, const RunReference& reference,
+                             int response_axis = -1, const std::string& imu_stream = "imu");
 // The IMU streams the run recorded, in name order: {"imu"} or {"imu-P1", "imu-P2", ...}.
 std::vector<std::string> run_imu_streams(const std::string& run_dir);
 

@@ -5,18 +5,20 @@
 #include <stdexcept>
 #include <thread>
 
+#include "drivers/threads.h"
+
 namespace sweepbench::daemon {
 
 namespace {
 
-UnitAnalysis analyze_unit(const std::string& run_dir, const std::string& stream,
-                          const dsp::BodeOptions& options, const std::vector<double>& at_hz,
-                          BandCoverage coverage) {
+UnitAnalysis analyze_unit(const std::string& run_dir, const RunReference& reference,
+                          const std::string& stream, const dsp::BodeOptions& options,
+                          const std::vector<double>& at_hz, BandCoverage coverage) {
   UnitAnalysis u;
   u.stream = stream;
   u.position = stream.rfind("imu-", 0) == 0 ? stream.substr(4) : "";
   try {
-    RunStreams streams = load_run_streams(run_dir, -1, stream);
+    RunStreams streams = load_run_response(run_dir, reference, -1, stream);
     for (double& v : streams.response.values) v *= streams.response_sign;
     u.result = analyze_gridded(streams.reference, streams.response, options, at_hz, coverage);
     u.time_source_response = streams.time_source_response;
@@ -36,8 +38,20 @@ std::vector<UnitAnalysis> analyze_run_units(const std::string& run_dir,
                                             const std::vector<double>& at_hz, BandCoverage coverage,
                                             std::size_t threads) {
   std::vector<UnitAnalysis> out(streams.size());
+  // The shared reference once; a bad one is every unit's error.
+  RunReference reference;
+  try {
+    reference = load_run_reference(run_dir);
+  } catch (const std::exception& e) {
+    for (std::size_t i = 0; i < streams.size(); ++i) {
+      out[i].stream = streams[i];
+      out[i].position = streams[i].rfind("imu-", 0) == 0 ? streams[i].substr(4) : "";
+      out[i].error = e.what();
+    }
+    return out;
+  }
   for_each_in_parallel(streams.size(), threads, [&](std::size_t i) {
-    out[i] = analyze_unit(run_dir, streams[i], options, at_hz, coverage);
+    out[i] = analyze_unit(run_dir, reference, streams[i], options, at_hz, coverage);
   });
   return out;
 }
@@ -51,7 +65,11 @@ void for_each_in_parallel(std::size_t n, std::size_t threads,
     for (std::size_t i = next++; i < n; i = next++) work(i);
   };
   std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(worker);
+  for (std::size_t t = 1; t < threads; ++t)
+    pool.emplace_back([&] {
+      (void)drivers::apply_thread_spec(drivers::ThreadId::unit_analysis);  // SCHED_OTHER
+      worker();
+    });
   worker();
   for (auto& t : pool) t.join();
 }

@@ -1,8 +1,8 @@
 // The units of a run recorded on a bench with fixture positions (bench config `imus`): each
 // IMU stream ("imu-<position>") analysed against the one shared reference, units in parallel
-// on up to `threads` threads (each unit's analysis is independent; the reference is read once
-// per unit, as load_run_streams does). One unit's bad stream is that unit's error, never the
-// others'.
+// on up to `threads` threads (each unit's analysis is independent; the reference is read and
+// gridded once for all, load_run_reference). One unit's bad stream is that unit's error, never
+// the others'; a bad reference is every unit's.
 #pragma once
 
 #include <cstddef>

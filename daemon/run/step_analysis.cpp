@@ -1,5 +1,7 @@
 #include "daemon/run/step_analysis.h"
 
+#include <optional>
+
 #include "daemon/analysis/run_analysis.h"
 
 namespace sweepbench::daemon {
@@ -21,13 +23,16 @@ std::vector<LimitVerdict> rest_verdicts(const TestConfig& test, const StepReport
 
 }  // namespace
 
-void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& r) {
+void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& r,
+                  const RunReference* reference) {
   if (!r.swept) {
     r.analysed = true;
     r.verdicts = rest_verdicts(test, r);
     return;
   }
-  RunStreams streams = load_run_streams(r.dir, -1, r.stream);
+  std::optional<RunReference> own;
+  if (reference == nullptr) reference = &own.emplace(load_run_reference(r.dir));
+  RunStreams streams = load_run_response(r.dir, *reference, -1, r.stream);
   for (double& v : streams.response.values) v *= r.step.sign;
   std::vector<double> at_hz;
   for (const auto& g : test.limits.gains) at_hz.push_back(g.f_hz);
@@ -42,7 +47,7 @@ void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepRe
   for (int other = 0; other < 3; ++other) {
     if (other == r.step.axis) continue;
     try {
-      const RunStreams cross = load_run_streams(r.dir, other, r.stream);
+      const RunStreams cross = load_run_response(r.dir, *reference, other, r.stream);
       r.coupling.push_back(analyze_coupling(streams.reference, cross.response,
                                             bode_options(test.analysis), axis_name(other),
                                             r.result.summary, at_hz));

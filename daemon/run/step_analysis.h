@@ -17,7 +17,10 @@ namespace sweepbench::daemon {
 // The bench's validity limits judge the measurement (daemon/report/validity.h); the unit at
 // rest (step.rest, recorded before the sweep) is judged with the test's limits. A step whose
 // sweep was skipped (step.swept false) gets only its rest verdicts.
-void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& step);
+// `reference`: the step recording's reference already loaded (load_run_reference of step.dir,
+// shared by the units of a step); null: read here.
+void analyse_step(const TestConfig& test, const ValidityLimits& validity, StepReport& step,
+                  const RunReference* reference = nullptr);
 
 // The rest window just recorded (sweep.rest_s): step.rest (or step.rest_problem) from it, and
 // what the "rest" event says: {"axes": [{axis, bias_dps, noise_density_dps_per_rthz, stuck}],
