@@ -68,6 +68,7 @@ PlanInputs load_inputs(const PlanArgs& a) {
 PlanOptions options_of(const PlanArgs& a) {
   PlanOptions o;
   o.max_sigma_fraction = a.max_sigma_fraction;
+  o.validity_headroom = a.validity_headroom;
   o.min_duration_s = a.min_duration_s;
   o.recordings = a.recordings;
   if (a.seed_opt && a.seed_opt->count() > 0) o.seed = a.seed;
@@ -90,6 +91,9 @@ CLI::App* add_plan_command(CLI::App& app, PlanArgs& a) {
                   "benchsim endpoints file for the bench config (addresses are not used)");
   sub->add_option("--max-sigma-fraction", a.max_sigma_fraction,
                   "each limit's sigma must be at most this fraction of its tolerance (0.1)");
+  sub->add_option("--validity-headroom", a.validity_headroom,
+                  "each validity check must pass with this fraction of its limit to spare "
+                  "(0.25): the synthetic table is not the bench's");
   sub->add_option("--min-duration-s", a.min_duration_s, "the shortest sweep tried, s (1)");
   a.noise_density_opt = sub->add_option(
       "--imu-noise-density", a.noise_density_dps_per_rthz,

@@ -20,6 +20,7 @@ struct PlanArgs {
   std::string unit_model_path;
   std::string json_path;
   double max_sigma_fraction = 0.1;
+  double validity_headroom = kDefaultValidityHeadroom;
   double min_duration_s = 1.0;
   double noise_density_dps_per_rthz = 0.0;
   int recordings = 5;

@@ -88,6 +88,7 @@ Json plan_to_json(const PlanResult& r, const PlanInputs& in, const PlanArgs& a) 
           {"bench", a.bench_path},
           {"unit_model", a.unit_model_path},
           {"max_sigma_fraction", r.options.max_sigma_fraction},
+          {"validity_headroom", r.options.validity_headroom},
           {"min_duration_s", r.options.min_duration_s},
           {"recordings", r.options.recordings},
           {"seed", r.seed},

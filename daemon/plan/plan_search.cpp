@@ -29,6 +29,10 @@ void check_options(const PlanOptions& o) {
       o.max_sigma_fraction > 1.0)
     throw PlanError("--max-sigma-fraction: must be a number in (0, 1] (got " +
                     fmt("%g", o.max_sigma_fraction) + ")");
+  if (!std::isfinite(o.validity_headroom) || o.validity_headroom < 0.0 ||
+      o.validity_headroom >= 1.0)
+    throw PlanError("--validity-headroom: must be a number in [0, 1) (got " +
+                    fmt("%g", o.validity_headroom) + ")");
   if (!std::isfinite(o.min_duration_s) || o.min_duration_s <= 0.0 ||
       o.min_duration_s > kMaxSweepDurationS)
     throw PlanError("--min-duration-s: must be a number in (0, " + fmt("%g", kMaxSweepDurationS) +
@@ -94,7 +98,9 @@ std::vector<std::string> assumptions(const PlanInputs& in, const PlanResult& r) 
       "every limit passes with guard_sigma " +
       fmt("%g", t.limits.guard_sigma) +
       " and has sigma <= " + fmt("%g", r.options.max_sigma_fraction) +
-      " x tolerance, and the bench's validity checks pass");
+      " x tolerance, and the bench's validity checks pass with " +
+      fmt("%g", 100.0 * r.options.validity_headroom) +
+      " % of each limit to spare (the synthetic table is not the bench's)");
   a.push_back(
       "a shorter sweep is taken to be no better once one fails: halving stops at the "
       "first failure (or the floor " +
@@ -122,7 +128,8 @@ PlanResult plan_sweep(const PlanInputs& in, const PlanOptions& options) {
   auto eval = [&](double d) {
     r.candidates.push_back(predict_candidate(in, d, r.seed, options.recordings));
     if (r.candidates.size() == 1) nominal = r.candidates.front().limits;
-    assess(r.candidates.back(), in.test, nominal, options.max_sigma_fraction);
+    assess(r.candidates.back(), in.test, nominal, options.max_sigma_fraction,
+           options.validity_headroom);
     return r.candidates.back().meets;
   };
   double best = in.test.sweep.duration_s;

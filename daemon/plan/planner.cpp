@@ -206,7 +206,7 @@ Candidate predict_candidate(const PlanInputs& in, double duration_s, std::uint64
 }
 
 void assess(Candidate& c, const TestConfig& test, const std::vector<LimitPrediction>& nominal,
-            double max_sigma_fraction) {
+            double max_sigma_fraction, double validity_headroom) {
   c.why_not.clear();
   if (!c.analysed) c.why_not.push_back("not analysed: " + c.problem);
   for (auto& p : c.limits) {
@@ -230,8 +230,15 @@ void assess(Candidate& c, const TestConfig& test, const std::vector<LimitPredict
       c.why_not.push_back(p.limit + ": sigma is " + std::to_string(p.fraction) +
                           " of its tolerance");
   }
-  for (const auto& v : c.validity)
-    if (!v.ok) c.why_not.push_back("validity " + v.check + ": " + v.text);
+  for (const auto& v : c.validity) {
+    const double allowed = (1.0 - validity_headroom) * v.limit;
+    if (!v.ok)
+      c.why_not.push_back("validity " + v.check + ": " + v.text);
+    else if (v.evaluated && v.measured > allowed)
+      c.why_not.push_back("validity " + v.check + ": " + std::to_string(v.measured) + " " + v.unit +
+                          " passes its limit " + std::to_string(v.limit) +
+                          " without the headroom (at most " + std::to_string(allowed) + ")");
+  }
   c.meets = c.analysed && c.why_not.empty();
 }
 

@@ -88,9 +88,14 @@ struct Candidate {
   std::vector<std::string> why_not;  // one line per reason when !meets
 };
 
+// --validity-headroom: a synthetic recording is not the bench (its table starts and tracks as
+// the model does), so each validity check must pass with this fraction of its limit to spare.
+inline constexpr double kDefaultValidityHeadroom = 0.25;
+
 struct PlanOptions {
   double max_sigma_fraction = 0.1;
-  double min_duration_s = 1.0;    // the shortest sweep tried
+  double validity_headroom = kDefaultValidityHeadroom;  // in [0, 1)
+  double min_duration_s = 1.0;                          // the shortest sweep tried
   double refine_relative = 0.05;  // bisection until (meets - fails) / meets <= this
   // Synthetic recordings per candidate (seeds seed .. seed + n - 1): a candidate meets only
   // when every one does (the validity checks' readings at the sweep's ends vary with the noise).
@@ -113,8 +118,9 @@ PlanResult plan_sweep(const PlanInputs& in, const PlanOptions& options);
 // Fills the candidate's tolerances, fractions, ok flags, meets and why_not: gains[i] against
 // its tolerance_db, every other limit against its margin on the test's own duration
 // (`nominal_margins`, by limit name).
+// A validity check passes only when measured <= (1 - validity_headroom) x its limit.
 void assess(Candidate& c, const TestConfig& test, const std::vector<LimitPrediction>& nominal,
-            double max_sigma_fraction);
+            double max_sigma_fraction, double validity_headroom = kDefaultValidityHeadroom);
 
 // `recordings` synthetic recordings of the duration, seeds seed, seed + 1, ...; a recording
 // that cannot be analysed makes the candidate "not analysed" (problem set).
