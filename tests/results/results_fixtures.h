@@ -3,16 +3,39 @@
 // the statistics can be computed by hand.
 #pragma once
 
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace sweepbench::testing {
+
+// `<build>/daemon/sweepbench ARGS`, stderr to err_file: its exit status and stdout.
+inline std::pair<int, std::string> run_sweepbench(const std::string& args,
+                                                  const std::string& err_file) {
+  const std::string cmd =
+      std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench " + args + " 2>" + err_file;
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  const int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+inline std::string read_text(const std::string& file) {
+  std::ifstream in(file);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
 
 struct KnownRun {
   KnownRun(std::string id, std::string serial_number, std::string part_number,

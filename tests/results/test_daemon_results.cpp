@@ -9,9 +9,7 @@
 
 #include <functional>
 
-#include "daemon/results/pg_sink.h"
-#include "tests/support/daemon_fixture.h"
-#include "tests/support/pg_server.h"
+#include "tests/results/daemon_fleet_fixture.h"
 
 namespace {
 
@@ -21,47 +19,8 @@ using namespace sweepbench::testing::daemon_e2e;
 using sweepbench::testing::PgTestServer;
 using namespace std::chrono_literals;
 
-bool eventually(const std::function<bool()>& done, std::chrono::seconds limit = 60s) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(100ms);
-  }
-  return done();
-}
-
-class DaemonResultsTest : public DaemonTest {
+class DaemonResultsTest : public DaemonFleetTest {
  protected:
-  void SetUp() override {
-    if (const std::string why = PgTestServer::unavailable(); !why.empty())
-      GTEST_SKIP() << "skipped: " << why;
-    server_ = std::make_unique<PgTestServer>();
-    r::PgConnection db(server_->conninfo());
-    r::migrate(db);
-    DaemonTest::SetUp();
-  }
-  void TearDown() override {
-    if (!server_) return;
-    DaemonTest::TearDown();
-    server_.reset();
-  }
-  void adjust_bench(Json& bench) const override {
-    const fs::path info = dir_.path() / "fleet.conninfo";
-    std::ofstream(info) << server_->conninfo() << "\n";
-    bench["station_id"] = "ST-E2E";
-    bench["results"] = {
-        {"postgres",
-         {{"conninfo_file", info.string()}, {"retry_initial_s", 0.2}, {"retry_max_s", 0.5}}}};
-  }
-  std::string data_arg() const { return "--data-dir " + (dir_.path() / "data").string(); }
-  // The results commands read the data directory, not the socket (the fixture's cli() adds one).
-  Cmd results_cli(const std::string& args) {
-    const auto out = dir_.path() / "results.out", err = dir_.path() / "results.err";
-    const std::string cmd = "timeout 60 " + kBin + "sweepbench " + args + " " + data_arg() + " > " +
-                            out.string() + " 2> " + err.string();
-    const int rc = std::system(cmd.c_str());
-    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out), slurp(err)};
-  }
   Json outbox_json() {
     const Cmd c = results_cli("outbox --json");
     return c.code == 0 ? Json::parse(c.out) : Json();
@@ -70,8 +29,6 @@ class DaemonResultsTest : public DaemonTest {
     r::PgConnection db(server_->conninfo());
     return std::stoi(*db.exec("SELECT count(*) FROM sweepbench.runs", {}, "count").rows[0][0]);
   }
-
-  std::unique_ptr<PgTestServer> server_;
 };
 
 TEST_F(DaemonResultsTest, KilledWithARunInItsOutboxTheRunArrivesOnceAfterARestart) {

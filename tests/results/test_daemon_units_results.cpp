@@ -10,69 +10,29 @@
 #include <map>
 #include <set>
 
-#include "daemon/results/pg_sink.h"
-#include "tests/support/daemon_fixture.h"
-#include "tests/support/pg_server.h"
+#include "tests/results/daemon_fleet_fixture.h"
 
 namespace {
 
 namespace fs = std::filesystem;
 namespace r = sweepbench::daemon::results;
 using namespace sweepbench::testing::daemon_e2e;
-using sweepbench::testing::PgTestServer;
 using namespace std::chrono_literals;
 
 const std::string kSrc = SWEEPBENCH_SOURCE_DIR;
-
-bool eventually(const std::function<bool()>& done, std::chrono::seconds limit = 60s) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(100ms);
-  }
-  return done();
-}
 
 Json four_units_test() {
   return Json::parse(std::ifstream(kSrc + "/config/tests/sim-four-units.json"));
 }
 
-class DaemonUnitsResultsTest : public DaemonTest {
+class DaemonUnitsResultsTest : public DaemonFleetTest {
  protected:
   const char* bench_file() const override { return "sim-four-units.json"; }
   Json transports() const override { return base_scenario()["transports"]; }
   Json base_scenario() const override {
     return Json::parse(std::ifstream(kSrc + "/sim/scenarios/four-units.json"));
   }
-  void SetUp() override {
-    if (const std::string why = PgTestServer::unavailable(); !why.empty())
-      GTEST_SKIP() << "skipped: " << why;
-    server_ = std::make_unique<PgTestServer>();
-    r::PgConnection db(server_->conninfo());
-    r::migrate(db);
-    DaemonTest::SetUp();
-  }
-  void TearDown() override {
-    if (!server_) return;
-    DaemonTest::TearDown();
-    server_.reset();
-  }
-  void adjust_bench(Json& bench) const override {
-    const fs::path info = dir_.path() / "fleet.conninfo";
-    std::ofstream(info) << server_->conninfo() << "\n";
-    bench["station_id"] = "ST-UNITS";
-    bench["results"] = {
-        {"postgres",
-         {{"conninfo_file", info.string()}, {"retry_initial_s", 0.2}, {"retry_max_s", 0.5}}}};
-  }
-  Cmd results_cli(const std::string& args) {
-    const auto out = dir_.path() / "results.out", err = dir_.path() / "results.err";
-    const std::string cmd = "timeout 60 " + kBin + "sweepbench " + args + " --data-dir " +
-                            (dir_.path() / "data").string() + " > " + out.string() + " 2> " +
-                            err.string();
-    const int rc = std::system(cmd.c_str());
-    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out), slurp(err)};
-  }
+  const char* station_id() const override { return "ST-UNITS"; }
   Json history() {
     const Cmd c = results_cli("history --json");
     EXPECT_EQ(c.code, 0) << c.err;
@@ -125,8 +85,6 @@ class DaemonUnitsResultsTest : public DaemonTest {
     }
     EXPECT_EQ(distinct.size(), 4u);
   }
-
-  std::unique_ptr<PgTestServer> server_;
 };
 
 TEST_F(DaemonUnitsResultsTest, FourUnitsInOneSweepAreFourRowsHereAndInTheFleet) {

@@ -42,25 +42,13 @@ std::vector<KnownRun> known_set() {
   };
 }
 
-std::string sweepbench_binary() {
-  return std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench";
-}
-
 // Runs the CLI; returns {exit status, stdout}.
 std::pair<int, std::string> cli(const std::string& args) {
-  const std::string cmd = sweepbench_binary() + " " + args + " 2>/tmp/sweepbench-results-cli.err";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-  const int status = pclose(p);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+  return sweepbench::testing::run_sweepbench(args, "/tmp/sweepbench-results-cli.err");
 }
 
 std::string cli_stderr() {
-  std::ifstream in("/tmp/sweepbench-results-cli.err");
-  return std::string(std::istreambuf_iterator<char>(in), {});
+  return sweepbench::testing::read_text("/tmp/sweepbench-results-cli.err");
 }
 
 class HistoryTest : public ::testing::Test {

@@ -37,20 +37,11 @@ std::vector<KnownUnit> four_units() {
 }
 
 std::pair<int, std::string> cli(const std::string& args) {
-  const std::string cmd = std::string(SWEEPBENCH_BINARY_DIR) + "/daemon/sweepbench " + args +
-                          " 2>/tmp/sweepbench-units-cli.err";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-  const int status = pclose(p);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+  return sweepbench::testing::run_sweepbench(args, "/tmp/sweepbench-units-cli.err");
 }
 
 std::string cli_stderr() {
-  std::ifstream in("/tmp/sweepbench-units-cli.err");
-  return std::string(std::istreambuf_iterator<char>(in), {});
+  return sweepbench::testing::read_text("/tmp/sweepbench-units-cli.err");
 }
 
 Json read_json(const fs::path& file) {
