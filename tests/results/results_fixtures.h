@@ -3,6 +3,7 @@
 // the statistics can be computed by hand.
 #pragma once
 
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -195,5 +196,18 @@ inline std::filesystem::path temp_dir(const std::string& name) {
   std::filesystem::create_directories(dir);
   return dir;
 }
+
+// A test's own scratch directory (dir_, named after the test) with runs/ in it (runs_); removed
+// afterwards.
+class RunsDirTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = temp_dir(::testing::UnitTest::GetInstance()->current_test_info()->name());
+    runs_ = dir_ / "runs";
+    std::filesystem::create_directories(runs_);
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+  std::filesystem::path dir_, runs_;
+};
 
 }  // namespace sweepbench::testing

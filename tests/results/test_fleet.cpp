@@ -49,15 +49,7 @@ std::string bin(const std::string& name) {
 }
 
 std::pair<int, std::string> cli(const std::string& args) {
-  const std::string cmd =
-      bin("daemon/sweepbench") + " " + args + " 2>/tmp/sweepbench-fleet-cli.err";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-  const int status = pclose(p);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+  return sweepbench::testing::run_sweepbench(args, "/tmp/sweepbench-fleet-cli.err");
 }
 
 std::vector<KnownRun> three_runs(const std::string& tag) {

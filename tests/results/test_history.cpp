@@ -51,16 +51,8 @@ std::string cli_stderr() {
   return sweepbench::testing::read_text("/tmp/sweepbench-results-cli.err");
 }
 
-class HistoryTest : public ::testing::Test {
+class HistoryTest : public sweepbench::testing::RunsDirTest {
  protected:
-  void SetUp() override {
-    dir_ = sweepbench::testing::temp_dir(
-        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    runs_ = dir_ / "runs";
-    fs::create_directories(runs_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   // As the daemon does: each run's report written, then ResultsService::run_ended.
   void record_known_set() {
     sweepbench::daemon::BenchConfig bench;
@@ -70,8 +62,6 @@ class HistoryTest : public ::testing::Test {
       service.run_ended(sweepbench::testing::write_known_run(runs_, k).string(), runs_.string());
   }
   std::string data_dir_arg() const { return "--data-dir " + dir_.string(); }
-
-  fs::path dir_, runs_;
 };
 
 TEST_F(HistoryTest, StatsOfTheKnownSetAreTheHandComputedOnes) {

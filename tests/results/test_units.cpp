@@ -54,16 +54,8 @@ std::string file_text(const fs::path& file) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
-class UnitsTest : public ::testing::Test {
+class UnitsTest : public sweepbench::testing::RunsDirTest {
  protected:
-  void SetUp() override {
-    dir_ = sweepbench::testing::temp_dir(
-        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    runs_ = dir_ / "runs";
-    fs::create_directories(runs_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   // A bench with a fleet database that refuses connections (port 1): run_ended queues, the
   // sender's attempts fail and the entries stay in the outbox.
   d::BenchConfig bench_with_sink() const {
@@ -88,8 +80,6 @@ class UnitsTest : public ::testing::Test {
     return r::HistoryIndex(r::HistoryIndex::file_in(dir_.string()), r::SqliteDb::Mode::read_only);
   }
   std::string data_dir_arg() const { return "--data-dir " + dir_.string(); }
-
-  fs::path dir_, runs_;
 };
 
 TEST_F(UnitsTest, ASeveralUnitRunIsOneRecordPerUnit) {
