@@ -81,7 +81,7 @@ class BatchReceiver {
     read_before_ns_ = clock_ns(CLOCK_MONOTONIC);
     const int n = recvmmsg(fd, msgs_, kBatch, MSG_DONTWAIT, nullptr);
     read_after_ns_ = clock_ns(CLOCK_MONOTONIC);
-    realtime_offset_ns_ = clock_ns(CLOCK_REALTIME) - read_after_ns_;
+    update_realtime_offset();
     if (n < 0) {
       if (errno == EAGAIN || errno == EINTR) return IoStatus::would_block;
       if (errno == ECONNRESET || errno == ENOTCONN || errno == ENETDOWN || errno == ENODEV)
@@ -102,6 +102,30 @@ class BatchReceiver {
     return IoStatus::ok;
   }
 
+  // realtime - monotonic, read between two monotonic reads: the narrowest of three such
+  // sandwiches, taken when it is narrower than kMaxSandwichNs or than the one the offset in use
+  // came from (else that offset stays). A reader preempted between its two clock reads (under load,
+  // under emulation) would otherwise shift a whole batch's stamps by the preemption, always
+  // earlier: the one-sided clock model reads its lower envelope, so such a stamp biases the
+  // stream's time.
+  static constexpr std::int64_t kMaxSandwichNs = 50'000;
+  void update_realtime_offset() {
+    std::int64_t best_width = -1, best_offset = 0;
+    for (int k = 0; k < 3; ++k) {
+      const std::int64_t m0 = clock_ns(CLOCK_MONOTONIC);
+      const std::int64_t r = clock_ns(CLOCK_REALTIME);
+      const std::int64_t m1 = clock_ns(CLOCK_MONOTONIC);
+      if (best_width < 0 || m1 - m0 < best_width) {
+        best_width = m1 - m0;
+        best_offset = r - (m0 + (m1 - m0) / 2);
+      }
+    }
+    if (offset_width_ns_ < 0 || best_width <= kMaxSandwichNs || best_width < offset_width_ns_) {
+      realtime_offset_ns_ = best_offset;
+      offset_width_ns_ = best_width;
+    }
+  }
+
   can_frame frames_[kBatch]{};
   iovec iov_[kBatch]{};
   mmsghdr msgs_[kBatch]{};
@@ -113,6 +137,7 @@ class BatchReceiver {
   std::int64_t read_before_ns_ = 0;
   std::int64_t read_after_ns_ = 0;
   std::int64_t realtime_offset_ns_ = 0;
+  std::int64_t offset_width_ns_ = -1;  // the sandwich realtime_offset_ns_ came from; -1: none
 };
 
 class SocketCanTransport final : public CanTransport {
