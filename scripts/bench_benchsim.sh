@@ -6,10 +6,11 @@
 #   - sim/scenarios/throughput.json (default): the IMU at 2 kHz x 3 axes on the serial pty AND
 #     the CAN socket, ADC at 10 kHz; one reader drains the pty, the CAN socket and the IIO FIFO.
 #   - a scenario with several IMUs (`imus`, e.g. sim/scenarios/throughput-8imu.json: 8 units,
-#     4 serial ptys and 4 on one CAN socket, docs/benchsim.md "Several IMUs on one table"): one
-#     reader per serial pty, and one for the CAN socket and the IIO FIFO that also commands the
-#     sweep. That CAN reader knows the default layout's ids only: it checks the offset-0
-#     position's counters and counts the others' frames as unknown_id; benchsim's own
+#     4 serial ptys and 4 CAN positions each on a bus of its own, docs/benchsim.md "Several
+#     IMUs on one table"): one reader per serial pty, one per CAN socket other than the
+#     top-level one, and one for the top-level CAN socket and the IIO FIFO that also commands
+#     the sweep. The CAN readers know the default layout's ids only: they check an offset-0
+#     position's counters and count other offsets' frames as unknown_id; benchsim's own
 #     per-position counters cover them all.
 #
 #   scripts/bench_benchsim.sh [BUILD_DIR] [SECONDS] [SCENARIO]
@@ -38,8 +39,8 @@ t0="$(date +%s.%N)"
 pid=$!
 for _ in $(seq 1 200); do [[ -s "$work/endpoints.json" ]] && break; sleep 0.05; done
 [[ -s "$work/endpoints.json" ]] || { echo "benchsim did not start:" >&2; cat "$work/stderr" >&2; exit 1; }
-# One endpoints file per reader: with several IMUs each serial pty alone, the rest together;
-# else everything in one.
+# One endpoints file per reader: with several IMUs each serial pty alone and each CAN bus
+# but the top-level one alone, the rest together; else everything in one.
 python3 - "$work" <<'PY'
 import json, sys
 work = sys.argv[1]
@@ -50,6 +51,8 @@ if "imus" not in ep:
 for e in ep["imus"]:
     if "imu_serial_pty" in e:
         json.dump({"imu_serial_pty": e["imu_serial_pty"]}, open(f"{work}/ep-{e['position']}.json", "w"))
+    elif e.get("imu_can_socket") not in (None, ep.get("imu_can_socket")):
+        json.dump({"imu_can_socket": e["imu_can_socket"]}, open(f"{work}/ep-{e['position']}.json", "w"))
 shared = {k: ep[k] for k in ("modbus_tcp", "iio_dir", "iio_device", "imu_can_socket") if k in ep}
 json.dump(shared, open(f"{work}/ep-shared.json", "w"))
 PY

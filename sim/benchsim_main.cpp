@@ -12,7 +12,9 @@
 //       FIFO, the sim GPIO socket. Once everything listens it writes OUT.json (and prints the
 //       same line on stdout) and the truth file; on exit it prints each worker's lateness.
 //       With `imus`: one IMU worker per position (sim/live_imus.h), a pty per serial position,
-//       one CAN transport for all CAN positions, the endpoints' "imus" list, a truth file each.
+//       one CAN transport per CAN bus (imus[i].can_bus; each bus's name, socket or interface,
+//       positions and nominal frame rate printed on stderr at start), the endpoints' "imus"
+//       list, a truth file each.
 //
 // Exit status: 0 success, 2 bad scenario or arguments (one-line error naming the field or
 // file), 1 failure while running (e.g. the output directory cannot be written).
@@ -202,6 +204,7 @@ int run_live(const Scenario& scenario, const std::string& scenario_path,
   } else {
     positions = std::make_unique<LiveImuPositions>(world, scenario, devices, run_dir);
     positions->add_endpoints(endpoints);
+    positions->print_buses(stderr);
   }
 
   if (gpio) gpio->start();

@@ -1,5 +1,6 @@
 #include "sim/live_imus.h"
 
+#include <algorithm>
 #include <fstream>
 #include <stdexcept>
 
@@ -18,6 +19,14 @@ drivers::ImuFrameLayout serial_layout(const DeviceTransports& tr) {
 drivers::CanImuLayout can_layout(const DeviceTransports& tr) {
   return tr.imu_can.layout.empty() ? drivers::CanImuLayout::default_can()
                                    : drivers::CanImuLayout::load(tr.imu_can.layout);
+}
+
+// "imu_can_socket" or "imu_can_interface" of `bus` into `entry`.
+void add_bus_endpoint(nlohmann::json& entry, const SimCanBus& bus) {
+  if (bus.interface().empty())
+    entry["imu_can_socket"] = bus.socket_path();
+  else
+    entry["imu_can_interface"] = bus.interface();
 }
 
 }  // namespace
@@ -54,18 +63,39 @@ LiveImuPositions::LiveImuPositions(BenchWorld& world, const Scenario& scenario,
                                    const DeviceScenario& devices,
                                    const std::filesystem::path& run_dir) {
   const DeviceTransports& tr = devices.transports;
-  if (tr.imu_can.enabled)
-    bus_ = std::make_shared<SimCanBus>((run_dir / "imu_can.sock").string(), tr.imu_can.interface);
+  const drivers::CanImuLayout layout =
+      tr.imu_can.enabled ? can_layout(tr) : drivers::CanImuLayout::default_can();
+  buses_.reserve(devices.can_buses.size());
+  for (const CanBusSpec& spec : devices.can_buses) {
+    Bus b;
+    b.spec = spec;
+    b.bus = std::make_shared<SimCanBus>(
+        spec.interface.empty() ? (run_dir / spec.socket_file).string() : std::string(),
+        spec.interface);
+    for (const std::size_t i : spec.positions) {
+      const ImuSpec& imu = scenario.imus[i].imu;
+      b.nominal_frames_per_s +=
+          static_cast<double>(layout.frames().size()) * imu.internal_rate_hz / imu.decimation;
+    }
+    buses_.push_back(std::move(b));
+  }
   for (std::size_t i = 0; i < scenario.imus.size(); ++i) {
     const ImuPosition& p = scenario.imus[i];
     Unit u;
     u.position = &p;
-    if (p.transport == ImuTransportKind::serial)
+    if (p.transport == ImuTransportKind::serial) {
       u.serial = std::make_unique<SimImuSerial>(serial_layout(tr), devices.position_faults[i],
                                                 derive_seed(p.seed, 400));
-    else
-      u.can = std::make_unique<SimImuCan>(can_layout(tr).with_id_offset(p.can_id_offset),
-                                          devices.position_faults[i], bus_);
+    } else {
+      for (const Bus& b : buses_)
+        if (std::find(b.spec.positions.begin(), b.spec.positions.end(), i) !=
+            b.spec.positions.end())
+          u.bus = &b;
+      if (u.bus == nullptr)
+        throw std::logic_error("live imus: CAN position " + p.position + " is on no bus");
+      u.can = std::make_unique<SimImuCan>(layout.with_id_offset(p.can_id_offset),
+                                          devices.position_faults[i], u.bus->bus);
+    }
     u.device =
         std::make_unique<SimImuDevice>(world, ImuUnit::position_of(p, static_cast<int>(i) + 1),
                                        u.serial.get(), u.can.get(), nullptr);
@@ -91,12 +121,13 @@ void LiveImuPositions::stop() {
 }
 
 void LiveImuPositions::add_endpoints(nlohmann::json& endpoints) const {
-  if (bus_) {
-    if (bus_->interface().empty())
-      endpoints["imu_can_socket"] = bus_->socket_path();
-    else
-      endpoints["imu_can_interface"] = bus_->interface();
-  }
+  // The top level names one bus, for a client that reads a single one: the default bus's,
+  // else the first CAN position's (buses_ is in order of first position).
+  const Bus* top = nullptr;
+  for (const Bus& b : buses_)
+    if (b.spec.name.empty()) top = &b;
+  if (top == nullptr && !buses_.empty()) top = &buses_.front();
+  if (top != nullptr) add_bus_endpoint(endpoints, *top->bus);
   nlohmann::json imus = nlohmann::json::array();
   for (const Unit& u : units_) {
     nlohmann::json e = {{"position", u.position->position},
@@ -104,16 +135,27 @@ void LiveImuPositions::add_endpoints(nlohmann::json& endpoints) const {
     if (u.serial) {
       e["imu_serial_pty"] = u.serial->slave_path();
     } else {
-      if (bus_->interface().empty())
-        e["imu_can_socket"] = bus_->socket_path();
-      else
-        e["imu_can_interface"] = bus_->interface();
+      add_bus_endpoint(e, *u.bus->bus);
       e["can_id_offset"] = u.position->can_id_offset;
     }
     e["truth"] = u.truth_file.string();
     imus.push_back(std::move(e));
   }
   endpoints["imus"] = std::move(imus);
+}
+
+void LiveImuPositions::print_buses(std::FILE* out) const {
+  for (const Bus& b : buses_) {
+    std::string positions;
+    for (const Unit& u : units_)
+      if (u.bus == &b) positions += (positions.empty() ? "" : ",") + u.position->position;
+    const SimCanBus& bus = *b.bus;
+    std::fprintf(out, "benchsim: imu_can bus %s %s %s positions %s nominal_frames_per_s %.0f\n",
+                 b.spec.name.empty() ? "(default)" : b.spec.name.c_str(),
+                 bus.interface().empty() ? "socket" : "interface",
+                 bus.interface().empty() ? bus.socket_path().c_str() : bus.interface().c_str(),
+                 positions.c_str(), b.nominal_frames_per_s);
+  }
 }
 
 void LiveImuPositions::print_stats(std::FILE* out) const {

@@ -1,7 +1,8 @@
 // The live IMUs of a benchsim run with `imus` (several units on one table, docs/benchsim.md
 // "Several IMUs on one table"): one SimImuDevice per position, each with its own worker thread;
-// a serial pty per serial position; one CAN transport (the SEQPACKET socket or the SocketCAN
-// interface) shared by every CAN position, each sending its layout's ids + its can_id_offset.
+// a serial pty per serial position; one CAN transport per CAN bus (imus[i].can_bus: the
+// SEQPACKET socket RUN_DIR/imu_can.sock or imu_can-<bus>.sock, or the SocketCAN interface)
+// shared by the CAN positions on that bus, each sending its layout's ids + its can_id_offset.
 // Also the pieces benchsim's single-IMU path shares with it: the live truth file and atomic
 // writes.
 #pragma once
@@ -47,22 +48,34 @@ class LiveImuPositions {
 
   void start();
   void stop();
-  // Adds "imu_can_socket" or "imu_can_interface" (when a position is on CAN) and "imus": one
-  // object per position in scenario order (docs/benchsim.md).
+  // Adds "imus": one object per position in scenario order, a CAN position's with its own
+  // bus's "imu_can_socket" or "imu_can_interface" (docs/benchsim.md); and, when a position is
+  // on CAN, the top-level "imu_can_socket" or "imu_can_interface": the default bus's when a
+  // position is on it, else the first CAN position's bus.
   void add_endpoints(nlohmann::json& endpoints) const;
+  // One line per CAN bus: its name, socket or interface, positions and the nominal frame rate
+  // it carries (informative: a classic CAN bus at 1 Mbit/s carries about 7-8 thousand 8-byte
+  // frames/s).
+  void print_buses(std::FILE* out) const;
   // Per position: the worker's lateness, stalled frames, the transport's counters.
   void print_stats(std::FILE* out) const;
 
  private:
+  struct Bus {
+    CanBusSpec spec;
+    std::shared_ptr<SimCanBus> bus;
+    double nominal_frames_per_s = 0.0;  // over its positions: frames per sample x output rate
+  };
   struct Unit {
     const ImuPosition* position = nullptr;
     std::unique_ptr<SimImuSerial> serial;
     std::unique_ptr<SimImuCan> can;
+    const Bus* bus = nullptr;  // CAN positions: into buses_
     std::unique_ptr<SimImuDevice> device;
     std::filesystem::path truth_file;
   };
 
-  std::shared_ptr<SimCanBus> bus_;
+  std::vector<Bus> buses_;  // DeviceScenario::can_buses' order; not resized after construction
   std::vector<Unit> units_;
 };
 

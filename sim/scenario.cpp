@@ -335,7 +335,7 @@ bool is_printable_ascii(const std::string& s) {
 }
 
 // The keys only an "imus" entry has, read before the imu keys (in table order, so transport is
-// known when can_id_offset and faults are read).
+// known when can_id_offset, can_bus and faults are read).
 std::vector<drivers::config_json::Field> position_fields(ImuPosition& u) {
   return {required({"position",
                     [&u](const Reader& r, const json& v, const std::string& p) {
@@ -356,6 +356,15 @@ std::vector<drivers::config_json::Field> position_fields(ImuPosition& u) {
            [&u](const Reader& r, const json& v, const std::string& p) {
              if (u.transport != ImuTransportKind::can) r.fail(p, "only with transport \"can\"");
              u.can_id_offset = static_cast<std::uint32_t>(r.uint64(v, p, 0x1FFFFFFF));
+           }},
+          {"can_bus",
+           [&u](const Reader& r, const json& v, const std::string& p) {
+             if (u.transport != ImuTransportKind::can) r.fail(p, "only with transport \"can\"");
+             u.can_bus = r.string(v, p);
+             // The name is also a socket file's and a SocketCAN interface's name.
+             if (!is_position_name(u.can_bus))
+               r.fail(p, "must be 1-16 characters of [A-Za-z0-9_-] (got \"" +
+                             drivers::config_json::escape_bytes(u.can_bus) + "\")");
            }},
           {"faults", [&u](const Reader& r, const json& v, const std::string& p) {
              u.faults = r.expect_any_object(v, p);

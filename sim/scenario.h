@@ -61,6 +61,9 @@ struct ImuPosition {
   std::string serial_number;  // default "SIM-<position>"
   ImuTransportKind transport = ImuTransportKind::serial;
   std::uint32_t can_id_offset = 0;  // CAN only: added to every id of the CAN layout
+  // CAN only: the bus this position sends on, 1-16 of [A-Za-z0-9_-]; positions with the same
+  // name share it; "" = the default bus (scenario_devices.h CanBusSpec).
+  std::string can_bus;
   ImuSpec imu;
   double latency_s = 0.0;  // as Scenario::imu_latency_s, for this unit
   double jitter_s = 0.0;   // as Scenario::imu_jitter_s, for this unit

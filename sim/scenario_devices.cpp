@@ -1,5 +1,7 @@
 #include "sim/scenario_devices.h"
 
+#include <net/if.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
@@ -139,32 +141,66 @@ drivers::CanImuLayout load_can_layout(const Reader& r, const std::string& file) 
   }
 }
 
-// The CAN positions share one bus: each one's ids (layout + offset) valid, no id used twice.
-void check_can_ids(const Reader& r, const Scenario& sc, const std::string& layout_file) {
-  const drivers::CanImuLayout base = load_can_layout(r, layout_file);
-  std::vector<std::pair<std::size_t, std::vector<canid_t>>> seen;
+// The CAN buses of the positions (scenario_devices.h CanBusSpec), in order of first use. On
+// SocketCAN a bus is an interface, so a can_bus naming the default interface is the default bus.
+std::vector<CanBusSpec> group_can_buses(const Reader& r, const Scenario& sc,
+                                        const std::string& interface) {
+  std::vector<CanBusSpec> buses;
   for (std::size_t i = 0; i < sc.imus.size(); ++i) {
     const ImuPosition& u = sc.imus[i];
     if (u.transport != ImuTransportKind::can) continue;
-    const std::string path = key_path(index_path("imus", i), "can_id_offset");
-    std::vector<canid_t> ids;
-    try {
-      const drivers::CanImuLayout shifted = base.with_id_offset(u.can_id_offset);
-      for (const auto& f : shifted.frames()) ids.push_back(f.can_id);
-    } catch (const std::invalid_argument& e) {
-      r.fail(path, e.what());
+    std::string name = u.can_bus;
+    if (!interface.empty() && name.size() >= IFNAMSIZ)
+      r.fail(key_path(index_path("imus", i), "can_bus"),
+             "\"" + name + "\" is not a SocketCAN interface name (at most " +
+                 std::to_string(IFNAMSIZ - 1) +
+                 " characters; transports.imu_can.interface is set)");
+    if (!interface.empty() && name == interface) name.clear();
+    auto bus = std::find_if(buses.begin(), buses.end(),
+                            [&name](const CanBusSpec& b) { return b.name == name; });
+    if (bus == buses.end()) {
+      CanBusSpec b;
+      b.name = name;
+      if (!interface.empty())
+        b.interface = name.empty() ? interface : name;
+      else
+        b.socket_file = name.empty() ? "imu_can.sock" : "imu_can-" + name + ".sock";
+      buses.push_back(std::move(b));
+      bus = buses.end() - 1;
     }
-    for (const auto& [k, other] : seen)
-      for (const canid_t id : ids)
-        if (std::find(other.begin(), other.end(), id) != other.end()) {
-          char hex[16];
-          std::snprintf(hex, sizeof hex, "0x%X", static_cast<unsigned>(id & CAN_EFF_MASK));
-          r.fail(path,
-                 position_label(sc, i) + " and " + position_label(sc, k) + " both send CAN id " +
-                     hex +
-                     " on the shared bus (give them can_id_offsets whose ids do not overlap)");
-        }
-    seen.emplace_back(i, std::move(ids));
+    bus->positions.push_back(i);
+  }
+  return buses;
+}
+
+// Each CAN position's ids (layout + offset) valid; on one bus, no id used twice.
+void check_can_ids(const Reader& r, const Scenario& sc, const std::string& layout_file,
+                   const std::vector<CanBusSpec>& buses) {
+  const drivers::CanImuLayout base = load_can_layout(r, layout_file);
+  for (const CanBusSpec& bus : buses) {
+    const std::string where = bus.name.empty() ? "the shared bus" : "bus \"" + bus.name + "\"";
+    std::vector<std::pair<std::size_t, std::vector<canid_t>>> seen;
+    for (const std::size_t i : bus.positions) {
+      const ImuPosition& u = sc.imus[i];
+      const std::string path = key_path(index_path("imus", i), "can_id_offset");
+      std::vector<canid_t> ids;
+      try {
+        const drivers::CanImuLayout shifted = base.with_id_offset(u.can_id_offset);
+        for (const auto& f : shifted.frames()) ids.push_back(f.can_id);
+      } catch (const std::invalid_argument& e) {
+        r.fail(path, e.what());
+      }
+      for (const auto& [k, other] : seen)
+        for (const canid_t id : ids)
+          if (std::find(other.begin(), other.end(), id) != other.end()) {
+            char hex[16];
+            std::snprintf(hex, sizeof hex, "0x%X", static_cast<unsigned>(id & CAN_EFF_MASK));
+            r.fail(path, position_label(sc, i) + " and " + position_label(sc, k) +
+                             " both send CAN id " + hex + " on " + where +
+                             " (give them can_id_offsets whose ids do not overlap)");
+          }
+      seen.emplace_back(i, std::move(ids));
+    }
   }
 }
 
@@ -174,7 +210,7 @@ bool explicitly_disabled(const Scenario& sc, const char* transport) {
          !t[transport].get<bool>();
 }
 
-// scenario.imus: per-position faults, the transports they need, the shared bus's ids.
+// scenario.imus: per-position faults, the transports they need, the CAN buses and their ids.
 void read_imu_positions(const Reader& r, const Scenario& sc, DeviceScenario& d) {
   for (const char* key : {"imu_serial", "imu_can"})
     if (sc.faults.is_object() && sc.faults.contains(key))
@@ -197,7 +233,9 @@ void read_imu_positions(const Reader& r, const Scenario& sc, DeviceScenario& d) 
   }
   d.transports.imu_serial.enabled = serial;
   d.transports.imu_can.enabled = can;
-  if (can) check_can_ids(r, sc, d.transports.imu_can.layout);
+  if (!can) return;
+  d.can_buses = group_can_buses(r, sc, d.transports.imu_can.interface);
+  check_can_ids(r, sc, d.transports.imu_can.layout, d.can_buses);
 }
 
 DeviceScenario parse_devices(const Scenario& scenario, const std::string& base_dir) {

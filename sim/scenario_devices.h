@@ -133,6 +133,21 @@ struct GpioSpec {
   bool imu_strobe = false;     // publish an edge per IMU output sample
 };
 
+// One CAN bus of a scenario with imus: the CAN positions whose imus[i].can_bus names it (all
+// those without one on the default bus). Each is its own SimCanBus (sim_imu_can.h), because a
+// classic CAN bus carries only so many frames a second: at 1 Mbit/s about 7-8 thousand 8-byte
+// frames, room for one IMU at 2 kHz x 3 frames (6000/s) but not for two.
+struct CanBusSpec {
+  std::string name;  // imus[i].can_bus; "" = the default bus
+  // The SocketCAN interface it is (transports.imu_can.interface set): that interface for the
+  // default bus, the interface called `name` for a named one; "" = a SEQPACKET socket.
+  std::string interface;
+  // The socket's file name in the run directory (no interface): "imu_can.sock" for the
+  // default bus, "imu_can-<name>.sock" for a named one.
+  std::string socket_file;
+  std::vector<std::size_t> positions;  // indices into scenario.imus, in scenario order
+};
+
 struct DeviceScenario {
   DeviceTransports transports;
   DeviceFaults faults;
@@ -140,15 +155,21 @@ struct DeviceScenario {
   // With scenario.imus: each position's imus[i].faults (index as scenario.imus), the keys of
   // faults.imu_serial or faults.imu_can by its transport; faults.imu_serial / faults.imu_can
   // themselves are then an error. transports.imu_serial / imu_can are enabled exactly when a
-  // position uses them (their objects give the shared layout and CAN interface).
+  // position uses them (their objects give the shared layout and the default bus's CAN
+  // interface).
   std::vector<ImuStreamFaults> position_faults;
+  // With scenario.imus: the CAN buses in order of their first position in imus (empty when no
+  // position is on CAN).
+  std::vector<CanBusSpec> can_buses;
 };
 
 // Reads scenario.transports, .faults and .gpio (null = all defaults) and, with scenario.imus,
-// each position's faults and CAN ids: every CAN position's layout ids + can_id_offset must stay
-// valid ids of their format, and no two CAN positions may share an id (one bus). Relative layout
-// and map paths are resolved against `base_dir` (the scenario file's folder) and then the source
-// tree. Throws ScenarioError naming the path.
+// each position's faults, CAN bus and CAN ids: every CAN position's layout ids + can_id_offset
+// must stay valid ids of their format, and no two CAN positions on one bus may share an id
+// (positions on different buses may). With transports.imu_can.interface, a can_bus must be an
+// interface name (at most 15 characters), and one equal to that interface is the default bus.
+// Relative layout and map paths are resolved against `base_dir` (the scenario file's folder)
+// and then the source tree. Throws ScenarioError naming the path.
 DeviceScenario parse_device_scenario(const Scenario& scenario, const std::string& base_dir);
 
 }  // namespace sweepbench::sim

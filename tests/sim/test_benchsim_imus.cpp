@@ -1,9 +1,10 @@
 // benchsim live with several IMUs on one table (scenario "imus"): the endpoints' "imus" list,
-// every position's stream read by independent clients (each pty with the codec's decoder, the
-// one CAN socket split by id offset into one assembler per position), each position's truth
-// file against its stream's clock, the shared table, per-position faults and the magic
-// registers that act on every position. Real time, a few seconds each; no wall-clock deadline
-// is asserted, only what the clients observe.
+// every position's stream read by independent clients (each pty with the codec's decoder, each
+// CAN bus's socket split by id offset into one assembler per position on it), each position's
+// truth file against its stream's clock, the shared table, per-position faults, the magic
+// registers that act on every position, and CAN positions on buses of their own (imus[i].
+// can_bus: a socket each, carrying only its positions' frames). Real time, a few seconds each; no
+// wall-clock deadline is asserted, only what the clients observe.
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <linux/can.h>
@@ -17,10 +18,12 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <map>
 #include <thread>
+#include <tuple>
 
 #include "drivers/can_codec.h"
 #include "drivers/imu_frame_codec.h"
@@ -34,6 +37,7 @@ namespace {
 
 using namespace std::chrono_literals;
 using json = nlohmann::json;
+namespace fs = std::filesystem;
 namespace tp = drivers::table_points;
 
 // P1, P2 serial; P3, P4 CAN (offset 0x10); noise-free paper units with the same clock, so that
@@ -60,6 +64,9 @@ struct Stream {
   std::int64_t last_arrival_ns = 0;
   std::uint64_t lost = 0;
   std::uint64_t unknown_ids = 0;  // CAN: frames of no position of this bus
+  // CAN: frames of this position's ids that came twice for a sample or after it was whole
+  // (another sender of the same ids on this socket).
+  std::uint64_t stray = 0;
   std::uint32_t max_gap() const {
     std::uint32_t g = 0;
     for (std::size_t i = 1; i < counters.size(); ++i)
@@ -92,9 +99,17 @@ int connect_seqpacket(const std::string& path) {
   return fd;
 }
 
+// One client of one CAN socket and the assemblers of the positions the endpoints put on it.
+struct CanClient {
+  int fd = -1;
+  std::vector<std::pair<std::string, drivers::CanSampleAssembler>> assemblers;
+};
+
 // Reads every position's stream at once for `duration` (calling `midway` once after `at`):
-// each serial pty through the codec's decoder, the shared CAN socket's frames routed by id to
-// the assembler of the position whose offset layout knows the id.
+// each serial pty through the codec's decoder; one client per distinct CAN socket, whose
+// frames are routed by id to the assembler of the position on that socket whose offset layout
+// knows the id (a frame no position of that socket knows counts in its first position's
+// unknown_ids).
 std::map<std::string, Stream> capture(const json& imus, std::chrono::milliseconds duration,
                                       std::chrono::milliseconds at = 0ms,
                                       const std::function<void()>& midway = {}) {
@@ -102,8 +117,8 @@ std::map<std::string, Stream> capture(const json& imus, std::chrono::millisecond
   std::vector<pollfd> fds;
   std::vector<std::string> pty_position;
   std::vector<drivers::ImuFrameDecoder> decoders;
-  std::vector<std::pair<std::string, drivers::CanSampleAssembler>> assemblers;
-  int can = -1;
+  std::vector<CanClient> cans;
+  std::map<std::string, std::size_t> can_of_socket;
   for (const auto& e : imus) {
     const std::string p = e.at("position");
     out[p];
@@ -112,13 +127,17 @@ std::map<std::string, Stream> capture(const json& imus, std::chrono::millisecond
       pty_position.push_back(p);
       decoders.emplace_back(drivers::ImuFrameLayout::default_serial());
     } else {
-      if (can < 0) can = connect_seqpacket(e.at("imu_can_socket"));
-      assemblers.emplace_back(
+      const std::string socket = e.at("imu_can_socket");
+      if (!can_of_socket.contains(socket)) {
+        can_of_socket[socket] = cans.size();
+        cans.push_back({connect_seqpacket(socket), {}});
+      }
+      cans[can_of_socket[socket]].assemblers.emplace_back(
           p, drivers::CanSampleAssembler(drivers::CanImuLayout::default_can().with_id_offset(
                  e.at("can_id_offset").get<std::uint32_t>())));
     }
   }
-  if (can >= 0) fds.push_back({can, POLLIN, 0});
+  for (const CanClient& c : cans) fds.push_back({c.fd, POLLIN, 0});
   const auto start = std::chrono::steady_clock::now();
   bool called = !midway;
   std::uint8_t buf[4096];
@@ -136,25 +155,32 @@ std::map<std::string, Stream> capture(const json& imus, std::chrono::millisecond
       decoders[i].push(buf, static_cast<std::size_t>(r),
                        [&](const drivers::DecodedImuSample& d) { add(s, d); });
     }
-    if (can < 0 || (fds.back().revents & POLLIN) == 0) continue;
-    can_frame f{};
-    while (recv(can, &f, sizeof f, MSG_DONTWAIT) == static_cast<ssize_t>(sizeof f)) {
-      bool known = false;
-      for (auto& [p, a] : assemblers) {
-        if (a.layout().frame_index(f.can_id) < 0) continue;
-        known = true;
-        if (a.push(f)) add(out[p], a.sample());
+    for (std::size_t j = 0; j < cans.size(); ++j) {
+      if ((fds[pty_position.size() + j].revents & POLLIN) == 0) continue;
+      CanClient& c = cans[j];
+      can_frame f{};
+      while (recv(c.fd, &f, sizeof f, MSG_DONTWAIT) == static_cast<ssize_t>(sizeof f)) {
+        bool known = false;
+        for (auto& [p, a] : c.assemblers) {
+          if (a.layout().frame_index(f.can_id) < 0) continue;
+          known = true;
+          if (a.push(f)) add(out[p], a.sample());
+        }
+        if (!known) ++out[c.assemblers.front().first].unknown_ids;
       }
-      if (!known) ++out[assemblers.front().first].unknown_ids;
     }
   }
   for (std::size_t i = 0; i < pty_position.size(); ++i) {
     close(fds[i].fd);
     out[pty_position[i]].lost = decoders[i].stats().lost_samples + decoders[i].stats().bad_crc;
   }
-  for (auto& [p, a] : assemblers)
-    out[p].lost = a.stats().lost_samples + a.stats().incomplete_samples;
-  if (can >= 0) close(can);
+  for (CanClient& c : cans) {
+    for (auto& [p, a] : c.assemblers) {
+      out[p].lost = a.stats().lost_samples + a.stats().incomplete_samples;
+      out[p].stray = a.stats().duplicate_frames + a.stats().late_frames;
+    }
+    close(c.fd);
+  }
   return out;
 }
 
@@ -204,6 +230,11 @@ TEST(BenchsimImus, EndpointsListEveryPositionAndItsTruthInScenarioOrder) {
         << err;
   EXPECT_NE(err.find("benchsim: imu_serial position P2 frames_sent"), std::string::npos) << err;
   EXPECT_NE(err.find("benchsim: imu_can position P4 samples_sent"), std::string::npos) << err;
+  EXPECT_NE(err.find("benchsim: imu_can bus (default) socket " +
+                     ep.at("imu_can_socket").get<std::string>() +
+                     " positions P3,P4 nominal_frames_per_s 2400\n"),
+            std::string::npos)
+      << "2 positions x 3 frames x 400 Hz: " << err;
 }
 
 TEST(BenchsimImus, EveryPositionStreamsWholeSamplesOnItsOwnTransportAndClock) {
@@ -324,6 +355,68 @@ TEST(BenchsimImus, RemountMovesTheTableRateToTheNewAxisOnEveryPosition) {
         << p << ": the table rate is on y";
   }
   ASSERT_EQ(c.input(tp::state), 1) << "the sweep was still running";
+}
+
+// four_positions() with P3 on bus "can1", P4 on bus "can2" and a fifth position P5 on the
+// default bus with P3's ids (both offset 0): three buses of one position each.
+json three_buses() {
+  json j = four_positions();
+  j["imus"][2]["can_bus"] = "can1";
+  j["imus"][3]["can_bus"] = "can2";
+  j["imus"].push_back({{"position", "P5"}, {"serial_number", "S5"}, {"transport", "can"}});
+  return j;
+}
+
+TEST(BenchsimImus, EachCanBusIsASocketOfItsOwnCarryingOnlyItsPositionsFrames) {
+  ScratchDir dir;
+  LiveBenchsim sim(three_buses().dump(), dir);
+  const fs::path p3 = sim.imu("P3").at("imu_can_socket").get<std::string>();
+  const fs::path p4 = sim.imu("P4").at("imu_can_socket").get<std::string>();
+  const fs::path p5 = sim.imu("P5").at("imu_can_socket").get<std::string>();
+  EXPECT_EQ(p3.filename(), "imu_can-can1.sock");
+  EXPECT_EQ(p4.filename(), "imu_can-can2.sock");
+  EXPECT_EQ(p5.filename(), "imu_can.sock");
+  EXPECT_EQ(p3.parent_path(), p5.parent_path()) << "all in the run directory";
+  EXPECT_EQ(p4.parent_path(), p5.parent_path());
+  EXPECT_EQ(sim.endpoints().at("imu_can_socket"), p5.string()) << "the default bus's";
+  EXPECT_EQ(sim.imu("P5").at("can_id_offset"), 0);
+  EXPECT_EQ(sim.imu("P3").at("can_id_offset"), 0);
+
+  // P4's ids (offset 0x10) on P3's or P5's socket, or the others' on P4's, would be unknown
+  // there; P3's frames on P5's socket, or P5's on P3's, would come twice for each counter.
+  const auto streams = capture(sim.imus(), 1200ms);
+  for (const char* p : {"P3", "P4", "P5"}) {
+    const Stream& s = streams.at(p);
+    SCOPED_TRACE(p);
+    EXPECT_GT(s.counters.size(), 250u) << "400 Hz for about a second";
+    EXPECT_EQ(s.unknown_ids, 0u) << "no frame of another bus's position";
+    EXPECT_EQ(s.stray, 0u) << "no second sender of these ids on this socket";
+    EXPECT_EQ(s.lost, 0u);
+    EXPECT_EQ(s.max_gap(), 1u);
+  }
+  EXPECT_EQ(sim.terminate(), 0);
+  const std::string err = sim.stderr_text();
+  const std::vector<std::tuple<std::string, fs::path, std::string>> buses = {
+      {"can1", p3, "P3"}, {"can2", p4, "P4"}, {"(default)", p5, "P5"}};
+  for (const auto& [bus, socket, position] : buses)
+    EXPECT_NE(err.find("benchsim: imu_can bus " + bus + " socket " + socket.string() +
+                       " positions " + position + " nominal_frames_per_s 1200\n"),
+              std::string::npos)
+        << err;
+}
+
+TEST(BenchsimImus, WithoutADefaultBusTheTopLevelCanSocketIsTheFirstCanPositions) {
+  ScratchDir dir;
+  json j = four_positions();
+  j["imus"][2]["can_bus"] = "second";
+  j["imus"][3]["can_bus"] = "first";
+  LiveBenchsim sim(j.dump(), dir);
+  const fs::path p3 = sim.imu("P3").at("imu_can_socket").get<std::string>();
+  const fs::path p4 = sim.imu("P4").at("imu_can_socket").get<std::string>();
+  EXPECT_EQ(p3.filename(), "imu_can-second.sock");
+  EXPECT_EQ(p4.filename(), "imu_can-first.sock");
+  EXPECT_EQ(sim.endpoints().at("imu_can_socket"), p3.string());
+  EXPECT_FALSE(fs::exists(p3.parent_path() / "imu_can.sock")) << "no position on the default bus";
 }
 
 }  // namespace

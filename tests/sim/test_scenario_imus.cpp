@@ -1,13 +1,14 @@
 // Several IMUs on one table (scenario "imus", docs/scenario.md "imus"): parsing with every error
-// naming its path, the device sections they imply (transports, per-position faults, CAN ids on
-// the shared bus), and the offline recording with one response and truth per position (in
-// process and through the real benchsim binary).
+// naming its path, the device sections they imply (transports, per-position faults, the CAN
+// buses of imus[i].can_bus and the ids on each), and the offline recording with one response
+// and truth per position (in process and through the real benchsim binary).
 #include <gtest/gtest.h>
 
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "sim/recording.h"
 #include "sim/scenario.h"
@@ -52,6 +53,16 @@ std::string error_of(const json& j) {
 json with_entry(std::size_t index, const std::string& patch) {
   json j = two_by_two();
   j["imus"][index].merge_patch(json::parse(patch));
+  return j;
+}
+
+// two_by_two() with P3 on `p3_bus` and P4 on `p4_bus` at `p4_offset` ("" = no can_bus: the
+// default bus).
+json on_buses(const std::string& p3_bus, std::uint32_t p4_offset, const std::string& p4_bus) {
+  json j = two_by_two();
+  if (!p3_bus.empty()) j["imus"][2]["can_bus"] = p3_bus;
+  if (!p4_bus.empty()) j["imus"][3]["can_bus"] = p4_bus;
+  j["imus"][3]["can_id_offset"] = p4_offset;
   return j;
 }
 
@@ -109,6 +120,79 @@ TEST(ScenarioImus, DefaultsAndTheTransportsThePositionsNeed) {
   EXPECT_TRUE(d.transports.imu_can.enabled);
 }
 
+TEST(ScenarioImus, CanPositionsWithoutABusShareTheDefaultOne) {
+  const Scenario sc = parse_scenario(two_by_two());
+  EXPECT_EQ(sc.imus[2].can_bus, "");
+  const DeviceScenario d = parse_device_scenario(sc, SWEEPBENCH_SOURCE_DIR);
+  ASSERT_EQ(d.can_buses.size(), 1u);
+  EXPECT_EQ(d.can_buses[0].name, "");
+  EXPECT_EQ(d.can_buses[0].socket_file, "imu_can.sock");
+  EXPECT_EQ(d.can_buses[0].interface, "");
+  EXPECT_EQ(d.can_buses[0].positions, (std::vector<std::size_t>{2, 3}));
+
+  json serial_only = two_by_two();
+  serial_only["imus"].erase(3);
+  serial_only["imus"].erase(2);
+  EXPECT_TRUE(
+      parse_device_scenario(parse_scenario(serial_only), SWEEPBENCH_SOURCE_DIR).can_buses.empty());
+}
+
+TEST(ScenarioImus, PositionsOnDifferentBusesMayShareIds) {
+  // P3 on the default bus, P4 on "b-2", both at offset 0: the same ids, on two buses.
+  const Scenario sc = parse_scenario(on_buses("", 0, "b-2"));
+  EXPECT_EQ(sc.imus[3].can_bus, "b-2");
+  DeviceScenario d = parse_device_scenario(sc, SWEEPBENCH_SOURCE_DIR);
+  ASSERT_EQ(d.can_buses.size(), 2u);
+  EXPECT_EQ(d.can_buses[0].name, "");
+  EXPECT_EQ(d.can_buses[0].socket_file, "imu_can.sock");
+  EXPECT_EQ(d.can_buses[0].positions, (std::vector<std::size_t>{2}));
+  EXPECT_EQ(d.can_buses[1].name, "b-2");
+  EXPECT_EQ(d.can_buses[1].socket_file, "imu_can-b-2.sock");
+  EXPECT_EQ(d.can_buses[1].positions, (std::vector<std::size_t>{3}));
+
+  // Two named buses, in order of their first position; a fifth position shares P4's bus with
+  // its own ids.
+  json j = on_buses("zeta", 0, "alpha");
+  j["imus"].push_back(
+      {{"position", "P5"}, {"transport", "can"}, {"can_bus", "alpha"}, {"can_id_offset", 16}});
+  d = parse_device_scenario(parse_scenario(j), SWEEPBENCH_SOURCE_DIR);
+  ASSERT_EQ(d.can_buses.size(), 2u);
+  EXPECT_EQ(d.can_buses[0].name, "zeta");
+  EXPECT_EQ(d.can_buses[0].positions, (std::vector<std::size_t>{2}));
+  EXPECT_EQ(d.can_buses[1].name, "alpha");
+  EXPECT_EQ(d.can_buses[1].positions, (std::vector<std::size_t>{3, 4}));
+  // ... but not P4's ids.
+  j["imus"][4]["can_id_offset"] = 0;
+  EXPECT_EQ(error_of(j).rfind("scenario: imus[4].can_id_offset: imus[4] (\"P5\") and imus[3] "
+                              "(\"P4\") both send CAN id 0x101 on bus \"alpha\"",
+                              0),
+            0u)
+      << error_of(j);
+
+  // On SocketCAN a bus is an interface: the default bus is transports.imu_can.interface, a
+  // named one the interface of that name.
+  json socketcan = on_buses("", 0, "vcan1");
+  socketcan["transports"]["imu_can"] = {{"interface", "vcan0"}};
+  d = parse_device_scenario(parse_scenario(socketcan), SWEEPBENCH_SOURCE_DIR);
+  ASSERT_EQ(d.can_buses.size(), 2u);
+  EXPECT_EQ(d.can_buses[0].interface, "vcan0");
+  EXPECT_EQ(d.can_buses[1].interface, "vcan1");
+  EXPECT_EQ(d.can_buses[1].socket_file, "");
+}
+
+TEST(ScenarioImus, ThroughputEightImuPutsEachCanPositionOnABusOfItsOwn) {
+  const Scenario sc = load_scenario(kScenarioDir / "throughput-8imu.json");
+  const DeviceScenario d = parse_device_scenario(sc, kScenarioDir.string());
+  ASSERT_EQ(d.can_buses.size(), 4u);
+  for (std::size_t b = 0; b < 4; ++b) {
+    SCOPED_TRACE(b);
+    EXPECT_EQ(d.can_buses[b].name, "can" + std::to_string(b + 1));
+    EXPECT_EQ(d.can_buses[b].positions, (std::vector<std::size_t>{4 + b})) << "P5..P8";
+    // The bench config (config/benches/sim-throughput-8imu.json) reads these offsets.
+    EXPECT_EQ(sc.imus[4 + b].can_id_offset, 0x10 * b);
+  }
+}
+
 TEST(ScenarioImus, PerPositionFaultsByTransport) {
   json j =
       with_entry(1, R"({"faults": {"stall_at_s": 1.5, "stall_s": 0.5, "corrupt_every_n": 9}})");
@@ -144,6 +228,10 @@ TEST(ScenarioImus, EveryErrorNamesItsPath) {
   global_fault["faults"] = {{"imu_serial", {{"drop_every_n", 3}}}};
   json serial_off = two_by_two();
   serial_off["transports"]["imu_serial"] = false;
+  json interface_bus = on_buses("", 0, "vcan0123456789ab");
+  interface_bus["transports"]["imu_can"] = {{"interface", "vcan0"}};
+  json named_interface = on_buses("", 0, "vcan0");
+  named_interface["transports"]["imu_can"] = {{"interface", "vcan0"}};
   const BadCase cases[] = {
       {"both imu and imus", both, "imus: not with imu"},
       {"empty", empty, "imus: expected an array of 1 to 8 IMU positions, got 0 entries"},
@@ -180,7 +268,28 @@ TEST(ScenarioImus, EveryErrorNamesItsPath) {
       {"offset beyond 11 bits", with_entry(3, R"({"can_id_offset": 1792})"),
        "imus[3].can_id_offset: can layout: id 0x101 + offset 0x700 exceeds 0x7FF"},
       {"overlapping ids", with_entry(3, R"({"can_id_offset": 2})"),
-       "imus[3].can_id_offset: imus[3] (\"P4\") and imus[2] (\"P3\") both send CAN id 0x103"},
+       "imus[3].can_id_offset: imus[3] (\"P4\") and imus[2] (\"P3\") both send CAN id 0x103 "
+       "on the shared bus"},
+      {"bus on serial", with_entry(1, R"({"can_bus": "can1"})"),
+       "imus[1].can_bus: only with transport \"can\""},
+      {"bus charset", with_entry(2, R"({"can_bus": "can 1"})"),
+       "imus[2].can_bus: must be 1-16 characters of [A-Za-z0-9_-] (got \"can 1\")"},
+      {"bus path", with_entry(2, R"({"can_bus": "../x"})"),
+       "imus[2].can_bus: must be 1-16 characters of [A-Za-z0-9_-] (got \"../x\")"},
+      {"bus empty", with_entry(2, R"({"can_bus": ""})"),
+       "imus[2].can_bus: must be 1-16 characters of [A-Za-z0-9_-] (got \"\")"},
+      {"bus length", with_entry(3, R"({"can_bus": "ABCDEFGHIJKLMNOPQ"})"),
+       "imus[3].can_bus: must be 1-16 characters of [A-Za-z0-9_-] (got \"ABCDEFGHIJKLMNOPQ\")"},
+      {"bus type", with_entry(3, R"({"can_bus": 1})"), "imus[3].can_bus:"},
+      {"overlapping ids on a named bus", on_buses("b1", 2, "b1"),
+       "imus[3].can_id_offset: imus[3] (\"P4\") and imus[2] (\"P3\") both send CAN id 0x103 "
+       "on bus \"b1\""},
+      {"interface name too long", interface_bus,
+       "imus[3].can_bus: \"vcan0123456789ab\" is not a SocketCAN interface name (at most 15 "
+       "characters"},
+      {"a bus named as the interface is the default bus", named_interface,
+       "imus[3].can_id_offset: imus[3] (\"P4\") and imus[2] (\"P3\") both send CAN id 0x101 "
+       "on the shared bus"},
       {"strobe", strobe, "gpio.imu_strobe: the strobe times a single IMU; use imu"},
       {"global stream faults", global_fault, "faults.imu_serial: not with imus"},
       {"serial transport off", serial_off,
