@@ -37,6 +37,12 @@ class BatchReceiver {
         pending_ = IoStatus::ok;
         return s;
       }
+      // A batch shorter than kBatch emptied the queue: what came since waits for the next
+      // poll, and the recvmmsg that would only say EAGAIN is saved.
+      if (drained_) {
+        drained_ = false;
+        return IoStatus::would_block;
+      }
       if (const IoStatus s = refill(fd); s != IoStatus::ok) return s;
     }
     const unsigned k = next_++;
@@ -64,7 +70,7 @@ class BatchReceiver {
     return IoStatus::ok;
   }
 
-  void reset() { next_ = count_ = 0, pending_ = IoStatus::ok; }
+  void reset() { next_ = count_ = 0, pending_ = IoStatus::ok, drained_ = false; }
 
  private:
   IoStatus refill(int fd) {
@@ -94,6 +100,7 @@ class BatchReceiver {
     while (frames < static_cast<unsigned>(n) && msgs_[frames].msg_len != 0) ++frames;
     if (frames < static_cast<unsigned>(n) || n == 0) pending_ = IoStatus::disconnected;
     count_ = frames;
+    drained_ = count_ > 0 && n < static_cast<int>(kBatch);
     if (count_ == 0) {
       const IoStatus s = pending_;
       pending_ = IoStatus::ok;
@@ -134,6 +141,7 @@ class BatchReceiver {
   unsigned next_ = 0;
   unsigned count_ = 0;
   IoStatus pending_ = IoStatus::ok;
+  bool drained_ = false;  // the last refill got fewer than kBatch packets
   std::int64_t read_before_ns_ = 0;
   std::int64_t read_after_ns_ = 0;
   std::int64_t realtime_offset_ns_ = 0;

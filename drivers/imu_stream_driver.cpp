@@ -126,8 +126,8 @@ void ImuStreamDriver::run() {
       // Recovered only once a frame came (bytes of garbage do not make a stream).
       if (link_status_ != IoStatus::ok && now - last_frame_ns_ <= stall_ns)
         link_status_ = IoStatus::ok;
-      if (const int us = read_coalesce_us(); us > 0) {
-        const timespec ts{0, static_cast<long>(us) * 1000};
+      if (const int wait_us = read_wait_us(); wait_us > 0) {
+        const timespec ts{0, static_cast<long>(wait_us) * 1000};
         nanosleep(&ts, nullptr);
       }
     } else if (io == IoStatus::disconnected) {

@@ -41,6 +41,11 @@ struct ImuStreamOptions {
   int stall_timeout_ms = 200;           // no frame for this long -> IoStatus::timeout
   int reopen_min_ms = 50;
   int reopen_max_ms = 2000;
+  // How long the capture thread waits after a read that delivered data before it polls again,
+  // us; -1: the transport's default (default_read_wait_us()). Waiting batches the wake-ups: at
+  // 2 kHz, 1000 us after every read turns ~2000 wake-ups a second into ~1000 reads of a few
+  // samples each.
+  int read_wait_us = -1;
 };
 
 class ImuStreamDriver : public RateStreamDevice {
@@ -78,6 +83,11 @@ class ImuStreamDriver : public RateStreamDevice {
   void set_on_stream_lost(StreamLostCallback callback) override { on_lost_ = std::move(callback); }
   // The last warning of apply_thread_spec ("" if the spec applied).
   std::string thread_warning() const;
+  // The wait after a read that delivered data, us: ImuStreamOptions::read_wait_us, or the
+  // transport's default when that is -1.
+  int read_wait_us() const {
+    return options_.read_wait_us >= 0 ? options_.read_wait_us : default_read_wait_us();
+  }
 
  protected:
   ImuStreamDriver(std::string name, ThreadId thread_id, ImuStreamOptions options,
@@ -95,12 +105,8 @@ class ImuStreamDriver : public RateStreamDevice {
   virtual IoStatus read_available() = 0;
   // Forget partial frames and the counter history after a reopen.
   virtual void reset_decoder() = 0;
-  // How long the capture thread waits after a read that delivered data before it polls again,
-  // us (0: poll at once). Batching the wake-ups matters where every sample's time comes from
-  // the kernel (CAN's receive stamps), so waiting costs no accuracy: at 2 kHz and three frames
-  // a sample, 1 ms turns ~2000 wake-ups a second into ~1000 reads of a few samples each. A
-  // transport timed by its reads (a serial port) must not wait.
-  virtual int read_coalesce_us() const { return 0; }
+  // ImuStreamOptions::read_wait_us when it is not given (us; 0: poll again at once).
+  virtual int default_read_wait_us() const { return 0; }
 
   // For read_available(): puts one sample in the ring and notes that the stream is alive.
   void deliver(const RateSample& sample, std::uint32_t lost_before);

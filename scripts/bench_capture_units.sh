@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The capture budget of several units in one sweep (BENCHMARKS.md "Several units: the capture
 # budget"): benchsim live on sim/scenarios/throughput-8imu.json (8 IMUs at 2 kHz output x 3
-# axes: P1-P4 on serial ptys, P5-P8 on one CAN socket; the angle ADC at 10 kHz), `sweepbench
+# axes: P1-P4 on serial ptys, P5-P8 each on a CAN bus of its own; the angle ADC at 10 kHz), `sweepbench
 # capture` of every stream with config/benches/sim-throughput-8imu.json for SECONDS while a
 # sweep runs, then `sweepbench analyze --run` of all 8 units. Reports the capture's CPU (its
 # own getrusage, in capture.json: every driver thread, the recorder and the settle) as a share
@@ -9,6 +9,7 @@
 # wall time for all units.
 #
 #   scripts/bench_capture_units.sh [BUILD_DIR] [SECONDS]      (defaults: build, 60)
+#   BENCH_CONFIG=FILE scripts/bench_capture_units.sh ...      (a variant of the bench config)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$root/build}"
@@ -19,7 +20,7 @@ for b in "$benchsim" "$sweepbench"; do
   [[ -x "$b" ]] || { echo "bench_capture_units: $b not built" >&2; exit 2; }
 done
 work="$(mktemp -d /tmp/bench-capture-units-XXXXXX)"
-trap 'kill -TERM "${pid:-0}" 2>/dev/null || true; rm -rf "$work"' EXIT
+trap '[[ ${pid:-0} -gt 0 ]] && kill -TERM "$pid" 2>/dev/null; rm -rf "$work"' EXIT
 
 echo "machine: $(uname -srm); $(nproc) cores; $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //')"
 echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
@@ -30,7 +31,7 @@ for _ in $(seq 1 200); do [[ -s "$work/endpoints.json" ]] && break; sleep 0.05; 
 [[ -s "$work/endpoints.json" ]] || { echo "benchsim did not start:" >&2; cat "$work/benchsim.err" >&2; exit 1; }
 # The sweep fills the capture but for 1.5 s at each end (preroll 1 s, postroll 0.5 s).
 sweep_s="$(awk -v s="$seconds" 'BEGIN{print s - 3}')"
-"$sweepbench" capture --config "$root/config/benches/sim-throughput-8imu.json" \
+"$sweepbench" capture --config "${BENCH_CONFIG:-$root/config/benches/sim-throughput-8imu.json}" \
   --endpoints "$work/endpoints.json" --seconds "$seconds" --sweep "1,180,$sweep_s" \
   --amplitude-dps 10 --out "$work/run" >"$work/capture.json"
 kill -TERM "$pid"

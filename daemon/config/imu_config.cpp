@@ -108,6 +108,9 @@ void parse_imu_constants(const Reader& r, const Json& j, const std::string& path
         static_cast<int>(r.unsigned_integer(*v, key_path(path, "stall_timeout_ms"), 60000));
     if (c.stall_timeout_ms < 10) r.fail(key_path(path, "stall_timeout_ms"), "must be >= 10");
   }
+  if (const Json* v = Reader::optional(j, "read_wait_us"))
+    c.read_wait_us =
+        static_cast<int>(r.unsigned_integer(*v, key_path(path, "read_wait_us"), kMaxReadWaitUs));
 }
 
 // A position name: 1-16 characters of [A-Za-z0-9_-].
@@ -141,11 +144,11 @@ ImuConfig parse_imu(const Reader& r, const Json& j, const std::string& path, boo
   if (positioned)
     r.expect_object(j, path,
                     {"position", "transport", "layout", "serial", "can", "sensitive_axis",
-                     "latency_s", "nominal_rate_hz", "stall_timeout_ms"});
+                     "latency_s", "nominal_rate_hz", "stall_timeout_ms", "read_wait_us"});
   else
     r.expect_object(j, path,
                     {"transport", "layout", "serial", "can", "sensitive_axis", "latency_s",
-                     "nominal_rate_hz", "stall_timeout_ms"});
+                     "nominal_rate_hz", "stall_timeout_ms", "read_wait_us"});
   ImuConfig c;
   if (positioned) c.position = position_name(r, j, path);
   const Json own_ep = positioned ? position_endpoints(ep, c.position) : ep;
@@ -258,6 +261,7 @@ nlohmann::json imu_to_json(const ImuConfig& c) {
               {"nominal_rate_hz", c.nominal_rate_hz ? Json(*c.nominal_rate_hz) : Json(nullptr)},
               {"stall_timeout_ms", c.stall_timeout_ms}};
   if (!c.position.empty()) imu["position"] = c.position;
+  if (c.read_wait_us) imu["read_wait_us"] = *c.read_wait_us;
   if (!c.layout_file.empty()) imu["layout"] = c.layout_file;
   if (c.transport == ImuConfig::Transport::serial) {
     imu["serial"] = {{"path", c.serial.path},

@@ -30,6 +30,7 @@ namespace sweepbench::daemon {
 
 inline constexpr std::size_t kMaxImuPositions = 8;
 inline constexpr std::size_t kMaxPositionChars = 16;
+inline constexpr std::uint64_t kMaxReadWaitUs = 20000;  // imu.read_wait_us
 
 struct ImuConfig {
   enum class Transport { serial, can };
@@ -44,6 +45,9 @@ struct ImuConfig {
   double latency_s = 0.0;
   std::optional<double> nominal_rate_hz;
   int stall_timeout_ms = 200;
+  // Wait after a read that delivered data, us (docs/daemon.md `imu.read_wait_us`); unset: the
+  // transport's default (serial 0, CAN 4000).
+  std::optional<int> read_wait_us;
 
   // The device's and its recorded stream's name: "imu", or "imu-<position>".
   std::string stream_name() const { return position.empty() ? "imu" : "imu-" + position; }

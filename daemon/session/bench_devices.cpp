@@ -9,6 +9,7 @@ namespace sweepbench::daemon {
 std::unique_ptr<drivers::ImuStreamDriver> make_imu_driver(const ImuConfig& c) {
   drivers::ImuStreamOptions o;
   o.stall_timeout_ms = c.stall_timeout_ms;
+  o.read_wait_us = c.read_wait_us.value_or(-1);
   if (c.transport == ImuConfig::Transport::serial) {
     auto layout = c.layout_file.empty() ? drivers::ImuFrameLayout::default_serial()
                                         : drivers::ImuFrameLayout::load(c.layout_file);

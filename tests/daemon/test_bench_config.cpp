@@ -11,6 +11,7 @@
 #include <string>
 
 #include "daemon/config/bench_config.h"
+#include "daemon/session/bench_devices.h"
 
 namespace sweepbench::daemon {
 namespace {
@@ -117,6 +118,25 @@ TEST(BenchConfig, ValidityLimitsHaveDefaultsAndRoundTrip) {
   EXPECT_EQ(again.validity.max_lost_samples, 10u);
 }
 
+// imu.read_wait_us: unset (the transport's default) leaves the config and its hash as they
+// were; set, it reaches the driver options and round-trips.
+TEST(BenchConfig, ReadWaitIsOptionalAndRoundTrips) {
+  const BenchConfig plain = parse(strobe_bench());
+  EXPECT_FALSE(plain.imu().read_wait_us.has_value());
+  EXPECT_FALSE(to_json(plain)["imu"].contains("read_wait_us"));
+  json b = strobe_bench();
+  b["imu"]["read_wait_us"] = 1500;
+  const BenchConfig c = parse(b);
+  ASSERT_TRUE(c.imu().read_wait_us.has_value());
+  EXPECT_EQ(*c.imu().read_wait_us, 1500);
+  const json j = to_json(c);
+  EXPECT_EQ(j["imu"]["read_wait_us"], 1500);
+  EXPECT_EQ(to_json(parse_bench_config(j, kSrc, "again")), j);
+  // The drivers built from them: the serial default is no wait, the given value reaches it.
+  EXPECT_EQ(make_imu_driver(plain.imu())->read_wait_us(), 0);
+  EXPECT_EQ(make_imu_driver(c.imu())->read_wait_us(), 1500);
+}
+
 TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
   struct Case {
     const char* path;  // the field set to a bad value
@@ -131,6 +151,9 @@ TEST(BenchConfig, BadGpioAndImuValuesNameTheirPath) {
       {"/gpio/colour", "red", "gpio.colour: unknown key"},
       {"/imu/nominal_rate_hz", 0, "imu.nominal_rate_hz: must be > 0"},
       {"/imu/nominal_rate_hz", "fast", "imu.nominal_rate_hz"},
+      {"/imu/read_wait_us", 20001, "imu.read_wait_us"},
+      {"/imu/read_wait_us", -1, "imu.read_wait_us"},
+      {"/imu/read_wait_us", 1.5, "imu.read_wait_us"},
       {"/validity/max_thd_pct", 0, "validity.max_thd_pct"},
       {"/validity/max_tracking_error_pct", "20", "validity.max_tracking_error_pct"},
       {"/validity/table_ramp_s", -1, "validity.table_ramp_s"},
@@ -200,6 +223,7 @@ TEST(BenchConfig, FixturePositionsTakeTheirOwnAddressesAndRoundTrip) {
   EXPECT_EQ(c.imus[2].can_id_offset, 0u);
   EXPECT_EQ(c.imus[3].can_id_offset, 0x10u);
   EXPECT_EQ(c.imus[3].stream_name(), "imu-P4");
+  EXPECT_EQ(make_imu_driver(c.imus[2])->read_wait_us(), 4000);  // CAN's default wait
   const json j = to_json(c);
   EXPECT_FALSE(j.contains("imu"));
   ASSERT_EQ(j["imus"].size(), 4u);

@@ -67,6 +67,32 @@ TEST(ImuSerialDriver, DecodesBenchsimFramesWithHostTimesAndNoLoss) {
   EXPECT_NEAR(static_cast<double>(samples.size() - 1) / span_s, 400.0, 8.0);
 }
 
+// ImuStreamOptions::read_wait_us (bench config imu.read_wait_us): after a read the thread
+// waits, so a read takes what came meanwhile. At 400 Hz a 20 ms wait gathers ~8 frames a read;
+// without it (the serial default) each frame is read as it comes. Nothing is lost either way.
+TEST(ImuSerialDriver, AReadWaitGathersSeveralFramesPerRead) {
+  ScratchDir dir;
+  LiveBenchsim bench(sim::testing::short_scenario().dump(), dir);
+  ImuStreamOptions options;
+  options.read_wait_us = 20000;
+  ImuSerialDriver driver("imu", {bench.endpoints()["imu_serial_pty"].get<std::string>()},
+                         ImuFrameLayout::default_serial(), options);
+  ASSERT_TRUE(driver.configure().ok);
+  ASSERT_TRUE(driver.activate().ok);
+  ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) >= 400; },
+                       std::chrono::seconds(10)));
+  driver.deactivate();
+  const auto samples = drain(driver.samples());
+  ASSERT_GE(samples.size(), 400u);
+  EXPECT_EQ(driver.counter(ImuStreamDriver::kLostSamples), 0u);
+  std::size_t reads = 1;
+  for (std::size_t i = 1; i < samples.size(); ++i) {
+    EXPECT_EQ(samples[i].counter, samples[i - 1].counter + 1) << i;
+    if (samples[i].t_host_before_ns != samples[i - 1].t_host_before_ns) ++reads;
+  }
+  EXPECT_LE(reads * 3, samples.size()) << reads << " reads for " << samples.size() << " samples";
+}
+
 TEST(ImuSerialDriver, BenchsimFaultsShowInCountersAndFlags) {
   ScratchDir dir;
   nlohmann::json scenario = sim::testing::short_scenario();
