@@ -11,12 +11,18 @@ namespace sweepbench::daemon {
 
 namespace {
 
-UnitAnalysis analyze_unit(const std::string& run_dir, const RunReference& reference,
-                          const std::string& stream, const dsp::BodeOptions& options,
-                          const std::vector<double>& at_hz, BandCoverage coverage) {
+// A unit's stream and its position ("imu-P3" -> "P3"; "imu" -> "").
+UnitAnalysis unit_of(const std::string& stream) {
   UnitAnalysis u;
   u.stream = stream;
   u.position = stream.rfind("imu-", 0) == 0 ? stream.substr(4) : "";
+  return u;
+}
+
+UnitAnalysis analyze_unit(const std::string& run_dir, const RunReference& reference,
+                          const std::string& stream, const dsp::BodeOptions& options,
+                          const std::vector<double>& at_hz, BandCoverage coverage) {
+  UnitAnalysis u = unit_of(stream);
   try {
     RunStreams streams = load_run_response(run_dir, reference, -1, stream);
     for (double& v : streams.response.values) v *= streams.response_sign;
@@ -44,8 +50,7 @@ std::vector<UnitAnalysis> analyze_run_units(const std::string& run_dir,
     reference = load_run_reference(run_dir);
   } catch (const std::exception& e) {
     for (std::size_t i = 0; i < streams.size(); ++i) {
-      out[i].stream = streams[i];
-      out[i].position = streams[i].rfind("imu-", 0) == 0 ? streams[i].substr(4) : "";
+      out[i] = unit_of(streams[i]);
       out[i].error = e.what();
     }
     return out;

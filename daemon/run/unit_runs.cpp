@@ -78,7 +78,10 @@ UnitsDeviceFactory::UnitsDeviceFactory(DeviceFactory& base, const BenchConfig& b
   for (const UnitRun& u : units) {
     std::size_t k = 0;
     while (k < bench.imus.size() && bench.imus[k].position != u.spec.position) ++k;
-    bench_index_.push_back(k < bench.imus.size() ? k : 0);
+    // check_against_bench refused a test whose position the bench lacks: this is a bug.
+    if (k == bench.imus.size())
+      throw std::logic_error("units: position '" + u.spec.position + "' is not on the bench");
+    bench_index_.push_back(k);
   }
 }
 
