@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "drivers/iio_adc_driver.h"
+#include "tests/drivers/test_util.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::drivers {
@@ -16,15 +17,8 @@ namespace {
 
 using sim::testing::LiveBenchsim;
 using sim::testing::ScratchDir;
-
-bool wait_for(const std::function<bool()>& done, std::chrono::milliseconds limit) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  return done();
-}
+using testing::drain;
+using testing::wait_for;
 
 std::string attr(const std::string& dir, const std::string& rel) {
   std::ifstream in(std::filesystem::path(dir) / rel);
@@ -40,13 +34,6 @@ IioAdcOptions options_for(const LiveBenchsim& bench) {
   o.gain_deg_per_v = 2.0;
   o.buffer_length_scans = 2048;
   return o;
-}
-
-std::vector<AngleSample> drain(SpscRing<AngleSample>& ring) {
-  std::vector<AngleSample> out;
-  AngleSample s;
-  while (ring.try_pop(s)) out.push_back(s);
-  return out;
 }
 
 TEST(IioAdcDriver, ReadsBenchsimScansWithTimestampsScaleAndGain) {

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "drivers/iio_adc_driver.h"
+#include "tests/drivers/test_util.h"
 #include "tests/sim/benchsim_process.h"
 #include "tests/support/modbus_test_client.h"
 
@@ -22,29 +23,15 @@ namespace {
 
 using sim::testing::LiveBenchsim;
 using sim::testing::ScratchDir;
+using testing::drain;
+using testing::wait_for;
 namespace fs = std::filesystem;
-
-bool wait_for(const std::function<bool()>& done, std::chrono::milliseconds limit) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  return done();
-}
 
 std::string attr(const std::string& dir, const std::string& rel) {
   std::ifstream in(fs::path(dir) / rel);
   std::string s;
   std::getline(in, s);
   return s;
-}
-
-std::vector<AngleSample> drain(SpscRing<AngleSample>& ring) {
-  std::vector<AngleSample> out;
-  AngleSample s;
-  while (ring.try_pop(s)) out.push_back(s);
-  return out;
 }
 
 struct Variant {

@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "drivers/imu_can_driver.h"
+#include "tests/drivers/test_util.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::drivers {
@@ -20,15 +21,8 @@ namespace {
 
 using sim::testing::LiveBenchsim;
 using sim::testing::ScratchDir;
-
-bool wait_for(const std::function<bool()>& done, std::chrono::milliseconds limit) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  return done();
-}
+using testing::drain;
+using testing::wait_for;
 
 std::unique_ptr<CanTransport> seqpacket(const std::string& path) {
   CanTransportOptions o;
@@ -37,24 +31,12 @@ std::unique_ptr<CanTransport> seqpacket(const std::string& path) {
   return make_can_transport(o);
 }
 
-std::vector<RateSample> drain(SpscRing<RateSample>& ring) {
-  std::vector<RateSample> out;
-  RateSample s;
-  while (ring.try_pop(s)) out.push_back(s);
-  return out;
-}
-
 TEST(ImuCanDriver, DecodesBenchsimSeqpacketFramesWithKernelTimes) {
   ScratchDir dir;
   LiveBenchsim bench(sim::testing::short_scenario().dump(), dir);
   ImuCanDriver driver("imu", seqpacket(bench.endpoints()["imu_can_socket"]),
                       CanImuLayout::default_can());
-  ASSERT_TRUE(driver.configure().ok);
-  ASSERT_TRUE(driver.activate().ok);
-  ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) >= 400; },
-                       std::chrono::seconds(10)));
-  driver.deactivate();
-  const auto samples = drain(driver.samples());
+  const auto samples = testing::record_samples(driver, 400);
   ASSERT_GE(samples.size(), 400u);
   EXPECT_EQ(driver.counter(ImuStreamDriver::kLostSamples), 0u);
   EXPECT_EQ(driver.counter(ImuCanDriver::kUnknownIds), 0u);

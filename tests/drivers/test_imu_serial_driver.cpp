@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "drivers/imu_serial_driver.h"
+#include "tests/drivers/test_util.h"
 #include "tests/sim/benchsim_process.h"
 
 namespace sweepbench::drivers {
@@ -19,23 +20,8 @@ namespace {
 
 using sim::testing::LiveBenchsim;
 using sim::testing::ScratchDir;
-
-// Polls `done` every 20 ms for up to `limit`; true when it became true.
-bool wait_for(const std::function<bool()>& done, std::chrono::milliseconds limit) {
-  const auto end = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < end) {
-    if (done()) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  return done();
-}
-
-std::vector<RateSample> drain(SpscRing<RateSample>& ring) {
-  std::vector<RateSample> out;
-  RateSample s;
-  while (ring.try_pop(s)) out.push_back(s);
-  return out;
-}
+using testing::drain;
+using testing::wait_for;
 
 TEST(ImuSerialDriver, DecodesBenchsimFramesWithHostTimesAndNoLoss) {
   ScratchDir dir;
@@ -43,12 +29,7 @@ TEST(ImuSerialDriver, DecodesBenchsimFramesWithHostTimesAndNoLoss) {
   LiveBenchsim bench(scenario.dump(), dir);
   ImuSerialDriver driver("imu", {bench.endpoints()["imu_serial_pty"].get<std::string>()},
                          ImuFrameLayout::default_serial());
-  ASSERT_TRUE(driver.configure().ok);
-  ASSERT_TRUE(driver.activate().ok);
-  ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) >= 400; },
-                       std::chrono::seconds(10)));
-  driver.deactivate();
-  const auto samples = drain(driver.samples());
+  const auto samples = testing::record_samples(driver, 400);
   ASSERT_GE(samples.size(), 400u);
   EXPECT_EQ(driver.counter(ImuStreamDriver::kFrames), samples.size());
   EXPECT_EQ(driver.counter(ImuStreamDriver::kLostSamples), 0u);
@@ -77,12 +58,7 @@ TEST(ImuSerialDriver, AReadWaitGathersSeveralFramesPerRead) {
   options.read_wait_us = 20000;
   ImuSerialDriver driver("imu", {bench.endpoints()["imu_serial_pty"].get<std::string>()},
                          ImuFrameLayout::default_serial(), options);
-  ASSERT_TRUE(driver.configure().ok);
-  ASSERT_TRUE(driver.activate().ok);
-  ASSERT_TRUE(wait_for([&] { return driver.counter(ImuStreamDriver::kSamples) >= 400; },
-                       std::chrono::seconds(10)));
-  driver.deactivate();
-  const auto samples = drain(driver.samples());
+  const auto samples = testing::record_samples(driver, 400);
   ASSERT_GE(samples.size(), 400u);
   EXPECT_EQ(driver.counter(ImuStreamDriver::kLostSamples), 0u);
   std::size_t reads = 1;
