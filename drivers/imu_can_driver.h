@@ -47,9 +47,9 @@ class ImuCanDriver final : public ImuStreamDriver {
   IoStatus read_available() override;
   // Frames carry kernel receive stamps (SocketCAN, and the seqpacket stand-in's): a read every
   // 4 ms loses nothing (the receive buffer holds seconds) and times nothing worse. At 2 kHz x 3
-  // frames it is ~250 wake-ups a second instead of 6000; measured with 4 such IMUs, each on
-  // its bus, 1.7 % of a core per reader against 2.8 % at 1 ms (BENCHMARKS.md "Several units:
-  // the capture budget").
+  // frames it is ~250 wake-ups a second (~1000 at 1 ms, up to 6000 with no wait); measured with 4
+  // such IMUs, each on its bus, 1.7 % of a core per reader against 2.8 % at 1 ms (BENCHMARKS.md
+  // "Several units: the capture budget").
   int default_read_wait_us() const override { return 4000; }
   void reset_decoder() override;
   void publish_assembler_stats();
