@@ -5,8 +5,8 @@
 # capture` of every stream with config/benches/sim-throughput-8imu.json for SECONDS while a
 # sweep runs, then `sweepbench analyze --run` of all 8 units. Reports the capture's CPU (its
 # own getrusage, in capture.json: every driver thread, the recorder and the settle) as a share
-# of one core, the samples recorded and lost per unit, benchsim's lateness, and the analysis
-# wall time for all units.
+# of one core, each capture thread's share over the middle half of the capture, the samples
+# recorded and lost per unit, benchsim's lateness, and the analysis wall time for all units.
 #
 #   scripts/bench_capture_units.sh [BUILD_DIR] [SECONDS]      (defaults: build, 60)
 #   BENCH_CONFIG=FILE scripts/bench_capture_units.sh ...      (a variant of the bench config)
@@ -33,7 +33,18 @@ for _ in $(seq 1 200); do [[ -s "$work/endpoints.json" ]] && break; sleep 0.05; 
 sweep_s="$(awk -v s="$seconds" 'BEGIN{print s - 3}')"
 "$sweepbench" capture --config "${BENCH_CONFIG:-$root/config/benches/sim-throughput-8imu.json}" \
   --endpoints "$work/endpoints.json" --seconds "$seconds" --sweep "1,180,$sweep_s" \
-  --amplitude-dps 10 --out "$work/run" >"$work/capture.json"
+  --amplitude-dps 10 --out "$work/run" >"$work/capture.json" &
+cpid=$!
+# Per-thread CPU (utime + stime of /proc/PID/task/*/stat) over the middle half of the capture.
+thread_cpu() { for t in /proc/$cpid/task/*; do
+  echo "$(basename "$t") $(tr ' ' _ <"$t/comm") $(awk '{print $14 + $15}' "$t/stat")"; done; }
+sleep "$(awk -v s="$seconds" 'BEGIN{print s / 4}')"
+thread_cpu >"$work/threads0" 2>/dev/null || true
+t0="$(date +%s.%N)"
+sleep "$(awk -v s="$seconds" 'BEGIN{print s / 2}')"
+thread_cpu >"$work/threads1" 2>/dev/null || true
+t1="$(date +%s.%N)"
+wait "$cpid"
 kill -TERM "$pid"
 wait "$pid" || true
 pid=0
@@ -55,6 +66,10 @@ a = c["counters"]["adc"]
 print(f"  adc: {c['adc_samples']} samples recorded, overruns {a.get('overruns', 0)}")
 print(f"IMU samples lost in all: {lost}")
 PY
+echo "capture threads, share of one core over the middle half ($(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b - a}') s):"
+join <(sort "$work/threads0") <(sort "$work/threads1") |
+  awk -v w="$(awk -v a="$t0" -v b="$t1" 'BEGIN{print b - a}')" -v hz="$(getconf CLK_TCK)" \
+    '{printf "  %-14s %5.1f %%\n", $2, 100 * ($5 - $3) / hz / w}' | sort -k1,1 -s
 grep '^benchsim: lateness' "$work/benchsim.err" || true
 start="$(date +%s.%N)"
 "$sweepbench" analyze --run "$work/run" --f-min 1.2 --f-max 171 --json "$work/units.json" \

@@ -1,6 +1,5 @@
 #include "sim/live_imus.h"
 
-#include <algorithm>
 #include <fstream>
 #include <stdexcept>
 
@@ -66,6 +65,7 @@ LiveImuPositions::LiveImuPositions(BenchWorld& world, const Scenario& scenario,
   const drivers::CanImuLayout layout =
       tr.imu_can.enabled ? can_layout(tr) : drivers::CanImuLayout::default_can();
   buses_.reserve(devices.can_buses.size());
+  std::vector<const Bus*> bus_of(scenario.imus.size(), nullptr);  // by position index
   for (const CanBusSpec& spec : devices.can_buses) {
     Bus b;
     b.spec = spec;
@@ -78,6 +78,7 @@ LiveImuPositions::LiveImuPositions(BenchWorld& world, const Scenario& scenario,
           static_cast<double>(layout.frames().size()) * imu.internal_rate_hz / imu.decimation;
     }
     buses_.push_back(std::move(b));
+    for (const std::size_t i : spec.positions) bus_of.at(i) = &buses_.back();
   }
   for (std::size_t i = 0; i < scenario.imus.size(); ++i) {
     const ImuPosition& p = scenario.imus[i];
@@ -87,10 +88,7 @@ LiveImuPositions::LiveImuPositions(BenchWorld& world, const Scenario& scenario,
       u.serial = std::make_unique<SimImuSerial>(serial_layout(tr), devices.position_faults[i],
                                                 derive_seed(p.seed, 400));
     } else {
-      for (const Bus& b : buses_)
-        if (std::find(b.spec.positions.begin(), b.spec.positions.end(), i) !=
-            b.spec.positions.end())
-          u.bus = &b;
+      u.bus = bus_of[i];
       if (u.bus == nullptr)
         throw std::logic_error("live imus: CAN position " + p.position + " is on no bus");
       u.can = std::make_unique<SimImuCan>(layout.with_id_offset(p.can_id_offset),
